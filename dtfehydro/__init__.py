@@ -1,0 +1,13 @@
+"""dtfehydro: self-consistent DTFE particle hydrodynamics.
+
+Public functions: dtfe_density, dtfe_interpolate, read_snapshot.
+"""
+__version__ = "0.1.0"
+
+from .density import dtfe_density, dtfe_interpolate  # noqa: E402,F401
+
+
+def read_snapshot(path):
+    """Read a snapshot written by dtfehydro (Gadget-HDF5 layout) into a dict of arrays."""
+    from .io.snapshot import read_snapshot as _read
+    return _read(path)

@@ -1,0 +1,1 @@
+"""Analysis tools: exact solutions (exact.py)."""

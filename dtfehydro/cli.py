@@ -1,0 +1,211 @@
+"""Console script ``dtfehydro``: run, check, init, info, glass.
+
+Exit codes: 0 success, 2 bad input (config, snapshot, missing file, unknown name),
+1 runtime failure (one line; the traceback with DTFEHYDRO_DEBUG=1).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from dtfehydro.config import (ConfigError, check_config, config_to_toml, default_deck,
+                              dumps_toml, load_config, output_dir, problem_registry)
+from dtfehydro.io.snapshot import SnapshotError, read_snapshot, state_from_snapshot, write_snapshot
+from dtfehydro.registry import RegistryError, lookup
+
+log = logging.getLogger("dtfehydro")
+
+BAD_INPUT = (ConfigError, SnapshotError, FileNotFoundError, RegistryError)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dtfehydro",
+                                description="DTFE particle hydrodynamics.")
+    p.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug messages")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run a deck")
+    r.add_argument("deck", help="TOML deck")
+    r.add_argument("--ic", metavar="FILE", help="initial conditions snapshot (sets ic.file)")
+    r.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE", help="override a deck value (repeatable)")
+    r.add_argument("--output", metavar="DIR", help="run directory (sets output.dir)")
+
+    c = sub.add_parser("check", help="validate a deck and print the resolved config")
+    c.add_argument("deck")
+    c.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE")
+
+    i = sub.add_parser("init", help="print a commented default deck for a problem")
+    i.add_argument("problem")
+
+    n = sub.add_parser("info", help="summarise a snapshot")
+    n.add_argument("snapshot")
+
+    g = sub.add_parser("glass", help="make a relaxed periodic glass and write it as a snapshot")
+    g.add_argument("--n", type=int, required=True, help="number of particles")
+    g.add_argument("--box", type=float, nargs="+", required=True, metavar="L",
+                   help="box side (one number) or three sides")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--steps", type=int, default=None, help="relaxation steps")
+    g.add_argument("--out", required=True, metavar="FILE", help="output HDF5 file")
+    return p
+
+
+def _initial_state(cfg):
+    if cfg.ic.file:
+        log.info("initial conditions from %s", cfg.ic.file)
+        return state_from_snapshot(cfg.ic.file)
+    module = lookup("problem", cfg.problem.type, problem_registry())
+    return module.make_ic(cfg.problem.params, cfg.hydro.gamma)
+
+
+def cmd_run(args) -> int:
+    overrides = list(args.overrides)
+    if args.ic:
+        overrides.append(f"ic.file={os.path.abspath(args.ic)!s}")
+    if args.output:
+        overrides.append(f"output.dir={os.path.abspath(args.output)!s}")
+    cfg = load_config(args.deck, overrides)
+    outdir = output_dir(cfg)
+    state = _initial_state(cfg)
+    from dtfehydro.simulation import Simulation
+    log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
+             cfg.run.t_end, outdir)
+    Simulation(cfg, state, outdir).run()
+    return 0
+
+
+def cmd_check(args) -> int:
+    cfg, warnings = check_config(args.deck, args.overrides)
+    sys.stdout.write(config_to_toml(cfg))
+    for w in warnings:
+        print(f"dtfehydro: warning: {w}", file=sys.stderr)
+    return 0
+
+
+def cmd_init(args) -> int:
+    sys.stdout.write(default_deck(args.problem))
+    return 0
+
+
+def _stats_rows(name, a):
+    a = np.asarray(a)
+    if a.size == 0:
+        return [(name, "(empty)")]
+    if a.ndim == 2 and a.shape[1] <= 3:
+        cols = [(f"{name}[{'xyz'[j]}]", a[:, j]) for j in range(a.shape[1])]
+    else:
+        cols = [(name, a.reshape(a.shape[0], -1) if a.ndim > 1 else a)]
+    rows = []
+    for label, col in cols:
+        col = np.asarray(col, dtype=np.float64).ravel()
+        rows.append((label, f"{np.min(col):14.6g} {np.median(col):14.6g} {np.max(col):14.6g}"))
+    return rows
+
+
+def cmd_info(args) -> int:
+    snap = read_snapshot(args.snapshot)
+    out = [f"snapshot {args.snapshot}", "", "[Header]"]
+    for k, v in snap["header"].items():
+        out.append(f"  {k} = {np.asarray(v).tolist() if isinstance(v, np.ndarray) else v}")
+    out += ["", "[Units] (cgs)"]
+    out += [f"  {k} = {v:.6g}" if isinstance(v, float) else f"  {k} = {v}"
+            for k, v in snap["units"].items()]
+    out += ["", "[Parameters] (resolved config)"]
+    out += ["  " + line for line in dumps_toml(snap["config"]).splitlines()] if snap["config"] \
+        else ["  (none)"]
+    skip = {"box", "time", "step", "header", "units", "config"}
+    rows = []
+    for name, a in snap.items():
+        if name not in skip and isinstance(a, np.ndarray):
+            rows += _stats_rows(name, a)
+    width = max([len(r[0]) for r in rows] + [5])
+    out += ["", f"  {'field':<{width}} {'min':>14} {'median':>14} {'max':>14}"]
+    out += [f"  {label:<{width}} {vals}" for label, vals in rows]
+    print("\n".join(out))
+    return 0
+
+
+def cmd_glass(args) -> int:
+    from dtfehydro.ics.glass import make_glass
+    box = args.box[0] if len(args.box) == 1 else tuple(args.box)
+    if len(args.box) not in (1, 3):
+        raise ConfigError(f"--box: give one side or three sides, got {len(args.box)} numbers")
+    state, stats = make_glass(args.n, box, seed=args.seed, steps=args.steps)
+    recipe = {"n": args.n, "box": [float(b) for b in np.broadcast_to(args.box, 3)],
+              "seed": args.seed}
+    if args.steps is not None:
+        recipe["steps"] = args.steps
+    params = {"glass": recipe, "glass_stats": _plain_stats(stats)}
+    path = write_snapshot(args.out, state, {}, params, None)
+    print(f"wrote {path} ({state.n} particles)")
+    for k, v in stats.items():
+        print(f"  {k} = {v}")
+    return 0
+
+
+def _plain_stats(stats: dict) -> dict:
+    """The TOML-writable part of the stats (numbers, and dicts of numbers)."""
+    out = {}
+    for k, v in stats.items():
+        if isinstance(v, dict):
+            v = {str(a): float(b) for a, b in v.items() if np.isscalar(b)}
+        elif np.isscalar(v) and not isinstance(v, str):
+            v = v.item() if hasattr(v, "item") else v
+        elif not isinstance(v, str):
+            continue
+        out[str(k)] = v
+    return out
+
+
+COMMANDS = {"run": cmd_run, "check": cmd_check, "init": cmd_init, "info": cmd_info,
+            "glass": cmd_glass}
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    level = logging.WARNING if args.quiet else logging.DEBUG if args.verbose else logging.INFO
+    old_level = log.level
+    log.addHandler(handler)
+    log.setLevel(level)
+    try:
+        return COMMANDS[args.command](args)
+    except BAD_INPUT as exc:
+        print(f"dtfehydro: error: {_message(exc)}", file=sys.stderr)
+        if os.environ.get("DTFEHYDRO_DEBUG") == "1":
+            traceback.print_exc()
+        return 2
+    except KeyboardInterrupt:
+        print("dtfehydro: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # runtime failure
+        if os.environ.get("DTFEHYDRO_DEBUG") == "1":
+            traceback.print_exc()
+        print(f"dtfehydro: error: {type(exc).__name__}: {_message(exc)}"
+              + ("" if os.environ.get("DTFEHYDRO_DEBUG") == "1"
+                 else " (set DTFEHYDRO_DEBUG=1 for the traceback)"), file=sys.stderr)
+        return 1
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(old_level)
+
+
+def _message(exc: BaseException) -> str:
+    if isinstance(exc, FileNotFoundError) and exc.filename and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return " ".join(str(exc).split("\n")) if isinstance(exc, BAD_INPUT) else \
+        (str(exc).splitlines() or [""])[0]
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,587 @@
+"""TOML deck -> validated, frozen :class:`Config`.
+
+Every key is known or rejected: an error names the file, the section, the key and the closest
+valid name.  Numbers may be plain code-unit numbers or strings with units (``"0.6 kpc"``),
+converted once here with astropy (see :mod:`dtfehydro.units`).  The resolved config (every
+default filled in) is :meth:`Config.to_dict`; :func:`config_to_toml` gives its TOML text and
+:func:`config_from_dict` rebuilds a Config from it (e.g. from a snapshot).
+
+The sections, keys, types and defaults are the dataclasses below (one per section); the
+documentation of each key lives in its field metadata and in docs/config.md.
+"""
+import copy
+import difflib
+import json
+import math
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from dtfehydro.registry import RegistryError, lookup
+from dtfehydro.units import UnitError, UnitSystem
+
+HYDRO_METHODS = ("dtfe",)
+VISCOSITY_MODELS = ("none", "tess")
+VISCOSITY_SWITCHES = ("none", "cd")
+TESSELLATION_BACKENDS = ("qhull",)
+FLIP_REMAPS = ("pressure", "none")
+
+
+class ConfigError(Exception):
+    """Invalid deck or override; the message names file, section and key."""
+
+
+_REQUIRED = object()
+
+
+def _key(type_, default, doc, *, dim=None, check=None, choices=None, elem=None):
+    """A config key: field with its type, doc, expected dimension, range check and choices.
+
+    ``check`` is ``(predicate, message)``; for lists it applies to each element.
+    """
+    meta = {"type": type_, "elem": elem, "doc": doc, "dim": dim, "check": check,
+            "choices": choices, "required": default is _REQUIRED}
+    return field(default=None if default is _REQUIRED else default, metadata=meta)
+
+
+class _Section:
+    def to_dict(self) -> dict:
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class RunConfig(_Section):
+    name: str = _key(str, "", "run name; output goes to runs/<name>/ (default: the deck's file stem)")
+    t_end: float = _key(float, _REQUIRED, "end time (required)", dim="time",
+                        check=(lambda v: v > 0, "must be > 0"))
+    cfl: float = _key(float, 0.3, "Courant factor", dim="dimensionless",
+                      check=(lambda v: 0 < v <= 1, "must be in (0, 1]"))
+    max_steps: int = _key(int, 10 ** 9, "stop after this many steps",
+                          check=(lambda v: v >= 0, "must be >= 0"))
+    dt_max: float = _key(float, math.inf, "largest allowed time step", dim="time",
+                         check=(lambda v: v > 0, "must be > 0"))
+    log_every: int = _key(int, 10, "progress line every this many steps",
+                          check=(lambda v: v >= 1, "must be >= 1"))
+
+
+@dataclass(frozen=True)
+class OutputConfig(_Section):
+    dir: str = _key(str, "", "run directory (empty: runs/<run.name> in the current directory)")
+    snapshot_dt: float = _key(float, 0.0, "time between snapshots (0: only the first and last)",
+                              dim="time", check=(lambda v: v >= 0, "must be >= 0"))
+    snapshot_times: tuple = _key(list, (), "extra exact output times", elem=float, dim="time",
+                                 check=(lambda v: v >= 0, "must be >= 0"))
+
+
+@dataclass(frozen=True)
+class ICConfig(_Section):
+    file: str = _key(str, "", "initial conditions from an HDF5 snapshot (empty: the problem's "
+                     "make_ic); relative to the deck's folder")
+
+
+@dataclass(frozen=True)
+class HydroConfig(_Section):
+    method: str = _key(str, "dtfe", "hydro scheme", choices=HYDRO_METHODS)
+    gamma: float = _key(float, 5.0 / 3.0, "adiabatic index", dim="dimensionless",
+                        check=(lambda v: v > 1, "must be > 1"))
+    flip_remap: str = _key(str, "pressure", "what a flip of the tessellation keeps continuous: "
+                           "'pressure' (u rescaled by V_new/V_old, energy-conserving) or 'none' "
+                           "(u kept; the pressure jumps)", choices=FLIP_REMAPS)
+
+
+_nonneg = (lambda v: v >= 0, "must be >= 0")
+
+
+@dataclass(frozen=True)
+class ViscosityConfig(_Section):
+    model: str = _key(str, "tess", "artificial viscosity", choices=VISCOSITY_MODELS)
+    alpha: float = _key(float, 1.0, "linear viscosity coefficient (maximum with a switch)",
+                        dim="dimensionless", check=_nonneg)
+    beta: float = _key(float, 2.0, "quadratic viscosity coefficient", dim="dimensionless",
+                       check=_nonneg)
+    switch: str = _key(str, "cd", "viscosity switch (cd: Cullen & Dehnen)",
+                       choices=VISCOSITY_SWITCHES)
+    alpha_min: float = _key(float, 0.0, "floor of the switched alpha", dim="dimensionless",
+                            check=_nonneg)
+    decay: float = _key(float, 0.2, "decay-time coefficient of the switch",
+                        dim="dimensionless", check=(lambda v: v > 0, "must be > 0"))
+
+
+@dataclass(frozen=True)
+class TessellationConfig(_Section):
+    margin: float = _key(float, 3.0, "periodic image margin in mean interparticle spacings",
+                         dim="dimensionless", check=(lambda v: v >= 1, "must be >= 1"))
+    backend: str = _key(str, "qhull", "Delaunay backend", choices=TESSELLATION_BACKENDS)
+
+
+@dataclass(frozen=True)
+class ProblemConfig:
+    """``[problem]``: the problem ``type`` and its parameters (defaults filled in)."""
+
+    type: str
+    items: tuple = ()  # ((name, value), ...), lists stored as tuples
+
+    @property
+    def params(self) -> dict:
+        """The parameters as a fresh dict (lists as lists), e.g. for ``make_ic``."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self.items}
+
+    def __getitem__(self, key):
+        return self.params[key]
+
+    def get(self, key, default=None):
+        return self.params.get(key, default)
+
+    def to_dict(self) -> dict:
+        return {"type": self.type, **self.params}
+
+
+@dataclass(frozen=True)
+class Config:
+    run: RunConfig
+    output: OutputConfig
+    ic: ICConfig
+    problem: ProblemConfig
+    hydro: HydroConfig
+    viscosity: ViscosityConfig
+    tessellation: TessellationConfig
+    units: UnitSystem = UnitSystem()
+    source: str = "<dict>"
+
+    def to_dict(self) -> dict:
+        """The resolved config: every section and key, defaults filled in, code units."""
+        return {name: getattr(self, name).to_dict() for name in SECTION_ORDER}
+
+
+_SECTIONS = {"run": RunConfig, "output": OutputConfig, "ic": ICConfig, "hydro": HydroConfig,
+             "viscosity": ViscosityConfig, "tessellation": TessellationConfig}
+SECTION_ORDER = ("run", "output", "ic", "problem", "hydro", "viscosity", "tessellation", "units")
+_UNITS_DOC = {"length": "code length unit", "mass": "code mass unit", "time": "code time unit"}
+
+
+def problem_registry() -> dict:
+    """``dtfehydro.problems.REGISTRY`` (name -> module with PARAMS and make_ic)."""
+    try:
+        from dtfehydro import problems
+        return problems.REGISTRY
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"the problem registry dtfehydro.problems.REGISTRY is unavailable: "
+                          f"{exc}") from None
+
+
+# ----------------------------------------------------------------------------- validation
+
+class _Ctx:
+    """Where values came from, for error messages."""
+
+    def __init__(self, source: str, overrides: dict | None = None):
+        self.source = source
+        self.overrides = overrides or {}  # (section, key) -> (key, value text as typed)
+
+    def where(self, section: str, key: str | None = None) -> str:
+        hit = self.overrides.get((section, key)) if key is not None else next(
+            (t for (s, _), t in self.overrides.items() if s == section), None)
+        if hit is None:
+            return self.source
+        return f"{self.source} (--set {section}.{key if key else hit[0]}={hit[1]})"
+
+    def raw(self, section: str, key: str) -> str | None:
+        """The text of an override of section.key, as typed."""
+        hit = self.overrides.get((section, key))
+        return hit[1] if hit else None
+
+    def error(self, section: str, key: str | None, msg: str) -> ConfigError:
+        head = f"[{section}]" if key is None else f"[{section}] {key}"
+        return ConfigError(f"{self.where(section, key)}: {head}{msg}")
+
+
+class _Bad(Exception):
+    pass
+
+
+def _fmt(v) -> str:
+    if isinstance(v, str):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return _toml_value(v) if isinstance(v, (bool, int, float)) else repr(v)
+
+
+def _coerce(value, type_, elem, dim, units: UnitSystem, raw_text: str | None):
+    """Convert ``value`` to ``type_``; raise _Bad(message) when it cannot be."""
+    if type_ is None:
+        return value
+    if type_ is float:
+        try:
+            return units.to_code(value, dim)
+        except UnitError as exc:
+            raise _Bad(str(exc)) from None
+    if type_ is bool:
+        if isinstance(value, bool):
+            return value
+        raise _Bad(f"expected true or false, got {_fmt(value)}")
+    if type_ is int:
+        if isinstance(value, bool):
+            raise _Bad(f"expected an integer, got {_fmt(value)}")
+        if isinstance(value, int):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise _Bad(f"expected an integer, got {_fmt(value)}")
+    if type_ is str:
+        if isinstance(value, str):
+            return value
+        if raw_text is not None:  # --set output.dir=2024: keep the text as typed
+            return raw_text
+        raise _Bad(f"expected a string, got {_fmt(value)}")
+    if type_ is list:
+        if not isinstance(value, (list, tuple)):
+            raise _Bad(f"expected a list, got {_fmt(value)}")
+        out = []
+        for i, x in enumerate(value):
+            try:
+                out.append(_coerce(x, elem, None, dim, units, None))
+            except _Bad as exc:
+                raise _Bad(f"element {i}: {exc}") from None
+        return tuple(out)
+    raise _Bad(f"unsupported type {type_!r}")  # pragma: no cover
+
+
+def _check_value(section, key, value, meta, ctx):
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        close = difflib.get_close_matches(str(value), choices, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ctx.error(section, key, f" = {_fmt(value)}: must be one of "
+                                      f"{', '.join(repr(c) for c in choices)}{hint}")
+    check = meta.get("check")
+    if check is not None:
+        pred, msg = check
+        for v in (value if isinstance(value, tuple) else (value,)):
+            if not pred(v):
+                raise ctx.error(section, key, f" = {_fmt(v)}: {msg}")
+
+
+def _unknown_key(section, key, valid, ctx) -> ConfigError:
+    close = difflib.get_close_matches(str(key), list(valid), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ctx.error(section, None, f" unknown key {key!r}{hint}")
+
+
+def _build_section(name, cls, table, ctx, units):
+    valid = [f.name for f in fields(cls)]
+    for key in table:
+        if key not in valid:
+            raise _unknown_key(name, key, valid, ctx)
+    values = {}
+    for f in fields(cls):
+        m = f.metadata
+        if f.name in table:
+            try:
+                v = _coerce(table[f.name], m["type"], m["elem"], m["dim"], units,
+                            ctx.raw(name, f.name))
+            except _Bad as exc:
+                raise ctx.error(name, f.name, f": {exc}") from None
+            _check_value(name, f.name, v, m, ctx)
+        elif m["required"]:
+            raise ctx.error(name, None, f" missing required key {f.name!r}")
+        else:
+            v = f.default
+        values[f.name] = v
+    return cls(**values)
+
+
+def _param_type(default):
+    """(type, elem) accepted for a problem parameter, from its default."""
+    if default is None:
+        return None, None
+    if isinstance(default, bool):
+        return bool, None
+    for t in (int, float, str):
+        if isinstance(default, t):
+            return t, None
+    if isinstance(default, (list, tuple)):
+        if any(isinstance(x, float) for x in default):
+            return list, float
+        elem = _param_type(default[0])[0] if len(default) else float
+        return list, elem
+    return None, None
+
+
+def _build_problem(table, ctx, units) -> ProblemConfig:
+    table = dict(table)
+    if "type" not in table:
+        raise ctx.error("problem", None, " missing required key 'type'")
+    ptype = table.pop("type")
+    if not isinstance(ptype, str):
+        raise ctx.error("problem", "type", f": expected a string, got {_fmt(ptype)}")
+    try:
+        module = lookup("problem", ptype, problem_registry())
+    except RegistryError as exc:
+        raise ctx.error("problem", "type", f" = {ptype!r}: {exc}") from None
+    defaults = dict(getattr(module, "PARAMS", {}))
+    for key in table:
+        if key not in defaults:
+            raise _unknown_key("problem", key, ["type", *defaults], ctx)
+    items = []
+    for key, default in defaults.items():
+        type_, elem = _param_type(default)
+        if key in table:
+            try:
+                v = _coerce(table[key], type_, elem, None, units, ctx.raw("problem", key))
+            except _Bad as exc:
+                raise ctx.error("problem", key, f": {exc}") from None
+        else:
+            v = tuple(default) if isinstance(default, list) else default
+        if isinstance(v, list):
+            v = tuple(v)
+        items.append((key, v))
+    return ProblemConfig(type=ptype, items=tuple(items))
+
+
+def _build_units(table, ctx) -> UnitSystem:
+    valid = list(_UNITS_DOC)
+    for key in table:
+        if key not in valid:
+            raise _unknown_key("units", key, valid, ctx)
+    for key, value in table.items():
+        if not isinstance(value, str):
+            raise ctx.error("units", key, f": expected a unit string like '1 kpc', got {_fmt(value)}")
+        try:
+            UnitSystem(**{key: value})
+        except UnitError as exc:
+            raise ctx.error("units", key, f" = {value!r}: {exc}") from None
+    return UnitSystem(**table)
+
+
+def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str) -> Config:
+    known = list(SECTION_ORDER)
+    for name, value in raw.items():
+        if not isinstance(value, dict):
+            owners = [s for s, c in _SECTIONS.items() if name in [f.name for f in fields(c)]]
+            hint = f" (did you mean [{owners[0]}] {name}?)" if owners else ""
+            raise ConfigError(f"{ctx.where(name)}: key {name!r} outside any section{hint}")
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=1)
+            hint = f" (did you mean [{close[0]}]?)" if close else ""
+            raise ConfigError(f"{ctx.where(name)}: unknown section [{name}]{hint}; "
+                              f"valid: {', '.join(known)}")
+    units = _build_units(raw.get("units", {}), ctx)
+    built = {name: _build_section(name, cls, raw.get(name, {}), ctx, units)
+             for name, cls in _SECTIONS.items()}
+    if "problem" not in raw:
+        raise ConfigError(f"{ctx.source}: missing section [problem] (with its 'type')")
+    problem = _build_problem(raw["problem"], ctx, units)
+
+    run = built["run"]
+    if not run.name:
+        run = replace(run, name=default_name)
+    if "/" in run.name or "\\" in run.name or run.name in (".", ".."):
+        raise ctx.error("run", "name", f" = {run.name!r}: must be a plain name, not a path")
+    built["run"] = run
+
+    out = built["output"]
+    built["output"] = replace(out, snapshot_times=tuple(sorted(out.snapshot_times)))
+
+    ic = built["ic"]
+    if ic.file and not os.path.isabs(ic.file):
+        if ("ic", "file") in ctx.overrides:
+            base = Path.cwd()
+        else:
+            base = base_dir
+        if base is not None:
+            built["ic"] = replace(ic, file=os.path.normpath(str(Path(base) / ic.file)))
+
+    visc = built["viscosity"]
+    if visc.alpha_min > visc.alpha:
+        raise ctx.error("viscosity", "alpha_min",
+                        f" = {_fmt(visc.alpha_min)}: must be <= alpha ({_fmt(visc.alpha)})")
+    return Config(problem=problem, units=units, source=ctx.source, **built)
+
+
+# ----------------------------------------------------------------------------- public API
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """``"section.key=value"`` -> (section, key, value); value parsed as a TOML value,
+    falling back to the bare string."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    lhs, rhs = (s.strip() for s in text.split("=", 1))
+    if "." not in lhs:
+        raise ConfigError(f"--set {text!r}: expected section.key=value (no section in {lhs!r})")
+    section, key = (s.strip() for s in lhs.split(".", 1))
+    if not section or not key:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    try:
+        parsed = tomllib.loads(f"v = {rhs}")
+        value = parsed["v"] if list(parsed) == ["v"] else rhs
+    except tomllib.TOMLDecodeError:
+        value = rhs
+    return section, key, value
+
+
+def _apply_overrides(raw: dict, overrides) -> dict:
+    origin = {}
+    for text in overrides:
+        section, key, value = parse_override(text)
+        table = raw.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"--set {text}: {section!r} is not a section")
+        table[key] = value
+        origin[(section, key)] = (key, text.split("=", 1)[1].strip())
+    return origin
+
+
+def load_config(path, overrides=()) -> Config:
+    """Read, validate and resolve a TOML deck; ``overrides`` are "section.key=value" strings.
+
+    Raises :class:`ConfigError` (with file, section and key) for any bad input and
+    FileNotFoundError when the deck does not exist.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such deck file")
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: TOML syntax error: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file ({exc})") from None
+    origin = _apply_overrides(raw, overrides)
+    ctx = _Ctx(str(path), origin)
+    return _build(raw, ctx, base_dir=path.resolve().parent, default_name=path.stem)
+
+
+def config_from_dict(d: dict, source: str = "<snapshot>") -> Config:
+    """Rebuild (and re-validate) a Config from a resolved dict such as ``Config.to_dict()``."""
+    raw = copy.deepcopy(dict(d))
+    name = raw.get("run", {}).get("name") if isinstance(raw.get("run"), dict) else None
+    return _build(raw, _Ctx(source), base_dir=None, default_name=name or "run")
+
+
+def check_config(path, overrides=()) -> tuple[Config, list[str]]:
+    """Validate a deck as ``dtfehydro check`` does: load it and check what loading cannot
+    (the ``[ic] file`` exists).  Returns the Config and a list of warnings."""
+    cfg = load_config(path, overrides)
+    warnings = []
+    if cfg.ic.file and not os.path.isfile(cfg.ic.file):
+        raise ConfigError(f"{cfg.source}: [ic] file = {cfg.ic.file!r}: no such file")
+    late = [t for t in cfg.output.snapshot_times if t > cfg.run.t_end]
+    if late:
+        warnings.append(f"[output] snapshot_times after t_end = {_fmt(cfg.run.t_end)} are "
+                        f"never reached: {_fmt(late)}")
+    if cfg.output.snapshot_dt > cfg.run.t_end:
+        warnings.append(f"[output] snapshot_dt = {_fmt(cfg.output.snapshot_dt)} > t_end: "
+                        "only the first and last snapshot are written")
+    return cfg, warnings
+
+
+def output_dir(cfg: Config, cwd=None) -> Path:
+    """The run directory: ``output.dir`` or runs/<run.name>, relative to ``cwd``."""
+    base = Path(cwd) if cwd is not None else Path.cwd()
+    return base / (cfg.output.dir or Path("runs") / cfg.run.name)
+
+
+# ----------------------------------------------------------------------------- TOML output
+
+_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(k) -> str:
+    k = str(k)
+    return k if _BARE.match(k) else json.dumps(k)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    if hasattr(v, "item"):  # numpy scalar
+        return _toml_value(v.item())
+    if hasattr(v, "tolist"):  # numpy array
+        return _toml_value(v.tolist())
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} as TOML")
+
+
+def dumps_toml(d: dict) -> str:
+    """TOML text of a dict of sections (top-level scalars first, nested dicts inline)."""
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    for name, table in d.items():
+        if isinstance(table, dict):
+            if lines:
+                lines.append("")
+            lines.append(f"[{_toml_key(name)}]")
+            lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def config_to_toml(cfg) -> str:
+    """TOML text of the resolved config (a Config or its ``to_dict()``)."""
+    d = cfg.to_dict() if hasattr(cfg, "to_dict") else cfg
+    return dumps_toml(d)
+
+
+def _plain(v):
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return v
+
+
+def default_deck(problem: str) -> str:
+    """A commented deck with every section and default, for ``dtfehydro init PROBLEM``."""
+    module = lookup("problem", problem, problem_registry())
+    summary = ((module.__doc__ or "").strip().splitlines() or [""])[0]
+    t_end = getattr(module, "T_END", 1.0)
+    docs = getattr(module, "PARAM_DOCS", {})
+    rows: list[tuple[str, str]] = []  # (text, comment)
+
+    def add(text, comment=""):
+        rows.append((text, comment))
+
+    add(f"# dtfehydro deck for the {problem!r} problem (written by `dtfehydro init {problem}`)")
+    if summary:
+        add(f"# {summary}")
+    add("# Numbers are code units or strings with units, e.g. t_end = \"0.2 s\"; see docs/config.md.")
+    for section in SECTION_ORDER:
+        add("")
+        add(f"[{section}]")
+        if section == "problem":
+            add(f"type = {_toml_value(problem)}", "problem name")
+            for key, value in getattr(module, "PARAMS", {}).items():
+                add(f"{_toml_key(key)} = {_toml_value(value)}", docs.get(key, ""))
+            continue
+        if section == "units":
+            for key, value in UnitSystem().to_dict().items():
+                add(f"{key} = {_toml_value(value)}", _UNITS_DOC[key])
+            continue
+        for f in fields(_SECTIONS[section]):
+            m = f.metadata
+            comment = m["doc"]
+            if m["choices"]:
+                comment += f"; one of {', '.join(m['choices'])}"
+            if section == "run" and f.name == "name":
+                add(f"# name = {_toml_value(problem)}", comment)
+            elif m["required"]:
+                add(f"{f.name} = {_toml_value(float(t_end))}", comment)
+            else:
+                add(f"{f.name} = {_toml_value(_plain(f.default))}", comment)
+    width = max(len(t) for t, c in rows if c)
+    return "\n".join(f"{t:<{width}}  # {c}" if c else t for t, c in rows) + "\n"

@@ -1,0 +1,97 @@
+"""DTFE densities: rho_i = 4 m_i / V_i and the linear DTFE field (seed eqs. 5.3-5.5)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .kernels.geometry import star_sum, tet_geometry
+from .state import as_box
+from .tessellation import Tessellation, periodic_delaunay
+
+DIM_FACTOR = 4.0   # D + 1 for D = 3
+
+
+def tet_volumes(tess: Tessellation, pos: np.ndarray):
+    """Signed volumes (M,) and volume gradients (M,4,3) of the tessellation at ``pos``."""
+    vol = np.empty(tess.n_tets)
+    grad = np.empty((tess.n_tets, 4, 3))
+    tet_geometry(pos, tess.box, tess.tets, tess.shifts, vol, grad)
+    return vol, grad
+
+
+def star_volumes(tess: Tessellation, vol: np.ndarray) -> np.ndarray:
+    """Contiguous Voronoi cell volumes V_i = sum over the star of i of V_T."""
+    out = np.empty(tess.n_particles)
+    star_sum(tess.tets, vol, out)
+    return out
+
+
+def _prepare(pos, mass, box):
+    box = as_box(box)
+    pos = np.mod(np.asarray(pos, dtype=np.float64), box)
+    pos[pos >= box] = 0.0
+    mass = np.broadcast_to(np.asarray(mass, dtype=np.float64), (pos.shape[0],))
+    return pos, np.ascontiguousarray(mass), box
+
+
+def dtfe_density(pos, mass, box, margin: float = 3.0) -> np.ndarray:
+    """DTFE density rho_i = 4 m_i / V_i of every particle in a periodic box.
+
+    pos (N,3) positions (wrapped into the box); mass scalar or (N,); box a float or 3 floats.
+    """
+    pos, mass, box = _prepare(pos, mass, box)
+    tess = periodic_delaunay(pos, box, margin=margin)
+    vol, _ = tet_volumes(tess, pos)
+    return DIM_FACTOR * mass / star_volumes(tess, vol)
+
+
+def dtfe_interpolate(pos, mass, box, points, margin: float = 3.0) -> np.ndarray:
+    """The DTFE density field, linear inside each Delaunay tetrahedron, at arbitrary points.
+
+    points (K,3) are wrapped into the box.  The field is continuous and equals rho_i at the
+    particles; a linear density field sampled by the particles is reproduced exactly.
+    """
+    pos, mass, box = _prepare(pos, mass, box)
+    tess = periodic_delaunay(pos, box, margin=margin, keep_qhull=True)
+    vol, _ = tet_volumes(tess, pos)
+    rho = DIM_FACTOR * mass / star_volumes(tess, vol)
+    return _interpolate(tess, pos, rho, points)
+
+
+def interpolate_values(pos, box, values, points, margin: float = 3.0) -> np.ndarray:
+    """Linear (barycentric) interpolation of per-particle ``values`` on the periodic Delaunay
+    tessellation of ``pos``, at ``points``.  Exact for values linear in position."""
+    pos, _, box = _prepare(pos, 1.0, box)
+    tess = periodic_delaunay(pos, box, margin=margin, keep_qhull=True)
+    return _interpolate(tess, pos, np.asarray(values, dtype=np.float64), points)
+
+
+def _interpolate(tess: Tessellation, pos, values, points):
+    """Barycentric interpolation of per-particle ``values`` at ``points``.
+
+    Qhull (jittered coordinates, < 1e-6 spacing off) locates the tetrahedron; the weights come
+    from the true vertex positions, so a linear field is reproduced to round-off.  For a
+    tetrahedron that is flat in true coordinates (degenerate lattices) the jittered weights are
+    used.
+    """
+    tri, orig, xt = tess.qhull, tess.image_orig, tess.image_pos
+    q = np.mod(np.atleast_2d(np.asarray(points, dtype=np.float64)), tess.box)
+    simplex = tri.find_simplex(q)
+    if np.any(simplex < 0):
+        raise RuntimeError("interpolation point outside the tessellated domain")
+    verts = tri.simplices[simplex]                    # (K,4) Qhull point indices
+    x = xt[verts]                                     # (K,4,3) true coordinates
+    a = np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1))  # columns: edges from vertex 0
+    det = np.linalg.det(a)
+    scale = np.einsum("kij,kij->k", a, a) ** 1.5
+    good = np.abs(det) > 1e-10 * scale
+    w = np.empty((q.shape[0], 4))
+    if np.any(good):
+        b = np.linalg.solve(a[good], (q[good] - x[good, 0])[..., None])[..., 0]
+        w[good, 1:] = b
+        w[good, 0] = 1.0 - b.sum(axis=1)
+    if np.any(~good):
+        t = tri.transform[simplex[~good]]
+        b = np.einsum("kij,kj->ki", t[:, :3, :], q[~good] - t[:, 3, :])
+        w[~good, :3] = b
+        w[~good, 3] = 1.0 - b.sum(axis=1)
+    return np.einsum("kj,kj->k", w, values[orig[verts]])

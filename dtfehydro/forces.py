@@ -1,0 +1,151 @@
+"""DTFE hydrodynamics: density, pressure, accelerations and du/dt from a tessellation.
+
+Equations (docs/method.md section 3), from L = sum_i m_i (v_i^2/2 - u_i(rho_i, s_i)) with
+rho_i = 4 m_i / V_i:
+
+    m_i dv_i/dt = sum_{T containing i} (P_T / 4 + q_T) dV_T/dx_i,   P_T = sum of the 4 pressures
+    m_i du_i/dt = -(P_i / 4) sum_{T containing i} dV_T/dt  +  viscous heating
+    dV_T/dt     = sum_k dV_T/dx_k . v_k
+
+with q_T the tessellation viscous pressure (viscosity.py).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import eos
+from .density import DIM_FACTOR, star_volumes, tet_volumes
+from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate
+from .kernels.viscosity import tet_viscous_pressure, viscous_heating
+from .state import ParticleState
+from .tessellation import Tessellation, periodic_delaunay
+
+
+@dataclass(frozen=True)
+class HydroParams:
+    gamma: float = 5.0 / 3.0
+    viscosity: str = "tess"      # "none" | "tess"
+    alpha: float = 1.0           # the maximum (or constant) alpha
+    beta: float = 2.0            # the quadratic coefficient at alpha = alpha_max
+    switch: str = "cd"           # "none" (alpha constant) | "cd"
+    alpha_min: float = 0.0
+    decay: float = 0.2           # alpha decays at the rate decay * c / l
+    margin: float = 3.0          # tessellation margin in mean spacings
+    flip_remap: str = "pressure"  # "pressure" | "none": what a flip of the tessellation keeps
+
+    @classmethod
+    def from_config(cls, cfg) -> "HydroParams":
+        v = cfg.viscosity
+        return cls(gamma=cfg.hydro.gamma, viscosity=v.model, alpha=v.alpha, beta=v.beta,
+                   switch=v.switch, alpha_min=v.alpha_min, decay=v.decay,
+                   margin=cfg.tessellation.margin,
+                   flip_remap=cfg.hydro.flip_remap)
+
+
+@dataclass
+class Derivatives:
+    tess: Tessellation
+    vol: np.ndarray      # (M,) signed tetrahedron volumes
+    grad: np.ndarray     # (M,4,3) dV_T/dx_k
+    vstar: np.ndarray    # (N,) star (contiguous Voronoi cell) volumes
+    nstar: np.ndarray    # (N,) tetrahedra per star
+    rho: np.ndarray
+    P: np.ndarray
+    cs: np.ndarray
+    spacing: np.ndarray  # (m/rho)^(1/3)
+    acc: np.ndarray
+    dudt: np.ndarray
+    dvdt_tet: np.ndarray
+    div: np.ndarray      # (N,) velocity divergence of the star, (dV_i/dt) / V_i
+    q: np.ndarray        # (M,) viscous pressure
+    n_remapped: int = 0  # particles whose u the flip remap changed this evaluation
+
+
+def tessellate(state: ParticleState, params: HydroParams) -> Tessellation:
+    return periodic_delaunay(state.pos, state.box, ids=state.ids, margin=params.margin)
+
+
+def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarray,
+               mode: str) -> int:
+    """Make a re-tessellation keep the pressure of every particle continuous.
+
+    When the Delaunay tessellation flips, the star volume V_i of the particles involved jumps
+    (by a fraction of a tetrahedron volume, a few per cent), while u_i does not: the pressure
+    P_i = 4 (gamma - 1) m_i u_i / V_i would jump and kick the particles (flip noise).  With
+    mode "pressure", u_i is rescaled by V_new / V_old (V_old: the old connectivity evaluated at
+    the new positions, so only the flip part of the change counts), which keeps P_i continuous.
+    The thermal energy this moves, sum_i P_i dV_i / (4 (gamma - 1)), vanishes for uniform P
+    (sum_i dV_i = 0); the residual is returned to the flipped particles in proportion to m_i u_i,
+    so total energy is unchanged to round-off.  Returns the number of particles remapped.
+    """
+    if mode == "none":
+        return 0
+    if mode != "pressure":
+        raise ValueError(f"unknown flip_remap {mode!r} (use 'pressure' or 'none')")
+    dv = vstar_new - vstar_old
+    flipped = np.abs(dv) > 1e-12 * vstar_new
+    if not np.any(flipped):
+        return 0
+    idx = np.nonzero(flipped)[0]
+    m, u = state.mass[idx], state.u[idx]
+    ratio = np.clip(vstar_new[idx] / vstar_old[idx], 0.5, 2.0)
+    u_new = u * ratio
+    de = np.sum(m * (u_new - u))
+    e_flip = np.sum(m * u_new)
+    u_new *= 1.0 - de / e_flip
+    state.u[idx] = u_new
+    return int(idx.size)
+
+
+def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | None = None,
+             vel: np.ndarray | None = None, vstar_old: np.ndarray | None = None) -> Derivatives:
+    """All derivatives at the current positions.  ``vel`` (default state.vel) is the velocity
+    used for dV/dt (the integrator passes the predicted end-of-step velocity).  ``vstar_old``:
+    the star volumes of the previous tessellation at the current positions; when given, the
+    flip remap (``params.flip_remap``) is applied to state.u before pressures are computed."""
+    if tess is None:
+        tess = tessellate(state, params)
+    if vel is None:
+        vel = state.vel
+    n = state.n
+    vol, grad = tet_volumes(tess, state.pos)
+    vstar = star_volumes(tess, vol)
+    n_remapped = 0
+    if vstar_old is not None:
+        n_remapped = flip_remap(state, vstar_old, vstar, params.flip_remap)
+    nstar = np.empty(n, dtype=np.int64)
+    star_count(tess.tets, nstar)
+    rho = DIM_FACTOR * state.mass / vstar
+    P = eos.pressure(rho, state.u, params.gamma)
+    cs = eos.sound_speed(state.u, params.gamma)
+    spacing = (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+
+    dvdt = np.empty(tess.n_tets)
+    tet_rate(tess.tets, grad, vel, dvdt)
+    dvstar = np.empty(n)
+    star_sum(tess.tets, dvdt, dvstar)
+    div = dvstar / vstar
+
+    coef = np.empty(tess.n_tets)
+    tet_pressure_sum(tess.tets, P, coef)
+    coef *= 0.25
+    q = np.zeros(tess.n_tets)
+    if params.viscosity == "tess":
+        alpha = state.extra.get("alpha")
+        if alpha is None:
+            alpha = np.full(n, params.alpha)
+        tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, alpha,
+                             params.beta / params.alpha if params.alpha > 0 else 0.0, q)
+        coef += q
+    elif params.viscosity != "none":
+        raise ValueError(f"unknown viscosity model {params.viscosity!r} (use 'none' or 'tess')")
+    force = np.empty((n, 3))
+    dtfe_forces(tess.tets, grad, coef, force)
+    acc = force / state.mass[:, None]
+    dudt = -(P / DIM_FACTOR) * dvstar / state.mass
+    if params.viscosity == "tess":
+        viscous_heating(tess.tets, q, dvdt, state.mass, dudt)
+    return Derivatives(tess, vol, grad, vstar, nstar, rho, P, cs, spacing, acc, dudt, dvdt, div, q,
+                       n_remapped)

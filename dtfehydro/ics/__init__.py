@@ -1,0 +1,1 @@
+"""Initial-condition building blocks: lattices (lattice.py) and relaxed glasses (glass.py)."""

@@ -1,0 +1,112 @@
+"""Kick-drift-kick leapfrog with re-tessellation at every drift; time-step criteria.
+
+One step (dt fixed at its start):
+    v += a dt/2,  u += du/dt dt/2                        (half kick)
+    x += v dt, wrap into the box                         (drift)
+    tessellate; rho, P; a and du/dt at the new positions, du/dt with the predicted velocity
+    v_pred = v + a_old dt/2                              (forces)
+    v += a dt/2,  u += du/dt dt/2                        (half kick)
+    viscosity switch update
+Deterministic: every reduction runs in a fixed order.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .density import star_volumes, tet_volumes
+from .forces import Derivatives, HydroParams, evaluate
+from .state import ParticleState
+
+U_FLOOR_FRACTION = 1e-12
+
+
+def timestep(state: ParticleState, d: Derivatives, cfl: float, dt_max: float = np.inf,
+             params: HydroParams | None = None):
+    """Global time step and the name of the criterion that set it.
+
+    courant:  cfl * l_i / v_sig,i with v_sig = c_i + (1 + beta/alpha * alpha_i) * l_i max(0, -div_i)
+    accel:    cfl * sqrt(l_i / |a_i|)
+    energy:   0.5 * u_i / |du_i/dt| where u decreases
+    """
+    l = d.spacing
+    comp = np.maximum(-d.div, 0.0) * l
+    vsig = d.cs + 2.0 * comp
+    cand = {}
+    with np.errstate(divide="ignore"):
+        cand["courant"] = float(np.min(cfl * l / vsig))
+        amag = np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc))
+        cand["accel"] = float(np.min(cfl * np.sqrt(l / amag)))
+        cool = d.dudt < 0
+        cand["energy"] = float(np.min(0.5 * state.u[cool] / -d.dudt[cool])) if np.any(cool) else np.inf
+    cand["dt_max"] = float(dt_max)
+    name = min(cand, key=cand.get)
+    dt = cand[name]
+    if not np.isfinite(dt) or dt <= 0:
+        raise FloatingPointError(f"time step is {dt!r} (criterion {name})")
+    return dt, name
+
+
+def update_switch(state: ParticleState, d: Derivatives, params: HydroParams, dt: float) -> None:
+    """Cullen & Dehnen (2010)-type switch for the tessellation viscosity, per particle.
+
+    The source is the rate at which the compression grows, A_i = max(0, -d(div_i)/dt) with div_i
+    the star's exact volume rate; alpha_loc = alpha_max l^2 A / (c^2 + l^2 A).  alpha jumps up to
+    alpha_loc and otherwise decays to max(alpha_loc, alpha_min) at the rate decay * c / l.
+    """
+    if params.viscosity != "tess" or params.switch == "none":
+        return
+    if params.switch != "cd":
+        raise ValueError(f"unknown viscosity switch {params.switch!r} (use 'none' or 'cd')")
+    alpha = state.extra["alpha"]
+    div_prev = state.extra["div_prev"]
+    l = d.spacing
+    ddiv = (d.div - div_prev) / dt if dt > 0 else np.zeros_like(d.div)
+    a_src = np.where(d.div < 0, np.maximum(-ddiv, 0.0), 0.0) * l * l
+    c2 = d.cs * d.cs
+    with np.errstate(invalid="ignore", divide="ignore"):
+        alpha_loc = np.where(a_src > 0, params.alpha * a_src / (c2 + a_src), 0.0)
+    target = np.maximum(alpha_loc, params.alpha_min)
+    decayed = target + (alpha - target) * np.exp(-dt * params.decay * d.cs / l)
+    state.extra["alpha"] = np.where(alpha < alpha_loc, alpha_loc, decayed)
+    state.extra["div_prev"] = d.div.copy()
+
+
+def init_switch(state: ParticleState, d: Derivatives | None, params: HydroParams) -> None:
+    """Create the switch state if the state does not carry it (fresh start)."""
+    if params.viscosity != "tess":
+        return
+    if "alpha" not in state.extra:
+        a0 = params.alpha if params.switch == "none" else params.alpha_min
+        state.extra["alpha"] = np.full(state.n, a0)
+    if "div_prev" not in state.extra:
+        state.extra["div_prev"] = d.div.copy() if d is not None else np.zeros(state.n)
+
+
+def kdk_step(state: ParticleState, d: Derivatives, params: HydroParams, dt: float) -> Derivatives:
+    """Advance the state by dt in place; returns the derivatives at the end of the step."""
+    h = 0.5 * dt
+    state.vel += h * d.acc
+    state.u += h * d.dudt
+    state.pos += dt * state.vel
+    vstar_old = None
+    if params.flip_remap != "none":
+        # the old connectivity at the new (unwrapped) positions: its star volumes differ from
+        # the new tessellation's only where the tessellation flipped
+        vol_old, _ = tet_volumes(d.tess, state.pos)
+        vstar_old = star_volumes(d.tess, vol_old)
+    state.wrap()
+    vpred = state.vel + h * d.acc
+    dn = evaluate(state, params, vel=vpred, vstar_old=vstar_old)
+    state.vel += h * dn.acc
+    state.u += h * dn.dudt
+    state.t += dt
+    state.step += 1
+    state.dt_last = dt
+    update_switch(state, dn, params, dt)
+    bad = ~np.isfinite(state.u) | (state.u <= 0)
+    if np.any(bad):
+        i = int(np.nonzero(bad)[0][0])
+        raise FloatingPointError(f"particle id {int(state.ids[i])} (index {i}) has internal "
+                                 f"energy u = {state.u[i]!r} at t = {state.t:.6g}, step "
+                                 f"{state.step}")
+    return dn

@@ -1,0 +1,377 @@
+"""HDF5 snapshots in the Gadget-HDF5 layout (readable by yt, pynbody and swiftsimio-style
+readers).  The layout, every dataset and attribute: docs/snapshots.md.
+
+- ``/Header``      Gadget header attributes (gas is particle type 0) plus ``BoxSizeXYZ``;
+- ``/Units``       cgs factors of the code units (SWIFT and Gadget attribute names);
+- ``/Parameters``  the resolved config: flattened ``section:key`` attributes and the TOML
+                   text in ``config_toml``;
+- ``/PartType0``   Coordinates, Velocities, Masses, InternalEnergy, ParticleIDs and every
+                   field passed in (Density, SmoothingLength, ...), each with ``units`` and
+                   ``description`` attributes; float64.
+
+Files are written atomically (``path.tmp``, fsync, rename).
+"""
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from dtfehydro.state import ParticleState
+from dtfehydro.units import DIMENSIONS, UnitSystem
+
+PART = "PartType0"
+
+
+class SnapshotError(Exception):
+    """A snapshot that cannot be read or used; the message names the file and dataset."""
+
+
+def snapshot_name(i: int) -> str:
+    """File name of the i-th snapshot of a run: snapshot_0000.h5, snapshot_0001.h5, ..."""
+    return f"snapshot_{int(i):04d}.h5"
+
+
+# name -> (dimension key of units.DIMENSIONS or None, description)
+FIELD_INFO: dict[str, tuple[str | None, str]] = {
+    "Coordinates": ("length", "particle positions in [0, L) of the periodic box"),
+    "Velocities": ("velocity", "particle velocities"),
+    "Masses": ("mass", "particle masses"),
+    "InternalEnergy": ("specific energy", "specific internal energy u"),
+    "ParticleIDs": (None, "unique particle identifiers"),
+    "Density": ("density", "DTFE density: 4 m / (volume of the star of Delaunay tetrahedra)"),
+    "SmoothingLength": ("length", "smoothing length h (for SPH-style readers; see docs/snapshots.md)"),
+    "StarVolume": ("volume", "volume of the star (all Delaunay tetrahedra sharing the particle)"),
+    "Pressure": ("pressure", "thermal pressure (gamma - 1) rho u"),
+    "SoundSpeed": ("velocity", "adiabatic sound speed"),
+    "Accelerations": ("acceleration", "hydrodynamic acceleration"),
+    "InternalEnergyRate": ("specific energy rate", "du/dt"),
+    "ViscosityAlpha": ("dimensionless", "viscosity switch coefficient alpha"),
+    "alpha": ("dimensionless", "viscosity switch coefficient alpha (state.extra)"),
+}
+
+_STATE = {"Coordinates": "pos", "Velocities": "vel", "Masses": "mass",
+          "InternalEnergy": "u", "ParticleIDs": "ids", "Density": "rho"}
+
+
+def _units_string(dim: str | None) -> str:
+    if dim is None:
+        return "none"
+    if dim == "dimensionless":
+        return "dimensionless"
+    return f"code {dim}"
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("dtfehydro")
+    except Exception:  # not installed
+        return "unknown"
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}:{k}" if prefix else str(k)
+        if isinstance(v, dict):
+            out.update(_flatten(v, name))
+        else:
+            out[name] = v
+    return out
+
+
+def _attr_value(v):
+    if v is None:
+        return "None"
+    if isinstance(v, (list, tuple)):
+        if len(v) == 0:
+            return np.zeros(0, dtype=np.float64)
+        if all(isinstance(x, str) for x in v):
+            return np.array(v, dtype=h5py.string_dtype())
+        return np.asarray(v)
+    return v
+
+
+def _full_units(units_cgs: dict | None) -> dict:
+    if units_cgs is None:
+        return UnitSystem().cgs()
+    u = dict(units_cgs)
+    for short, swift in (("length", "Unit length in cgs (U_L)"), ("mass", "Unit mass in cgs (U_M)"),
+                         ("time", "Unit time in cgs (U_t)")):
+        if short in u:  # {"length": L, "mass": M, "time": t} in cgs
+            u.setdefault(swift, float(u.pop(short)))
+    pairs = [("Unit length in cgs (U_L)", "UnitLength_in_cm"),
+             ("Unit mass in cgs (U_M)", "UnitMass_in_g"),
+             ("Unit time in cgs (U_t)", "UnitTime_in_s")]
+    for swift, gadget in pairs:
+        if swift not in u and gadget not in u:
+            raise ValueError(f"units_cgs needs {swift!r} (see UnitSystem.cgs())")
+        u.setdefault(swift, u.get(gadget))
+        u.setdefault(gadget, u[swift])
+    u.setdefault("Unit current in cgs (U_I)", 1.0)
+    u.setdefault("Unit temperature in cgs (U_T)", 1.0)
+    u.setdefault("UnitVelocity_in_cm_per_s", u["UnitLength_in_cm"] / u["UnitTime_in_s"])
+    return u
+
+
+def write_snapshot(path, state: ParticleState, fields: dict | None = None,
+                   config_dict: dict | None = None, units_cgs: dict | None = None) -> Path:
+    """Write ``state`` and the per-particle ``fields`` (name -> array of N rows) to ``path``.
+
+    A field value may also be ``(array, dimension, description)`` with ``dimension`` a key
+    of :data:`dtfehydro.units.DIMENSIONS`; names in :data:`FIELD_INFO` need only the array.
+
+    ``config_dict`` is the resolved config (``Config.to_dict()``, or a Config) stored in
+    /Parameters; ``units_cgs`` the /Units attributes (``UnitSystem.cgs()``; default cgs).
+    Arrays in ``state.extra`` are stored too (attribute ``state_extra = 1``) so that
+    :func:`state_from_snapshot` restores them.  Returns the path written.
+    """
+    path = Path(path)
+    fields = dict(fields or {})
+    if config_dict is not None and hasattr(config_dict, "to_dict"):
+        config_dict = config_dict.to_dict()
+    units = _full_units(units_cgs)
+    n = state.n
+    data = {"Coordinates": state.pos, "Velocities": state.vel, "Masses": state.mass,
+            "InternalEnergy": state.u, "ParticleIDs": state.ids}
+    for name, arr in fields.items():
+        if name in data:
+            raise ValueError(f"field {name!r} clashes with a state dataset")
+        data[name] = arr
+    info = dict(FIELD_INFO)
+    for name, value in list(data.items()):
+        if isinstance(value, tuple) and len(value) == 3:
+            data[name], dim, desc = value
+            if dim not in DIMENSIONS and dim is not None:
+                raise ValueError(f"field {name!r}: unknown dimension {dim!r}")
+            info[name] = (dim, desc)
+    extra_names = []
+    for name, arr in state.extra.items():
+        if name not in data:
+            data[name] = arr
+            extra_names.append(name)
+    for name, arr in data.items():
+        if np.shape(arr)[:1] != (n,):
+            raise ValueError(f"field {name!r} has shape {np.shape(arr)}, expected {n} rows")
+
+    box = np.asarray(state.box, dtype=np.float64)
+    numpart = np.zeros(6, dtype=np.uint32)
+    numpart[0] = n & 0xFFFFFFFF
+    highword = np.zeros(6, dtype=np.uint32)
+    highword[0] = n >> 32
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(str(path) + ".tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            h = f.create_group("Header").attrs
+            h["NumPart_ThisFile"] = numpart
+            h["NumPart_Total"] = numpart
+            h["NumPart_Total_HighWord"] = highword
+            h["MassTable"] = np.zeros(6, dtype=np.float64)
+            h["Time"] = float(state.t)
+            h["Redshift"] = 0.0
+            h["BoxSize"] = float(box.max())
+            h["BoxSizeXYZ"] = box
+            h["NumFilesPerSnapshot"] = np.int32(1)
+            h["Omega0"] = 0.0
+            h["OmegaLambda"] = 0.0
+            h["HubbleParam"] = 1.0
+            for flag in ("Flag_Sfr", "Flag_Cooling", "Flag_Feedback", "Flag_StellarAge",
+                         "Flag_Metals", "Flag_Entropy_ICs"):
+                h[flag] = np.int32(0)
+            h["Flag_DoublePrecision"] = np.int32(1)
+            h["Dimension"] = np.int32(3)
+            h["Code"] = np.bytes_(b"dtfehydro")  # fixed-length: yt calls .decode()
+            h["Version"] = np.bytes_(_version().encode())
+            h["Step"] = np.int64(state.step)
+            h["TimeStepLast"] = float(state.dt_last)
+
+            ua = f.create_group("Units").attrs
+            for k, v in units.items():
+                ua[k] = float(v)
+
+            pa = f.create_group("Parameters").attrs
+            if config_dict is not None:
+                from dtfehydro.config import dumps_toml
+                for k, v in _flatten(config_dict).items():
+                    pa[k] = _attr_value(v)
+                pa["config_toml"] = dumps_toml(config_dict)
+            else:
+                pa["config_toml"] = ""
+
+            g = f.create_group(PART)
+            ul, um, ut = (units["Unit length in cgs (U_L)"], units["Unit mass in cgs (U_M)"],
+                          units["Unit time in cgs (U_t)"])
+            for name, arr in data.items():
+                arr = np.asarray(arr)
+                dtype = np.int64 if name == "ParticleIDs" else (
+                    arr.dtype if arr.dtype.kind in "iub" else np.float64)
+                ds = g.create_dataset(name, data=np.ascontiguousarray(arr, dtype=dtype))
+                dim, desc = info.get(name, ("unknown", ""))
+                ds.attrs["description"] = desc
+                ds.attrs["units"] = "unknown" if dim == "unknown" else _units_string(dim)
+                if dim in DIMENSIONS:
+                    el, em, et = DIMENSIONS[dim]
+                    ds.attrs["U_L exponent"] = float(el)
+                    ds.attrs["U_M exponent"] = float(em)
+                    ds.attrs["U_t exponent"] = float(et)
+                    ds.attrs["U_I exponent"] = 0.0
+                    ds.attrs["U_T exponent"] = 0.0
+                    ds.attrs["h-scale exponent"] = 0.0
+                    ds.attrs["a-scale exponent"] = 0.0
+                    ds.attrs["Conversion factor to CGS (not including cosmological corrections)"] = \
+                        float(ul ** el * um ** em * ut ** et)
+                if name in extra_names:
+                    ds.attrs["state_extra"] = np.int32(1)
+            f.flush()
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        if tmp.exists():
+            tmp.unlink()
+        raise
+    try:  # make the rename durable
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+    return path
+
+
+def _attr(v):
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.dtype.kind in "OSU" else v.copy()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _open(path) -> h5py.File:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such snapshot file")
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:
+        raise SnapshotError(f"{path}: not a readable HDF5 file ({exc})") from None
+
+
+def _box_from_header(path, header: dict) -> np.ndarray:
+    if "BoxSizeXYZ" in header:
+        box = np.asarray(header["BoxSizeXYZ"], dtype=np.float64).reshape(-1)
+    elif "BoxSize" in header:
+        box = np.asarray(header["BoxSize"], dtype=np.float64).reshape(-1)
+    else:
+        raise SnapshotError(f"{path}: /Header has neither BoxSizeXYZ nor BoxSize")
+    if box.size == 1:
+        box = np.repeat(box, 3)
+    if box.size != 3 or not np.all(np.isfinite(box)) or np.any(box <= 0):
+        raise SnapshotError(f"{path}: /Header box {box.tolist()} is not three positive sides")
+    return box
+
+
+def read_snapshot(path) -> dict:
+    """Read a snapshot into a dict of arrays and metadata.
+
+    Keys: ``pos, vel, mass, u, ids, rho`` (those present), every other /PartType0 dataset
+    by its HDF5 name, ``box`` (3 sides), ``time``, ``step``, ``config`` (dict parsed from
+    /Parameters ``config_toml``; empty when absent), ``header`` and ``units`` (attribute
+    dicts).
+    """
+    with _open(path) as f:
+        if "Header" not in f:
+            raise SnapshotError(f"{path}: no /Header group")
+        header = {k: _attr(v) for k, v in f["Header"].attrs.items()}
+        out: dict = {}
+        if PART in f:
+            for name, ds in f[PART].items():
+                if isinstance(ds, h5py.Dataset):
+                    out[_STATE.get(name, name)] = ds[()]
+        out["box"] = _box_from_header(path, header)
+        out["time"] = float(header.get("Time", 0.0))
+        out["step"] = int(header.get("Step", 0))
+        out["header"] = header
+        out["units"] = {k: _attr(v) for k, v in f["Units"].attrs.items()} if "Units" in f else {}
+        text = ""
+        if "Parameters" in f and "config_toml" in f["Parameters"].attrs:
+            text = _attr(f["Parameters"].attrs["config_toml"])
+        try:
+            out["config"] = tomllib.loads(text) if text else {}
+        except tomllib.TOMLDecodeError as exc:
+            raise SnapshotError(f"{path}: /Parameters config_toml is not valid TOML: {exc}") from None
+    return out
+
+
+def state_from_snapshot(path) -> ParticleState:
+    """Initial conditions from a snapshot (``[ic] file``, ``--ic``): a ParticleState.
+
+    Needs /PartType0 Coordinates, Velocities, Masses, InternalEnergy; ParticleIDs default to
+    0..N-1; the box from /Header BoxSizeXYZ (else BoxSize); t and step from Time and Step.
+    Datasets written from ``state.extra`` are restored into ``extra``.
+    """
+    with _open(path) as f:
+        if "Header" not in f:
+            raise SnapshotError(f"{path}: no /Header group")
+        header = {k: _attr(v) for k, v in f["Header"].attrs.items()}
+        if PART not in f:
+            raise SnapshotError(f"{path}: no /{PART} group")
+        g = f[PART]
+        arrays = {}
+        for name, cols in (("Coordinates", 3), ("Velocities", 3), ("Masses", 1),
+                           ("InternalEnergy", 1), ("ParticleIDs", 1)):
+            if name not in g:
+                if name == "ParticleIDs":
+                    continue
+                raise SnapshotError(f"{path}: missing dataset /{PART}/{name}")
+            a = g[name][()]
+            want = (-1, 3) if cols == 3 else (-1,)
+            if (cols == 3 and (a.ndim != 2 or a.shape[1] != 3)) or (cols == 1 and a.ndim != 1):
+                raise SnapshotError(f"{path}: /{PART}/{name} has shape {a.shape}, expected "
+                                    f"{'(N, 3)' if cols == 3 else '(N,)'}")
+            arrays[name] = a.reshape(want)
+        n = arrays["Coordinates"].shape[0]
+        for name, a in arrays.items():
+            if a.shape[0] != n:
+                raise SnapshotError(f"{path}: /{PART}/{name} has {a.shape[0]} rows, expected {n} "
+                                    f"(as /{PART}/Coordinates)")
+        extra = {}
+        for name, ds in g.items():
+            if isinstance(ds, h5py.Dataset) and int(ds.attrs.get("state_extra", 0)) == 1:
+                a = ds[()]
+                if a.shape[:1] != (n,):
+                    raise SnapshotError(f"{path}: /{PART}/{name} has {a.shape[:1]} rows, "
+                                        f"expected {n}")
+                extra[name] = a
+        ids = arrays.get("ParticleIDs", np.arange(n, dtype=np.int64))
+        box = _box_from_header(path, header)
+        return ParticleState(pos=arrays["Coordinates"], vel=arrays["Velocities"],
+                             mass=arrays["Masses"], u=arrays["InternalEnergy"], ids=ids,
+                             box=box, t=float(header.get("Time", 0.0)),
+                             step=int(header.get("Step", 0)),
+                             dt_last=float(header.get("TimeStepLast", 0.0)), extra=extra)
+
+
+def yt_unit_base(path) -> dict:
+    """``unit_base`` for ``yt.load(path, unit_base=...)``: yt's generic Gadget-HDF5 frontend
+    does not read /Units, so the code units must be passed in."""
+    with _open(path) as f:
+        u = {k: _attr(v) for k, v in f["Units"].attrs.items()} if "Units" in f else {}
+    keys = ("UnitLength_in_cm", "UnitMass_in_g", "UnitVelocity_in_cm_per_s")
+    missing = [k for k in keys if k not in u]
+    if missing:
+        raise SnapshotError(f"{path}: /Units lacks {', '.join(missing)}")
+    return {k: float(u[k]) for k in keys}

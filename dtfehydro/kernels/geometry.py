@@ -1,0 +1,107 @@
+"""Tetrahedron geometry and the DTFE equations of motion (numba).
+
+Conventions: tets (M,4) int64 particle indices, shifts (M,4,3) int8 box shifts, vertex k of
+tet t at pos[tets[t,k]] + shifts[t,k] * box.  Signed volumes (positive for the stored
+orientation; zero for a flat tetrahedron of a degenerate set).
+"""
+import numpy as np
+
+from . import jit
+
+
+@jit
+def tet_geometry(pos, box, tets, shifts, vol, grad):
+    """Signed volumes V_T and gradients dV_T/dx_k of every tetrahedron.
+
+    vol (M,), grad (M,4,3) are filled.  dV/dx_1 = (x2-x0)x(x3-x0)/6, dV/dx_2 = (x3-x0)x(x1-x0)/6,
+    dV/dx_3 = (x1-x0)x(x2-x0)/6, dV/dx_0 = -(sum of the three): the four sum to zero.
+    """
+    m = tets.shape[0]
+    x = np.empty((4, 3))
+    for t in range(m):
+        for k in range(4):
+            i = tets[t, k]
+            for a in range(3):
+                x[k, a] = pos[i, a] + shifts[t, k, a] * box[a]
+        e1x = x[1, 0] - x[0, 0]; e1y = x[1, 1] - x[0, 1]; e1z = x[1, 2] - x[0, 2]
+        e2x = x[2, 0] - x[0, 0]; e2y = x[2, 1] - x[0, 1]; e2z = x[2, 2] - x[0, 2]
+        e3x = x[3, 0] - x[0, 0]; e3y = x[3, 1] - x[0, 1]; e3z = x[3, 2] - x[0, 2]
+        # gradient wrt x1: (e2 x e3)/6
+        g1x = (e2y * e3z - e2z * e3y) / 6.0
+        g1y = (e2z * e3x - e2x * e3z) / 6.0
+        g1z = (e2x * e3y - e2y * e3x) / 6.0
+        # wrt x2: (e3 x e1)/6
+        g2x = (e3y * e1z - e3z * e1y) / 6.0
+        g2y = (e3z * e1x - e3x * e1z) / 6.0
+        g2z = (e3x * e1y - e3y * e1x) / 6.0
+        # wrt x3: (e1 x e2)/6
+        g3x = (e1y * e2z - e1z * e2y) / 6.0
+        g3y = (e1z * e2x - e1x * e2z) / 6.0
+        g3z = (e1x * e2y - e1y * e2x) / 6.0
+        vol[t] = e1x * g1x + e1y * g1y + e1z * g1z
+        grad[t, 1, 0] = g1x; grad[t, 1, 1] = g1y; grad[t, 1, 2] = g1z
+        grad[t, 2, 0] = g2x; grad[t, 2, 1] = g2y; grad[t, 2, 2] = g2z
+        grad[t, 3, 0] = g3x; grad[t, 3, 1] = g3y; grad[t, 3, 2] = g3z
+        grad[t, 0, 0] = -(g1x + g2x + g3x)
+        grad[t, 0, 1] = -(g1y + g2y + g3y)
+        grad[t, 0, 2] = -(g1z + g2z + g3z)
+
+
+@jit
+def star_sum(tets, per_tet, out):
+    """out[i] = sum over the tetrahedra T containing i of per_tet[T] (out zeroed here)."""
+    out[:] = 0.0
+    for t in range(tets.shape[0]):
+        for k in range(4):
+            out[tets[t, k]] += per_tet[t]
+
+
+@jit
+def star_count(tets, out):
+    """out[i] = number of tetrahedra in the star of i."""
+    out[:] = 0
+    for t in range(tets.shape[0]):
+        for k in range(4):
+            out[tets[t, k]] += 1
+
+
+@jit
+def tet_rate(tets, grad, vel, dvdt):
+    """dV_T/dt = sum_k dV_T/dx_k . v_k."""
+    for t in range(tets.shape[0]):
+        s = 0.0
+        for k in range(4):
+            i = tets[t, k]
+            s += grad[t, k, 0] * vel[i, 0] + grad[t, k, 1] * vel[i, 1] + grad[t, k, 2] * vel[i, 2]
+        dvdt[t] = s
+
+
+@jit
+def dtfe_forces(tets, grad, coef, force):
+    """force[i] = sum over T containing i of coef[T] * dV_T/dx_i  (force zeroed here).
+
+    The DTFE pressure force uses coef[T] = P_T / 4 with P_T the sum of the vertex pressures
+    (plus any viscous pressure q_T).
+    """
+    force[:, :] = 0.0
+    for t in range(tets.shape[0]):
+        c = coef[t]
+        for k in range(4):
+            i = tets[t, k]
+            force[i, 0] += c * grad[t, k, 0]
+            force[i, 1] += c * grad[t, k, 1]
+            force[i, 2] += c * grad[t, k, 2]
+
+
+@jit
+def tet_pressure_sum(tets, p, out):
+    """out[T] = sum of p over the four vertices of T."""
+    for t in range(tets.shape[0]):
+        out[t] = p[tets[t, 0]] + p[tets[t, 1]] + p[tets[t, 2]] + p[tets[t, 3]]
+
+
+@jit
+def tet_mean(tets, f, out):
+    """out[T] = mean of f over the four vertices of T."""
+    for t in range(tets.shape[0]):
+        out[t] = 0.25 * (f[tets[t, 0]] + f[tets[t, 1]] + f[tets[t, 2]] + f[tets[t, 3]])

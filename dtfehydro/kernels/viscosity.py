@@ -1,0 +1,53 @@
+"""Tessellation artificial viscosity (numba): a viscous pressure per tetrahedron."""
+import numpy as np
+
+from . import jit
+
+
+@jit
+def tet_viscous_pressure(tets, dvdt, vstar, nstar, rho, cs, alpha, beta_over_alpha, q):
+    """Viscous pressure q_T of every tetrahedron (0 where it expands).
+
+    V_c  = 1/4 sum_k V_k / n_k      (mean tetrahedron volume around the vertices; robust on
+                                     slivers, where V_T -> 0 but dV_T/dt does not)
+    w    = -(dV_T/dt) / V_c         (compression rate, > 0 when compressing)
+    l    = (1/4 sum_k V_k / 4)^(1/3) (the particle spacing, (m/rho)^(1/3))
+    q_T  = rho_T (alpha_T c_T l w + beta_T (l w)^2), alpha_T, rho_T, c_T vertex means,
+           beta_T = beta_over_alpha * alpha_T.
+    """
+    for t in range(tets.shape[0]):
+        vc = 0.0
+        vs = 0.0
+        r = 0.0
+        c = 0.0
+        a = 0.0
+        for k in range(4):
+            i = tets[t, k]
+            vc += vstar[i] / nstar[i]
+            vs += vstar[i]
+            r += rho[i]
+            c += cs[i]
+            a += alpha[i]
+        vc *= 0.25
+        w = -dvdt[t] / vc
+        if w <= 0.0 or a <= 0.0:
+            q[t] = 0.0
+            continue
+        lw = (vs / 16.0) ** (1.0 / 3.0) * w
+        a *= 0.25
+        q[t] = 0.25 * r * (a * 0.25 * c * lw + beta_over_alpha * a * lw * lw)
+
+
+@jit
+def viscous_heating(tets, q, dvdt, mass, dudt):
+    """Add the viscous heating -q_T dV_T/dt, shared equally by the four vertices, to dudt.
+
+    It equals minus the power of the viscous forces q_T dV_T/dx_i exactly, so total energy is
+    conserved."""
+    for t in range(tets.shape[0]):
+        if q[t] == 0.0:
+            continue
+        h = -0.25 * q[t] * dvdt[t]
+        for k in range(4):
+            i = tets[t, k]
+            dudt[i] += h / mass[i]

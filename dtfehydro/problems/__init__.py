@@ -1,0 +1,16 @@
+"""Test problems: one module per problem with PARAMS, make_ic(params, gamma) and exact().
+
+See docs/architecture.md ("Problems" contract).  ``REGISTRY`` maps the deck's
+``[problem] type`` to the module.
+"""
+from dtfehydro.problems import gresho, noise, sedov, sod, soundwave
+
+REGISTRY = {
+    "soundwave": soundwave,
+    "sod": sod,
+    "sedov": sedov,
+    "gresho": gresho,
+    "noise": noise,
+}
+
+__all__ = ["REGISTRY"]

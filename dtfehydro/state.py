@@ -1,0 +1,73 @@
+"""Particle state: the only mutable data a run owns (held by Simulation)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def as_box(box) -> np.ndarray:
+    """Return the periodic box as a float64 array of three side lengths.
+
+    ``box`` may be a scalar (cubic box) or three numbers (rectangular box).
+    """
+    b = np.asarray(box, dtype=np.float64).reshape(-1)
+    if b.size == 1:
+        b = np.repeat(b, 3)
+    if b.size != 3 or not np.all(np.isfinite(b)) or np.any(b <= 0):
+        raise ValueError(f"box must be a positive number or three positive numbers, got {box!r}")
+    return b
+
+
+@dataclass
+class ParticleState:
+    """Positions, velocities, masses, specific internal energies and ids of N particles.
+
+    Code units throughout.  ``extra`` carries per-particle integrator or viscosity-switch
+    state (e.g. ``alpha``) that a checkpoint must hold for a bitwise restart.
+    """
+
+    pos: np.ndarray
+    vel: np.ndarray
+    mass: np.ndarray
+    u: np.ndarray
+    ids: np.ndarray
+    box: np.ndarray
+    t: float = 0.0
+    step: int = 0
+    dt_last: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.box = as_box(self.box)
+        # own, writeable, contiguous float64 copies (inputs may be broadcast views)
+        self.pos = np.array(self.pos, dtype=np.float64, order="C").reshape(-1, 3)
+        n = self.pos.shape[0]
+        self.vel = np.array(np.broadcast_to(np.asarray(self.vel, dtype=np.float64), (n, 3)))
+        self.mass = np.array(np.broadcast_to(np.asarray(self.mass, dtype=np.float64), (n,)))
+        self.u = np.array(np.broadcast_to(np.asarray(self.u, dtype=np.float64), (n,)))
+        self.ids = np.array(self.ids, dtype=np.int64).reshape(n)
+
+    @property
+    def n(self) -> int:
+        return self.pos.shape[0]
+
+    def copy(self) -> "ParticleState":
+        return ParticleState(self.pos.copy(), self.vel.copy(), self.mass.copy(), self.u.copy(),
+                             self.ids.copy(), self.box.copy(), self.t, self.step, self.dt_last,
+                             {k: np.copy(v) for k, v in self.extra.items()})
+
+    def wrap(self) -> None:
+        """Map positions into [0, L) in place."""
+        self.pos = np.mod(self.pos, self.box)
+        # np.mod can return L itself for tiny negative values
+        self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
+
+    def kinetic_energy(self) -> float:
+        return float(0.5 * np.sum(self.mass * np.einsum("ij,ij->i", self.vel, self.vel)))
+
+    def thermal_energy(self) -> float:
+        return float(np.sum(self.mass * self.u))
+
+    def momentum(self) -> np.ndarray:
+        return np.sum(self.mass[:, None] * self.vel, axis=0)

@@ -1,0 +1,216 @@
+"""Periodic 3D Delaunay tessellation with periodic images and a margin check.
+
+Method (docs/method.md, section 1):
+
+* Particles at x_i in [0, L)^3 (L = (Lx, Ly, Lz)).  Every particle within a margin d of a face
+  gets periodic images (faces, edges, corners; several shifts per axis when d > L).
+* Qhull tessellates primaries + images.  Before that, every point gets a tiny deterministic
+  displacement ("jitter", 1e-6 of the mean spacing, a hash of its particle id, the same for all
+  images of a particle).  This is a symbolic perturbation: on exactly cospherical input (a
+  simple-cubic or FCC lattice) it picks one triangulation deterministically, and Qhull never sees
+  a degenerate set.  The jittered coordinates serve *only* to choose the connectivity and its
+  orientation; every volume and gradient is computed from the true positions.  A tetrahedron
+  that is flat in the true positions then has V_T = 0 with a well-defined orientation, and the
+  signed volumes of the periodic triangulation sum to the box volume exactly (a topological
+  identity), so sum_i V_i = 4 V_box whatever the degeneracy.
+* Each physical (periodic) tetrahedron is kept once: the copy whose vertex with the smallest
+  particle id is a primary point.  Vertices are stored as particle ids plus integer box shifts.
+* The margin check: the circumsphere of every kept tetrahedron must lie inside the padded box
+  [-d, L + d]^3; otherwise a point outside the padding could violate the empty-sphere property.
+  On failure the margin grows by 1.5x and the box is tessellated again (logged).  A wrong
+  tessellation is never returned.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+from .state import as_box
+
+log = logging.getLogger("dtfehydro")
+
+JITTER = 1e-6          # relative to the mean spacing
+MAX_TRIES = 5
+
+
+class TessellationError(RuntimeError):
+    """The periodic tessellation could not be built correctly."""
+
+
+@dataclass
+class Tessellation:
+    """A periodic Delaunay tessellation.
+
+    tets   (M, 4) int64   particle indices of the vertices (positively oriented)
+    shifts (M, 4, 3) int8 box shifts: vertex k of tet t sits at pos[tets[t,k]] + shifts[t,k]*box
+    margin float          the margin d (code length) that passed the check
+    n_images int          number of image points used
+    """
+
+    tets: np.ndarray
+    shifts: np.ndarray
+    box: np.ndarray
+    n_particles: int
+    margin: float
+    n_images: int
+    retries: int = 0
+    qhull: object = None          # the scipy Delaunay object (only with keep_qhull=True)
+    image_orig: np.ndarray = None  # particle index of every Qhull point (only with keep_qhull)
+    image_pos: np.ndarray = None   # true (unjittered) coordinates of every Qhull point
+
+    @property
+    def n_tets(self) -> int:
+        return self.tets.shape[0]
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    """Vectorised splitmix64 hash of uint64 values (deterministic across platforms)."""
+    with np.errstate(over="ignore"):
+        z = x.astype(np.uint64) + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return z
+
+
+def jitter(ids: np.ndarray) -> np.ndarray:
+    """Deterministic pseudo-random offsets in [-1, 1)^3, a function of the particle id only."""
+    ids = np.asarray(ids, dtype=np.int64).astype(np.uint64)
+    out = np.empty((ids.size, 3))
+    for k in range(3):
+        h = _splitmix64(ids * np.uint64(3) + np.uint64(k))
+        out[:, k] = (h >> np.uint64(11)).astype(np.float64) / float(1 << 53) * 2.0 - 1.0
+    return out
+
+
+def mean_spacing(n: int, box) -> float:
+    box = as_box(box)
+    return float((np.prod(box) / n) ** (1.0 / 3.0))
+
+
+def _images(pos: np.ndarray, box: np.ndarray, d: float):
+    """Primary points followed by the periodic images within the margin d of the box."""
+    n = pos.shape[0]
+    kmax = [int(np.ceil(d / box[a])) for a in range(3)]
+    pts = [pos]
+    orig = [np.arange(n)]
+    shf = [np.zeros((n, 3), dtype=np.int8)]
+    for sx in range(-kmax[0], kmax[0] + 1):
+        for sy in range(-kmax[1], kmax[1] + 1):
+            for sz in range(-kmax[2], kmax[2] + 1):
+                if sx == 0 and sy == 0 and sz == 0:
+                    continue
+                s = np.array([sx, sy, sz])
+                p = pos + s * box
+                inside = np.all((p >= -d) & (p < box + d), axis=1)
+                idx = np.nonzero(inside)[0]
+                if idx.size:
+                    pts.append(p[idx])
+                    orig.append(idx)
+                    shf.append(np.broadcast_to(s.astype(np.int8), (idx.size, 3)))
+    return np.concatenate(pts), np.concatenate(orig), np.concatenate(shf)
+
+
+def _signed_volumes(x: np.ndarray) -> np.ndarray:
+    """x: (M, 4, 3) vertex coordinates -> signed volumes (M,)."""
+    a = x[:, 1] - x[:, 0]
+    b = x[:, 2] - x[:, 0]
+    c = x[:, 3] - x[:, 0]
+    return np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+
+
+def circumspheres(x: np.ndarray):
+    """Circumcentres and radii of tetrahedra x (M, 4, 3)."""
+    a = x[:, 1:] - x[:, :1]                     # (M,3,3) edge vectors from vertex 0
+    rhs = 0.5 * np.einsum("mij,mij->mi", a, a)
+    cen = np.linalg.solve(a, rhs[..., None])[..., 0]
+    return cen + x[:, 0], np.sqrt(np.einsum("ij,ij->i", cen, cen))
+
+
+def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
+                      keep_qhull: bool = False) -> Tessellation:
+    """Tessellate the periodic box.  ``margin`` is in mean interparticle spacings.
+
+    ``ids`` (default: arange) seed the deterministic jitter; pass the particle ids so that the
+    tessellation of a reordered particle set is the same.
+    """
+    box = as_box(box)
+    pos = np.asarray(pos, dtype=np.float64)
+    n = pos.shape[0]
+    if n < 5:
+        raise TessellationError(f"need at least 5 particles for a 3D tessellation, got {n}")
+    if ids is None:
+        ids = np.arange(n)
+    s = mean_spacing(n, box)
+    jit = jitter(ids) * (JITTER * s)
+    d = margin * s
+    for attempt in range(MAX_TRIES):
+        pts, orig, shf = _images(pos, box, d)
+        pts_j = pts + jit[orig]
+        try:
+            tri = Delaunay(pts_j)
+        except Exception as exc:   # Qhull errors
+            raise TessellationError(f"Qhull failed on {pts.shape[0]} points: {exc}") from exc
+        simp = tri.simplices.astype(np.int64)
+        vid = orig[simp]                          # particle ids of vertices
+        vsh = shf[simp]                           # (M,4,3) shifts
+        # keep the copy whose smallest-id vertex is a primary point (shift 0)
+        kmin = np.argmin(ids[vid], axis=1)
+        rows = np.arange(simp.shape[0])
+        prim = simp[rows, kmin] < n
+        simp, vid, vsh, kmin = simp[prim], vid[prim], vsh[prim], kmin[prim]
+        # a periodic tetrahedron must have four distinct particles
+        sv = np.sort(vid, axis=1)
+        if np.any(sv[:, 1:] == sv[:, :-1]):
+            raise TessellationError("a tetrahedron joins a particle to its own image: the box is "
+                                    "too small for the particle number (need several particles "
+                                    "per box side)")
+        xj = pts_j[simp]
+        cen, rad = circumspheres(xj)
+        ok = np.all((cen - rad[:, None] >= -d) & (cen + rad[:, None] <= box + d), axis=1)
+        if not np.all(ok):
+            nbad = int(np.count_nonzero(~ok))
+            log.info("tessellation margin %.3g spacings too thin (%d circumspheres leave the "
+                     "padded box); retrying with %.3g", d / s, nbad, 1.5 * d / s)
+            d *= 1.5
+            continue
+        # orientation from the jittered (non-degenerate) coordinates
+        neg = _signed_volumes(xj) < 0
+        vid[neg, 2], vid[neg, 3] = vid[neg, 3].copy(), vid[neg, 2].copy()
+        vsh[neg, 2], vsh[neg, 3] = vsh[neg, 3].copy(), vsh[neg, 2].copy()
+        # shifts relative to the primary copy of the smallest-id vertex (already shift 0)
+        tess = Tessellation(np.ascontiguousarray(vid), np.ascontiguousarray(vsh, dtype=np.int8),
+                            box, n, d, pts.shape[0] - n, attempt)
+        if keep_qhull:
+            tess.qhull, tess.image_orig, tess.image_pos = tri, orig, pts
+        _check_volume(tess, pos)
+        return tess
+    raise TessellationError(f"the tessellation margin check failed {MAX_TRIES} times "
+                            f"(last margin {d / s:.3g} spacings)")
+
+
+def _check_volume(tess: Tessellation, pos: np.ndarray) -> None:
+    x = pos[tess.tets] + tess.shifts * tess.box
+    vol = _signed_volumes(x).sum()
+    vbox = float(np.prod(tess.box))
+    if abs(vol - vbox) > 1e-8 * vbox:
+        raise TessellationError(f"periodic tetrahedra cover {vol:.15g} of a box of volume "
+                                f"{vbox:.15g}: the tessellation is incomplete")
+
+
+def tet_keys(tess: Tessellation) -> np.ndarray:
+    """One hashable key per tetrahedron (sorted vertex ids), for counting changes."""
+    sv = np.sort(tess.tets, axis=1)
+    n = np.int64(tess.n_particles)
+    k = np.empty((sv.shape[0], 2), dtype=np.int64)
+    k[:, 0] = sv[:, 0] * n + sv[:, 1]
+    k[:, 1] = sv[:, 2] * n + sv[:, 3]
+    return k.view([("a", np.int64), ("b", np.int64)]).reshape(-1)
+
+
+def changed_tets(old_keys: np.ndarray, new_keys: np.ndarray) -> int:
+    """Number of tetrahedra in the new tessellation that were not in the old one."""
+    return int(new_keys.size - np.intersect1d(old_keys, new_keys, assume_unique=False).size)
