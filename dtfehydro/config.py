@@ -90,6 +90,16 @@ class HydroConfig(_Section):
     flip_remap: str = _key(str, "pressure", "what a flip of the tessellation keeps continuous: "
                            "'pressure' (u rescaled by V_new/V_old, energy-conserving) or 'none' "
                            "(u kept; the pressure jumps)", choices=FLIP_REMAPS)
+    remap_fraction: float = _key(float, 1.0, "fraction f of a flip's pressure jump that the "
+                                 "remap removes (u *= (V_new/V_old)^f); 1 keeps P continuous",
+                                 dim="dimensionless", check=(lambda v: 0 <= v <= 1,
+                                                             "must be in [0, 1]"))
+    conduction: float = _key(float, 0.0, "artificial conduction coefficient inside every "
+                             "tetrahedron (rate conduction * c / l; 0 = off)",
+                             dim="dimensionless", check=(lambda v: v >= 0, "must be >= 0"))
+    regularise: float = _key(float, 0.5, "drift of every particle towards the centroid of its "
+                             "contiguous Voronoi cell, at the rate regularise * c / l (0 = off)",
+                             dim="dimensionless", check=(lambda v: v >= 0, "must be >= 0"))
 
 
 _nonneg = (lambda v: v >= 0, "must be >= 0")

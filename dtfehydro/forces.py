@@ -18,7 +18,7 @@ import numpy as np
 from . import eos
 from .density import DIM_FACTOR, star_volumes, tet_volumes
 from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate
-from .kernels.viscosity import tet_viscous_pressure, viscous_heating
+from .kernels.viscosity import tet_conduction, tet_viscous_pressure, viscous_heating
 from .state import ParticleState
 from .tessellation import Tessellation, periodic_delaunay
 
@@ -34,6 +34,9 @@ class HydroParams:
     decay: float = 0.2           # alpha decays at the rate decay * c / l
     margin: float = 3.0          # tessellation margin in mean spacings
     flip_remap: str = "pressure"  # "pressure" | "none": what a flip of the tessellation keeps
+    remap_fraction: float = 1.0   # fraction f of the flip's pressure jump removed (u *= ratio^f)
+    conduction: float = 0.0       # artificial conduction coefficient (0: off)
+    regularise: float = 0.5       # drift towards star centroids at speed ~ regularise * c
 
     @classmethod
     def from_config(cls, cfg) -> "HydroParams":
@@ -41,7 +44,10 @@ class HydroParams:
         return cls(gamma=cfg.hydro.gamma, viscosity=v.model, alpha=v.alpha, beta=v.beta,
                    switch=v.switch, alpha_min=v.alpha_min, decay=v.decay,
                    margin=cfg.tessellation.margin,
-                   flip_remap=cfg.hydro.flip_remap)
+                   flip_remap=cfg.hydro.flip_remap,
+                   remap_fraction=cfg.hydro.remap_fraction,
+                   conduction=cfg.hydro.conduction,
+                   regularise=cfg.hydro.regularise)
 
 
 @dataclass
@@ -68,7 +74,7 @@ def tessellate(state: ParticleState, params: HydroParams) -> Tessellation:
 
 
 def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarray,
-               mode: str) -> int:
+               mode: str, fraction: float = 1.0) -> int:
     """Make a re-tessellation keep the pressure of every particle continuous.
 
     When the Delaunay tessellation flips, the star volume V_i of the particles involved jumps
@@ -91,6 +97,8 @@ def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarra
     idx = np.nonzero(flipped)[0]
     m, u = state.mass[idx], state.u[idx]
     ratio = np.clip(vstar_new[idx] / vstar_old[idx], 0.5, 2.0)
+    if fraction != 1.0:
+        ratio = ratio ** fraction
     u_new = u * ratio
     de = np.sum(m * (u_new - u))
     e_flip = np.sum(m * u_new)
@@ -114,7 +122,8 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
     vstar = star_volumes(tess, vol)
     n_remapped = 0
     if vstar_old is not None:
-        n_remapped = flip_remap(state, vstar_old, vstar, params.flip_remap)
+        n_remapped = flip_remap(state, vstar_old, vstar, params.flip_remap,
+                                params.remap_fraction)
     nstar = np.empty(n, dtype=np.int64)
     star_count(tess.tets, nstar)
     rho = DIM_FACTOR * state.mass / vstar
@@ -147,5 +156,7 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
     dudt = -(P / DIM_FACTOR) * dvstar / state.mass
     if params.viscosity == "tess":
         viscous_heating(tess.tets, q, dvdt, state.mass, dudt)
+    if params.conduction > 0:
+        tet_conduction(tess.tets, state.u, state.mass, cs, vstar, params.conduction, dudt)
     return Derivatives(tess, vol, grad, vstar, nstar, rho, P, cs, spacing, acc, dudt, dvdt, div, q,
                        n_remapped)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .density import star_volumes, tet_volumes
+from .kernels.geometry import star_centroid_offset, tet_signal_timestep
 from .forces import Derivatives, HydroParams, evaluate
 from .state import ParticleState
 
@@ -24,16 +25,16 @@ def timestep(state: ParticleState, d: Derivatives, cfl: float, dt_max: float = n
              params: HydroParams | None = None):
     """Global time step and the name of the criterion that set it.
 
-    courant:  cfl * l_i / v_sig,i with v_sig = c_i + (1 + beta/alpha * alpha_i) * l_i max(0, -div_i)
+    courant:  cfl * min over tetrahedra of l_T / v_sig,T (kernels.geometry.tet_signal_timestep:
+              the largest vertex sound speed plus twice the compression speed l_T w_T)
     accel:    cfl * sqrt(l_i / |a_i|)
     energy:   0.5 * u_i / |du_i/dt| where u decreases
     """
     l = d.spacing
-    comp = np.maximum(-d.div, 0.0) * l
-    vsig = d.cs + 2.0 * comp
     cand = {}
     with np.errstate(divide="ignore"):
-        cand["courant"] = float(np.min(cfl * l / vsig))
+        cand["courant"] = cfl * float(tet_signal_timestep(d.tess.tets, l, d.cs, d.dvdt_tet,
+                                                          d.vstar, d.nstar.astype(np.float64)))
         amag = np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc))
         cand["accel"] = float(np.min(cfl * np.sqrt(l / amag)))
         cool = d.dudt < 0
@@ -82,6 +83,20 @@ def init_switch(state: ParticleState, d: Derivatives | None, params: HydroParams
         state.extra["div_prev"] = d.div.copy() if d is not None else np.zeros(state.n)
 
 
+def regularise(state: ParticleState, d: Derivatives, params: HydroParams, dt: float) -> None:
+    """Move every particle a little towards the centroid of its star (its contiguous Voronoi
+    cell, from the previous tessellation): x_i += lam_i (c_i - x_i), lam_i =
+    min(1, regularise * c_s,i dt / l_i).  Velocities are untouched (momentum and energy exact);
+    the flip remap then keeps the pressures continuous across the change of volumes.
+    Regularises the particle arrangement (a Lloyd-like relaxation, after AREPO's mesh
+    regularisation, Springel 2010) and so bounds the DTFE density noise."""
+    off = np.empty((state.n, 3))
+    star_centroid_offset(state.pos - dt * state.vel, state.box, d.tess.tets, d.tess.shifts,
+                         d.vol, d.vstar, off)
+    lam = np.minimum(1.0, params.regularise * d.cs * dt / d.spacing)
+    state.pos += lam[:, None] * off
+
+
 def kdk_step(state: ParticleState, d: Derivatives, params: HydroParams, dt: float) -> Derivatives:
     """Advance the state by dt in place; returns the derivatives at the end of the step."""
     h = 0.5 * dt
@@ -94,6 +109,8 @@ def kdk_step(state: ParticleState, d: Derivatives, params: HydroParams, dt: floa
         # the new tessellation's only where the tessellation flipped
         vol_old, _ = tet_volumes(d.tess, state.pos)
         vstar_old = star_volumes(d.tess, vol_old)
+    if params.regularise > 0:
+        regularise(state, d, params, dt)
     state.wrap()
     vpred = state.vel + h * d.acc
     dn = evaluate(state, params, vel=vpred, vstar_old=vstar_old)

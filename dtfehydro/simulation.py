@@ -53,6 +53,8 @@ class Simulation:
         self._wall0 = time.perf_counter()
         self._diag_file = None
         self._log_handler = None
+        self.on_step = None          # optional callback(sim) after every step (analysis)
+        self._last_snapshot_t = None
 
     # -- physics -----------------------------------------------------------------
     def initialise(self) -> None:
@@ -107,6 +109,7 @@ class Simulation:
                        self._units_cgs())
         log.info("snapshot %s at t = %.6g (step %d)", path.name, self.state.t, self.state.step)
         self._snap_index += 1
+        self._last_snapshot_t = self.state.t
         return path
 
     def _units_cgs(self) -> dict:
@@ -177,6 +180,8 @@ class Simulation:
                     self.state.t = t_next            # exact, free of round-off accumulation
                 row = self.diagnostics(dt, crit)
                 self._record(row)
+                if self.on_step is not None:
+                    self.on_step(self)
                 if self.state.step % cfg.run.log_every == 0 or hit:
                     self._progress(row, t_end)
                 if hit:
@@ -184,9 +189,9 @@ class Simulation:
                     k += 1
                 if self.outdir is not None and (self.outdir / "stop").exists():
                     log.info("stop file found: stopping at t = %.6g", self.state.t)
-                    if not hit:
-                        self.write_snapshot()
                     break
+            if self._last_snapshot_t != self.state.t:
+                self.write_snapshot()          # the end state (max_steps or stop file)
             log.info("done: t = %.6g after %d steps, energy error %.3e, wall %.1f s",
                      self.state.t, self.state.step, self.history[-1]["rel_e_err"],
                      time.perf_counter() - self._wall0)

@@ -33,7 +33,7 @@ from .state import as_box
 log = logging.getLogger("dtfehydro")
 
 JITTER = 1e-6          # relative to the mean spacing
-MAX_TRIES = 5
+MAX_TRIES = 8
 
 
 class TessellationError(RuntimeError):

@@ -60,13 +60,13 @@ def make_glass(n: int, box, seed: int = 0, steps: int | None = None, cache: bool
     """A relaxed periodic glass of n particles: returns (ParticleState, stats).
 
     Unit total mass spread over equal masses, u = 1 (gamma 5/3), velocities zero.
-    ``steps`` relaxation steps (default 100); ``damping`` the fraction of velocity kept per step.
+    ``steps`` relaxation steps (default 200); ``damping`` the fraction of velocity kept per step.
     """
     box = as_box(box)
     n = int(n)
     if n < 8:
         raise ValueError(f"a glass needs at least 8 particles, got {n}")
-    steps = 100 if steps is None else int(steps)
+    steps = 200 if steps is None else int(steps)
     path = _cache_path(n, box, seed, steps)
     if cache and path.exists():
         data = np.load(path)

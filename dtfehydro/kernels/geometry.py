@@ -105,3 +105,54 @@ def tet_mean(tets, f, out):
     """out[T] = mean of f over the four vertices of T."""
     for t in range(tets.shape[0]):
         out[t] = 0.25 * (f[tets[t, 0]] + f[tets[t, 1]] + f[tets[t, 2]] + f[tets[t, 3]])
+
+
+@jit
+def tet_signal_timestep(tets, spacing, cs, dvdt, vstar, nstar):
+    """min over tetrahedra of l_T / v_sig,T with l_T the smallest vertex spacing and
+    v_sig,T = max_k c_k + 2 l_T w_T, w_T = max(0, -dV_T/dt / V_c) the compression rate
+    (V_c as in the viscosity).  A cold particle next to a hot one sees the hot sound speed,
+    so a shock cannot cross a particle spacing in one step (a neighbour limiter in the spirit
+    of Saitoh & Makino 2009)."""
+    best = np.inf
+    for t in range(tets.shape[0]):
+        l = np.inf
+        c = 0.0
+        vc = 0.0
+        for k in range(4):
+            i = tets[t, k]
+            if spacing[i] < l:
+                l = spacing[i]
+            if cs[i] > c:
+                c = cs[i]
+            vc += vstar[i] / nstar[i]
+        w = -dvdt[t] / (0.25 * vc)
+        if w < 0.0:
+            w = 0.0
+        dtt = l / (c + 2.0 * l * w)
+        if dtt < best:
+            best = dtt
+    return best
+
+
+@jit
+def star_centroid_offset(pos, box, tets, shifts, vol, vstar, out):
+    """out[i] = centroid of the star of i (the union of its tetrahedra) minus x_i.
+
+    Each tetrahedron adds V_T (c_T - x_k) to each of its vertices k, with c_T its centroid and
+    x_k the vertex's position in that tetrahedron (periodic-safe); divided by V_i at the end.
+    """
+    out[:, :] = 0.0
+    x = np.empty((4, 3))
+    for t in range(tets.shape[0]):
+        for k in range(4):
+            i = tets[t, k]
+            for a in range(3):
+                x[k, a] = pos[i, a] + shifts[t, k, a] * box[a]
+        for a in range(3):
+            c = 0.25 * (x[0, a] + x[1, a] + x[2, a] + x[3, a])
+            for k in range(4):
+                out[tets[t, k], a] += vol[t] * (c - x[k, a])
+    for i in range(out.shape[0]):
+        for a in range(3):
+            out[i, a] /= vstar[i]

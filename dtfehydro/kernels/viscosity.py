@@ -51,3 +51,30 @@ def viscous_heating(tets, q, dvdt, mass, dudt):
         for k in range(4):
             i = tets[t, k]
             dudt[i] += h / mass[i]
+
+
+@jit
+def tet_conduction(tets, u, mass, cs, vstar, coeff, dudt):
+    """Artificial conduction inside every tetrahedron (added to dudt).
+
+    du_i/dt += sum_{T containing i} k_T (ubar_T - u_i), ubar_T the mass-weighted mean of the
+    four u, k_T = coeff * c_T / l_T (c_T the vertex-mean sound speed, l_T the particle spacing).
+    sum_i m_i du_i/dt = 0 per tetrahedron: thermal energy is conserved exactly.
+    """
+    for t in range(tets.shape[0]):
+        mu = 0.0
+        ms = 0.0
+        c = 0.0
+        vs = 0.0
+        for k in range(4):
+            i = tets[t, k]
+            mu += mass[i] * u[i]
+            ms += mass[i]
+            c += cs[i]
+            vs += vstar[i]
+        ubar = mu / ms
+        l = (vs / 16.0) ** (1.0 / 3.0)
+        kt = coeff * 0.25 * c / l
+        for k in range(4):
+            i = tets[t, k]
+            dudt[i] += kt * (ubar - u[i])

@@ -5,6 +5,11 @@ exactly uniform DTFE density) or on a DTFE-relaxed glass (lattice = "glass", fro
 dtfehydro.ics.glass.make_glass with the given seed; ~2.7% density scatter).
 P = 1/gamma, u = P/((gamma-1) rho), v = 0.  The exact solution is the initial state.
 One sound crossing of the box takes t = 1.
+
+With amplitude A > 0 a right-moving sound wave of one wavelength along x is laid on the
+particles (as in the soundwave problem: positions mapped so the density is rho0 (1 + A sin kx),
+v_x = c_s A sin kx, u on the adiabat): the METHOD's flip-noise test of a wave on a glass, where
+the transverse velocities (v_y, v_z) measure the noise and the wave its damping.
 """
 from __future__ import annotations
 
@@ -18,6 +23,8 @@ PARAMS = {
     "n": 12,             # cells per side: N = 2 n^3 particles (also for the glass)
     "lattice": "glass",  # "bcc" | "glass"
     "seed": 1,           # glass generator seed
+    "glass_steps": 200,  # relaxation steps of the glass generator
+    "amplitude": 0.0,    # relative density amplitude of a sound wave along x (0: at rest)
 }
 
 LATTICES = ("bcc", "glass")
@@ -35,29 +42,53 @@ def _check(params):
     seed = params["seed"]
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise ValueError(f"[problem] {NAME}: seed must be an integer >= 0, got {seed!r}")
-    return n, lattice, int(seed)
+    steps = positive_int(params, "glass_steps", NAME)
+    amp = params["amplitude"]
+    if not isinstance(amp, (int, float)) or isinstance(amp, bool) or not (0 <= amp < 1):
+        raise ValueError(f"[problem] {NAME}: amplitude must be in [0, 1), got {amp!r}")
+    return n, lattice, int(seed), steps, float(amp)
 
 
 def make_ic(params: dict, gamma: float):
     g = check_gamma(gamma)
-    n, lattice, seed = _check(params)
+    n, lattice, seed, steps, amp = _check(params)
     npart = 2 * n ** 3
     if lattice == "bcc":
         pos = bcc_lattice((n, n, n), BOX)
     else:
         from dtfehydro.ics.glass import make_glass  # lazy: the relaxation is costly
-        glass, _stats = make_glass(npart, BOX, seed=seed)
+        glass, _stats = make_glass(npart, BOX, seed=seed, steps=steps)
         pos = np.asarray(glass.pos, dtype=np.float64)
         if pos.shape != (npart, 3):
             raise RuntimeError(f"make_glass returned {pos.shape[0]} particles, "
                                f"expected {npart}")
     mass = np.full(npart, RHO0 * np.prod(BOX) / npart)
     u = np.full(npart, CS * CS / (g * (g - 1)))
-    return make_state(pos, np.zeros((npart, 3)), mass, u, BOX)
+    vel = np.zeros((npart, 3))
+    if amp > 0:
+        k = 2 * np.pi / BOX[0]
+        x0 = pos[:, 0].copy()
+        x = x0.copy()
+        for _ in range(50):          # mass coordinate: x + (A/k)(1 - cos kx) = x0
+            f = x + amp / k * (1 - np.cos(k * x)) - x0
+            x -= f / (1 + amp * np.sin(k * x))
+            if np.max(np.abs(f)) < 1e-15:
+                break
+        pos[:, 0] = np.mod(x, BOX[0])
+        rho = RHO0 * (1 + amp * np.sin(k * x))
+        u = u * (rho / RHO0) ** (g - 1)
+        vel[:, 0] = CS * amp * np.sin(k * x)
+    return make_state(pos, vel, mass, u, BOX)
 
 
 def exact(params: dict, gamma: float, t: float, pos: np.ndarray) -> dict:
     g = check_gamma(gamma)
-    _check(params)
+    _, _, _, _, amp = _check(params)
     m = len(pos)
+    if amp > 0:
+        ph = np.sin(2 * np.pi * (np.asarray(pos)[:, 0] - CS * t) / BOX[0])
+        vel = np.zeros((m, 3))
+        vel[:, 0] = CS * amp * ph
+        rho = RHO0 * (1 + amp * ph)
+        return {"rho": rho, "vel": vel, "P": RHO0 * CS ** 2 / g * (rho / RHO0) ** g}
     return {"rho": np.full(m, RHO0), "vel": np.zeros((m, 3)), "P": np.full(m, RHO0 * CS ** 2 / g)}

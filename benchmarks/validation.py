@@ -1,0 +1,388 @@
+"""Validation runs: run the problems, measure errors against exact solutions, write
+docs/validation.md and the figures in docs/figures/.
+
+    python benchmarks/validation.py                 # everything (~15 min on 2 cores)
+    python benchmarks/validation.py sod soundwave   # a subset (the page keeps other sections)
+
+The measurements live in functions that the slow tests (tests/validation) call too.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from dtfehydro.analysis.exact import gresho, sedov_radius, sedov_taylor  # noqa: E402
+from dtfehydro.config import load_config  # noqa: E402
+from dtfehydro.problems import REGISTRY  # noqa: E402
+from dtfehydro.simulation import Simulation  # noqa: E402
+
+DECKS = ROOT / "problems"
+FIG = ROOT / "docs" / "figures"
+RESULTS = ROOT / "docs" / "validation_results.json"
+
+
+def run_deck(name: str, overrides=(), keep=None):
+    """Run problems/<name>.toml in memory with overrides; returns (sim, cfg, wall seconds).
+
+    keep(sim) is called after every step (for time series)."""
+    cfg = load_config(DECKS / f"{name}.toml", overrides)
+    mod = REGISTRY[cfg.problem.type]
+    state = mod.make_ic(dict(cfg.problem.params), cfg.hydro.gamma)
+    sim = Simulation(cfg, state, None)
+    t0 = time.perf_counter()
+    if keep is None:
+        sim.run()
+    else:
+        sim.on_step = keep
+        sim.run()
+    return sim, cfg, time.perf_counter() - t0
+
+
+def _energy_drift(sim) -> float:
+    return float(sim.history[-1]["rel_e_err"])
+
+
+# --- sound wave -----------------------------------------------------------------------------
+def soundwave(n_x: int, periods: float = 2.0, extra=()):
+    """Phase speed and damping per period of a linear sound wave (A = 1e-3)."""
+    series = []
+
+    def keep(sim):
+        s = sim.state
+        k = 2 * np.pi / s.box[0]
+        vx = s.vel[:, 0]
+        a = 2 * np.mean(vx * np.sin(k * s.pos[:, 0]))
+        b = 2 * np.mean(vx * np.cos(k * s.pos[:, 0]))
+        series.append((s.t, np.hypot(a, b), np.arctan2(b, a)))
+
+    sim, cfg, wall = run_deck("soundwave", [f"problem.n_x={n_x}", f"run.t_end={periods}",
+                                            "output.snapshot_dt=0"] + list(extra), keep)
+    t, amp, ph = np.array(series).T
+    amp0 = cfg.problem.params["amplitude"]
+    # v ~ A sin(k x - w t): the fitted phase is -w t (+ const)
+    ph = np.unwrap(ph)
+    w = -np.polyfit(t, ph, 1)[0]
+    c = w / (2 * np.pi / sim.state.box[0])
+    decay = np.polyfit(t, np.log(amp / amp0), 1)[0]          # per unit time (period = 1)
+    return {"n_x": n_x, "N": sim.state.n, "phase_speed": float(c),
+            "damping_per_period": float(1 - np.exp(decay * 1.0)),
+            "final_amplitude": float(amp[-1] / amp0), "energy_drift": _energy_drift(sim),
+            "steps": sim.state.step, "wall_per_step": wall / max(sim.state.step, 1),
+            "series": (t.tolist(), (amp / amp0).tolist())}
+
+
+# --- Sod ------------------------------------------------------------------------------------
+def sod(n_x: int, extra=()):
+    sim, cfg, wall = run_deck("sod", [f"problem.n_x={n_x}", "output.snapshot_dt=0"] + list(extra))
+    s, d = sim.state, sim.deriv
+    mod = REGISTRY["sod"]
+    ex = mod.exact(dict(cfg.problem.params), cfg.hydro.gamma, s.t, s.pos)
+    x = s.pos[:, 0]
+    win = (x > 0.5) & (x < 1.5)
+    l1 = float(np.mean(np.abs(d.rho[win] - ex["rho"][win])))
+    return {"n_x": n_x, "N": s.n, "L1_rho": l1, "energy_drift": _energy_drift(sim),
+            "steps": s.step, "wall_per_step": wall / max(s.step, 1),
+            "profile": (x[win].tolist(), d.rho[win].tolist(), s.vel[win, 0].tolist(),
+                        d.P[win].tolist())}
+
+
+# --- Sedov ----------------------------------------------------------------------------------
+def shock_radius(r, rho, rho0=1.0, nbins=60, rmax=0.5):
+    """Radius where the binned density, outward of its peak, falls to halfway between the peak
+    and the ambient density."""
+    bins = np.linspace(0, rmax, nbins + 1)
+    idx = np.digitize(r, bins) - 1
+    prof = np.array([rho[idx == k].mean() if np.any(idx == k) else np.nan for k in range(nbins)])
+    mid = 0.5 * (bins[1:] + bins[:-1])
+    kp = int(np.nanargmax(prof))
+    half = 0.5 * (prof[kp] + rho0)
+    for k in range(kp, nbins - 1):
+        if prof[k] >= half > prof[k + 1]:
+            f = (prof[k] - half) / (prof[k] - prof[k + 1])
+            return float(mid[k] + f * (mid[k + 1] - mid[k])), mid, prof
+    return float(mid[kp]), mid, prof
+
+
+def sedov(n: int, extra=()):
+    sim, cfg, wall = run_deck("sedov", [f"problem.n={n}", "output.snapshot_dt=0"] + list(extra))
+    s, d = sim.state, sim.deriv
+    r = np.linalg.norm(s.pos - 0.5 * s.box, axis=1)
+    E = cfg.problem.params["E"]
+    r_s, mid, prof = shock_radius(r, d.rho)
+    r_ex = float(sedov_radius(E, 1.0, cfg.hydro.gamma, s.t))
+    return {"n": n, "N": s.n, "shock_radius": r_s, "exact_radius": r_ex,
+            "radius_error": r_s / r_ex - 1, "energy_drift": _energy_drift(sim), "steps": s.step,
+            "wall_per_step": wall / max(s.step, 1), "t": s.t,
+            "profile": (r.tolist(), d.rho.tolist()), "binned": (mid.tolist(), prof.tolist())}
+
+
+# --- Gresho ---------------------------------------------------------------------------------
+def gresho_run(n: int, extra=()):
+    sim, cfg, wall = run_deck("gresho", [f"problem.n={n}", "output.snapshot_dt=0"] + list(extra))
+    s = sim.state
+    dx = s.pos[:, :2] - 0.5 * s.box[:2]
+    r = np.hypot(dx[:, 0], dx[:, 1])
+    ephi = np.stack([-dx[:, 1], dx[:, 0]], axis=1) / np.maximum(r, 1e-12)[:, None]
+    vphi = np.einsum("ij,ij->i", s.vel[:, :2], ephi)
+    vex, _ = gresho(r)
+    sel = r < 0.5
+    return {"n": n, "N": s.n, "L1_vphi": float(np.mean(np.abs(vphi[sel] - vex[sel]))),
+            "energy_drift": _energy_drift(sim), "steps": s.step,
+            "wall_per_step": wall / max(s.step, 1), "profile": (r[sel].tolist(), vphi[sel].tolist())}
+
+
+# --- noise ----------------------------------------------------------------------------------
+NOISE_VARIANTS = {
+    "plain (no remap, no viscosity)": ["hydro.flip_remap=none", "hydro.regularise=0",
+                                       "viscosity.model=none"],
+    "viscosity only (tess + CD switch)": ["hydro.flip_remap=none", "hydro.regularise=0"],
+    "constant viscosity alpha=0.3": ["hydro.flip_remap=none", "hydro.regularise=0",
+                                     "viscosity.switch=none", "viscosity.alpha=0.3",
+                                     "viscosity.beta=0.6"],
+    "remap + CD viscosity": ["hydro.regularise=0"],
+    "remap + regularise 0.5 + CD viscosity": ["hydro.regularise=0.5"],
+}
+
+
+def noise(variant: str, n: int = 12, t_end: float = 5.0, amplitude: float = 0.0, extra=()):
+    """Noise of a glass at rest (amplitude 0) or carrying a sound wave along x."""
+    series = []
+
+    def keep(sim):
+        h = sim.history[-1]
+        s = sim.state
+        k = 2 * np.pi / s.box[0]
+        a = 2 * np.mean(s.vel[:, 0] * np.sin(k * s.pos[:, 0]))
+        b = 2 * np.mean(s.vel[:, 0] * np.cos(k * s.pos[:, 0]))
+        vt = float(np.sqrt(np.mean(s.vel[:, 1] ** 2 + s.vel[:, 2] ** 2) / 2))
+        series.append((h["t"], h["v_rms"], vt, h["rho_scatter"], h["rel_e_err"],
+                       h["changed_tets"], np.hypot(a, b), np.arctan2(b, a)))
+
+    sim, cfg, wall = run_deck("noise", [f"problem.n={n}", f"run.t_end={t_end}",
+                                        f"problem.amplitude={amplitude}",
+                                        "output.snapshot_dt=0"] + NOISE_VARIANTS[variant]
+                              + list(extra), keep)
+    t, vrms, vt, scat, de, ch, amp, ph = np.array(series).T
+    out = {"variant": variant, "N": sim.state.n, "amplitude": amplitude,
+           "v_rms_final": float(vrms[-1]), "v_trans_final": float(vt[-1]),
+           "v_trans_max": float(vt.max()),
+           "scatter_initial": float(sim.history[0]["rho_scatter"]),
+           "scatter_final": float(scat[-1]), "energy_drift": float(de[-1]),
+           "changed_tets_per_step": float(np.median(ch)), "steps": sim.state.step,
+           "wall_per_step": wall / max(sim.state.step, 1),
+           "series": (t.tolist(), vrms.tolist(), vt.tolist(), scat.tolist())}
+    if amplitude > 0:
+        w = -np.polyfit(t, np.unwrap(ph), 1)[0]
+        out["phase_speed"] = float(w / (2 * np.pi))
+        out["wave_amplitude_final"] = float(amp[-1] / amplitude)
+        out["damping_per_period"] = float(1 - np.exp(np.polyfit(t, np.log(amp / amplitude),
+                                                                1)[0]))
+        out["series_amp"] = (amp / amplitude).tolist()
+    return out
+
+
+# --- the page -------------------------------------------------------------------------------
+def _plots(res: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    FIG.mkdir(parents=True, exist_ok=True)
+    if "soundwave" in res:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for r in res["soundwave"]:
+            t, a = r["series"]
+            ax.plot(t, a, label=f"n_x = {r['n_x']} (N = {r['N']})")
+        ax.set_xlabel("t (wave periods)")
+        ax.set_ylabel("velocity amplitude / initial")
+        ax.set_title("Linear sound wave, BCC lattice, A = 1e-3")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(FIG / "soundwave.png", dpi=110)
+        plt.close(fig)
+    if "sod" in res:
+        from dtfehydro.analysis.exact import riemann_exact
+        fig, axs = plt.subplots(1, 3, figsize=(12, 3.6))
+        xe = np.linspace(0.5, 1.5, 800)
+        rho_e, u_e, p_e = riemann_exact(1, 0, 1, 0.125, 0, 0.1, 5 / 3, xe, 0.2, x0=1.0)
+        for r in res["sod"]:
+            x, rho, vx, P = (np.array(v) for v in r["profile"])
+            o = np.argsort(x)
+            for ax, f in zip(axs, (rho, vx, P)):
+                ax.plot(x[o], f[o], ".", ms=2, label=f"n_x = {r['n_x']}")
+        for ax, f, lab in zip(axs, (rho_e, u_e, p_e), ("density", "velocity", "pressure")):
+            ax.plot(xe, f, "k-", lw=1, label="exact")
+            ax.set_xlabel("x")
+            ax.set_ylabel(lab)
+        axs[0].legend()
+        fig.suptitle("Sod shock tube, gamma = 5/3, t = 0.2 (DTFE)")
+        fig.tight_layout()
+        fig.savefig(FIG / "sod.png", dpi=110)
+        plt.close(fig)
+    if "sedov" in res:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for r in res["sedov"]:
+            rr, rho = (np.array(v) for v in r["profile"])
+            ax.plot(rr, rho, ".", ms=1.5, alpha=0.4, label=f"n = {r['n']} (N = {r['N']})")
+        r0 = res["sedov"][-1]
+        re = np.linspace(1e-3, 0.5, 500)
+        rho_e, _, _ = sedov_taylor(1.0, 1.0, 5 / 3, r0["t"], re)
+        ax.plot(re, rho_e, "k-", lw=1, label="Sedov-Taylor")
+        ax.axvline(r0["exact_radius"], color="k", ls=":", lw=0.8)
+        ax.set_xlabel("r")
+        ax.set_ylabel("DTFE density")
+        ax.set_title(f"Sedov blast, gamma = 5/3, t = {r0['t']:.3g}")
+        ax.legend(markerscale=5)
+        fig.tight_layout()
+        fig.savefig(FIG / "sedov.png", dpi=110)
+        plt.close(fig)
+    if "gresho" in res:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for r in res["gresho"]:
+            rr, vp = (np.array(v) for v in r["profile"])
+            ax.plot(rr, vp, ".", ms=1.5, alpha=0.5, label=f"n = {r['n']} (N = {r['N']})")
+        re = np.linspace(0, 0.5, 500)
+        ax.plot(re, gresho(re)[0], "k-", lw=1, label="exact")
+        ax.set_xlabel("r")
+        ax.set_ylabel("v_phi")
+        ax.set_title("Gresho vortex at t = 1")
+        ax.legend(markerscale=5)
+        fig.tight_layout()
+        fig.savefig(FIG / "gresho.png", dpi=110)
+        plt.close(fig)
+    for key, title in (("noise_rest", "glass at rest"), ("noise_wave", "glass + 1% sound wave")):
+        if key not in res:
+            continue
+        fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+        for r in res[key]:
+            t, vrms, vt, scat = r["series"]
+            axs[0].semilogy(t, np.maximum(vt, 1e-8), label=r["variant"])
+            axs[1].plot(t, scat, label=r["variant"])
+        axs[0].set_ylabel("transverse v_rms / c_s")
+        axs[1].set_ylabel("DTFE density scatter std/mean")
+        for ax in axs:
+            ax.set_xlabel("t (box sound-crossing times)")
+        axs[0].legend(fontsize=7)
+        fig.suptitle(f"Flip noise: {title}, N = {res[key][0]['N']}")
+        fig.tight_layout()
+        fig.savefig(FIG / f"{key}.png", dpi=110)
+        plt.close(fig)
+
+
+def _table(rows, cols):
+    head = "| " + " | ".join(c[0] for c in cols) + " |"
+    sep = "|" + "|".join("---" for _ in cols) + "|"
+    body = ["| " + " | ".join(c[1](r) for c in cols) + " |" for r in rows]
+    return "\n".join([head, sep] + body)
+
+
+def write_page(res: dict) -> None:
+    g = lambda k, f="{:.3g}": (lambda r: f.format(r[k]))  # noqa: E731
+    parts = ["# Validation\n",
+             "Generated by `python benchmarks/validation.py` from the project's own runs "
+             "(numbers in docs/validation_results.json, figures in docs/figures/). DTFE mode, "
+             "default configuration (flip remap, regularise 0.5, tessellation viscosity with "
+             "the CD switch) unless a row says otherwise. Wall times: this 2-core machine, "
+             "shared; indicative only.\n",
+             "The exact properties (round-off conservation of momentum, zero torque per "
+             "tetrahedron, zero acceleration under uniform pressure, sum of star volumes = 4 "
+             "box volumes, exact uniform density on BCC, kernels equal to their NumPy twins) "
+             "are unit tests: tests/unit/test_dtfe.py, tests/unit/test_kernels.py.\n"]
+    if "soundwave" in res:
+        parts += ["## Sound wave\n",
+                  "Linear wave, A = 1e-3, BCC lattice in a periodic 1 x 0.125 x 0.125 box, "
+                  "gamma = 5/3, c_s = 1, two periods. Phase speed from the phase of the "
+                  "velocity mode over time; damping from a fit of log amplitude (negative: the "
+                  "amplitude grew).\n",
+                  _table(res["soundwave"], [("n_x (cells/wavelength)", g("n_x", "{}")),
+                                            ("N", g("N", "{}")),
+                                            ("phase speed / c_s", g("phase_speed", "{:.4f}")),
+                                            ("damping per period", g("damping_per_period", "{:+.3f}")),
+                                            ("energy drift", g("energy_drift", "{:.1e}")),
+                                            ("s/step", g("wall_per_step", "{:.3f}"))]),
+                  "\n![sound wave](figures/soundwave.png)\n"]
+    if "sod" in res:
+        parts += ["## Sod shock tube\n",
+                  "gamma = 5/3, (rho, P) = (1, 1) | (0.125, 0.1), t = 0.2, periodic tube "
+                  "2 x w x w with interfaces at x = 0 and 1; L1 density error against the "
+                  "exact Riemann solution (P* = 0.29395, u* = 0.84119) over 0.5 < x < 1.5.\n",
+                  _table(res["sod"], [("n_x", g("n_x", "{}")), ("N", g("N", "{}")),
+                                      ("L1(rho)", g("L1_rho", "{:.4f}")),
+                                      ("energy drift", g("energy_drift", "{:.1e}")),
+                                      ("s/step", g("wall_per_step", "{:.3f}"))]),
+                  "\n![Sod](figures/sod.png)\n"]
+    if "sedov" in res:
+        parts += ["## Sedov blast\n",
+                  "gamma = 5/3, E = 1, rho = 1 on a BCC lattice; shock radius where the binned "
+                  "density falls halfway from its peak to the ambient value, against "
+                  "R = 1.15167 (E t^2 / rho)^(1/5).\n",
+                  _table(res["sedov"], [("n", g("n", "{}")), ("N", g("N", "{}")),
+                                        ("t", g("t", "{:.3g}")),
+                                        ("R measured", g("shock_radius", "{:.4f}")),
+                                        ("R exact", g("exact_radius", "{:.4f}")),
+                                        ("error", g("radius_error", "{:+.2%}")),
+                                        ("energy drift", g("energy_drift", "{:.1e}")),
+                                        ("s/step", g("wall_per_step", "{:.3f}"))]),
+                  "\n![Sedov](figures/sedov.png)\n"]
+    if "gresho" in res:
+        parts += ["## Gresho vortex\n",
+                  "Stationary vortex in a thin periodic slab; L1 error of v_phi at t = 1 over "
+                  "r < 0.5.\n",
+                  _table(res["gresho"], [("n", g("n", "{}")), ("N", g("N", "{}")),
+                                         ("L1(v_phi)", g("L1_vphi", "{:.4f}")),
+                                         ("energy drift", g("energy_drift", "{:.1e}")),
+                                         ("s/step", g("wall_per_step", "{:.3f}"))]),
+                  "\n![Gresho](figures/gresho.png)\n"]
+    for key, title, text in (
+            ("noise_rest", "Noise: glass at rest",
+             "DTFE-relaxed glass (200 relaxation steps), uniform u (so the initial pressure "
+             "carries the glass's density scatter), c_s = 1, five box sound-crossing times."),
+            ("noise_wave", "Noise: sound wave on a glass",
+             "The same glass carrying a right-moving sound wave of relative amplitude 1e-2 along "
+             "x, three periods: transverse velocities measure the noise, the wave its phase "
+             "speed and damping.")):
+        if key not in res:
+            continue
+        cols = [("variant", lambda r: r["variant"]),
+                ("v_trans,rms/c_s final", g("v_trans_final", "{:.2e}")),
+                ("max", g("v_trans_max", "{:.2e}")),
+                ("density scatter start -> end",
+                 lambda r: f"{r['scatter_initial']:.3f} -> {r['scatter_final']:.3f}"),
+                ("energy drift", g("energy_drift", "{:+.1e}")),
+                ("changed tets/step", g("changed_tets_per_step", "{:.0f}"))]
+        if key == "noise_wave":
+            cols += [("phase speed", g("phase_speed", "{:.4f}")),
+                     ("damping/period", g("damping_per_period", "{:+.3f}"))]
+        cols += [("s/step", g("wall_per_step", "{:.3f}"))]
+        parts += [f"## {title}\n", text + f" N = {res[key][0]['N']}.\n", _table(res[key], cols),
+                  f"\n![{key}](figures/{key}.png)\n"]
+    (ROOT / "docs" / "validation.md").write_text("\n".join(parts))
+
+
+def main(argv=None):
+    which = set(argv or sys.argv[1:]) or {"soundwave", "sod", "sedov", "gresho", "noise"}
+    res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    if "soundwave" in which:
+        res["soundwave"] = [soundwave(n) for n in (16, 32)]
+    if "sod" in which:
+        res["sod"] = [sod(n) for n in (32, 64)]
+    if "sedov" in which:
+        res["sedov"] = [sedov(n) for n in (12, 16)]
+    if "gresho" in which:
+        res["gresho"] = [gresho_run(n) for n in (16, 32)]
+    if "noise" in which:
+        res["noise_rest"] = [noise(v) for v in NOISE_VARIANTS]
+        res["noise_wave"] = [noise(v, t_end=3.0, amplitude=0.01) for v in NOISE_VARIANTS]
+    RESULTS.write_text(json.dumps(res))
+    _plots(res)
+    write_page(res)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,230 @@
+"""DTFE density, tessellation and equations of motion: exact properties to round-off."""
+import logging
+
+import numpy as np
+import pytest
+
+from dtfehydro import dtfe_density, dtfe_interpolate
+from dtfehydro.density import interpolate_values
+from dtfehydro.forces import HydroParams, evaluate, flip_remap
+from dtfehydro.ics.lattice import bcc_lattice
+from dtfehydro.kernels.geometry import tet_geometry
+from dtfehydro.state import ParticleState
+from dtfehydro.tessellation import periodic_delaunay, tet_keys
+
+
+def _sc_lattice(n, box=1.0):
+    g = (np.arange(n) + 0.5) / n * box
+    return np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("kind", ["random", "bcc", "simple-cubic", "fcc"])
+def test_star_volumes_sum_to_four_box_volumes(kind):
+    rng = np.random.default_rng(3)
+    box = np.array([1.0, 1.0, 1.0])
+    if kind == "random":
+        box = np.array([1.0, 0.7, 1.3])
+        pos = rng.random((800, 3)) * box
+    elif kind == "bcc":
+        pos = bcc_lattice((5, 5, 5), box)
+    elif kind == "simple-cubic":
+        pos = _sc_lattice(8)
+    else:
+        sc = _sc_lattice(5)
+        a = 1.0 / 5
+        pos = np.concatenate([sc, sc + [a / 2, a / 2, 0], sc + [a / 2, 0, a / 2],
+                              sc + [0, a / 2, a / 2]]) % 1.0
+    n = pos.shape[0]
+    rho = dtfe_density(pos, 1.0, box)
+    np.testing.assert_allclose(np.sum(4.0 / rho), 4.0 * np.prod(box), rtol=1e-12)
+    assert np.all(rho > 0)
+    if kind == "bcc":
+        assert np.std(rho) / np.mean(rho) < 1e-12
+        np.testing.assert_allclose(rho, n / np.prod(box), rtol=1e-12)
+    if kind in ("simple-cubic", "fcc"):
+        # degenerate (cospherical) input: deterministic, bitwise the same every time
+        assert np.array_equal(rho, dtfe_density(pos, 1.0, box))
+
+
+def test_degenerate_lattice_has_flat_tets_with_consistent_orientation():
+    pos = _sc_lattice(6)
+    t = periodic_delaunay(pos, 1.0)
+    vol = np.empty(t.n_tets)
+    grad = np.empty((t.n_tets, 4, 3))
+    tet_geometry(pos, t.box, t.tets, t.shifts, vol, grad)
+    assert np.min(vol) > -1e-15            # never inverted
+    assert np.count_nonzero(np.abs(vol) < 1e-15) > 0   # flat tetrahedra exist and are kept
+    assert abs(vol.sum() - 1.0) < 1e-13
+
+
+def test_tessellation_independent_of_particle_order():
+    rng = np.random.default_rng(7)
+    pos = rng.random((500, 3))
+    ids = np.arange(500)
+    perm = rng.permutation(500)
+    t1 = periodic_delaunay(pos, 1.0, ids=ids)
+    t2 = periodic_delaunay(pos[perm], 1.0, ids=ids[perm])
+    k1 = np.sort(tet_keys(t1))
+    # map the permuted indices back to particle ids
+    t2.tets = perm[t2.tets]
+    k2 = np.sort(tet_keys(t2))
+    assert np.array_equal(k1, k2)
+
+
+def test_thin_margin_is_detected_and_enlarged(caplog):
+    rng = np.random.default_rng(11)
+    pos = rng.random((1000, 3))
+    with caplog.at_level(logging.INFO, logger="dtfehydro"):
+        t = periodic_delaunay(pos, 1.0, margin=1.0)
+    assert t.retries >= 1 and "too thin" in caplog.text
+    ref = periodic_delaunay(pos, 1.0, margin=3.0)
+    assert np.array_equal(np.sort(tet_keys(t)), np.sort(tet_keys(ref)))
+
+
+def test_mass_weighted_identity_random_masses():
+    rng = np.random.default_rng(5)
+    pos = rng.random((700, 3))
+    m = rng.uniform(0.5, 2.0, 700)
+    rho = dtfe_density(pos, m, 1.0)
+    # sum_i m_i / rho_i = sum V_i / 4 = V_box
+    np.testing.assert_allclose(np.sum(m / rho), 1.0, rtol=1e-12)
+
+
+def test_interpolation_linear_field_exact_and_equal_at_particles():
+    rng = np.random.default_rng(9)
+    pos = rng.random((1500, 3))
+    q = 0.25 + 0.5 * rng.random((500, 3))
+    f = lambda x: 2.0 + x[:, 0] - 0.5 * x[:, 1] + 0.3 * x[:, 2]
+    np.testing.assert_allclose(interpolate_values(pos, 1.0, f(pos), q), f(q), atol=1e-13)
+    rho = dtfe_density(pos, 1.0, 1.0)
+    np.testing.assert_allclose(dtfe_interpolate(pos, 1.0, 1.0, pos[:50]), rho[:50], rtol=1e-9)
+
+
+def test_uniform_pressure_gives_zero_acceleration(random_state):
+    s = random_state
+    d = evaluate(s, HydroParams(viscosity="none"))
+    s.u[:] = 1.0 / d.rho        # P = (gamma-1) rho u uniform
+    d = evaluate(s, HydroParams(viscosity="none"))
+    scale = np.mean(d.P) * np.mean(d.vstar) ** (2 / 3) / np.mean(s.mass)   # P l^2 / m
+    assert np.max(np.abs(d.acc)) < 1e-12 * scale
+
+
+@pytest.mark.parametrize("visc", ["none", "tess"])
+def test_momentum_and_energy_rates_vanish(random_state, visc):
+    s = random_state
+    s.extra["alpha"] = np.random.default_rng(2).random(s.n)
+    d = evaluate(s, HydroParams(viscosity=visc))
+    f = s.mass[:, None] * d.acc
+    fscale = np.sum(np.abs(f))
+    assert np.all(np.abs(f.sum(axis=0)) < 1e-13 * fscale)
+    power_kin = np.sum(f * s.vel)
+    power_th = np.sum(s.mass * d.dudt)
+    assert abs(power_kin + power_th) < 1e-12 * (abs(power_kin) + abs(power_th))
+
+
+def test_torque_vanishes_per_tetrahedron(random_state):
+    """sum_k x_k x dV_T/dx_k = 0 for every T: with P_T shared by its 4 vertices, the pressure
+    forces conserve angular momentum (periodic boxes have no global angular momentum)."""
+    s = random_state
+    d = evaluate(s, HydroParams(viscosity="none"))
+    t = d.tess
+    x = s.pos[t.tets] + t.shifts * t.box
+    torque = np.cross(x, d.grad).sum(axis=1)
+    scale = np.abs(np.cross(x, d.grad)).sum(axis=1)
+    assert np.all(np.abs(torque) <= 1e-12 * scale[:, None])
+
+
+def test_galilean_invariance(random_state):
+    s = random_state
+    s.extra["alpha"] = np.full(s.n, 0.7)
+    d1 = evaluate(s, HydroParams(viscosity="tess"))
+    s2 = s.copy()
+    s2.vel += np.array([3.0, -2.0, 5.0])
+    d2 = evaluate(s2, HydroParams(viscosity="tess"))
+    np.testing.assert_allclose(d1.acc, d2.acc, rtol=1e-9, atol=1e-9 * np.abs(d1.acc).max())
+    np.testing.assert_allclose(d1.dudt, d2.dudt, rtol=1e-8, atol=1e-9 * np.abs(d1.dudt).max())
+
+
+def test_viscosity_only_dissipates(random_state):
+    s = random_state
+    s.extra["alpha"] = np.ones(s.n)
+    d0 = evaluate(s, HydroParams(viscosity="none"))
+    d1 = evaluate(s, HydroParams(viscosity="tess"))
+    assert np.all(d1.q >= 0)
+    heating = np.sum(s.mass * (d1.dudt - d0.dudt))
+    assert heating > 0
+
+
+def test_flip_remap_keeps_pressure_and_energy():
+    rng = np.random.default_rng(4)
+    n = 400
+    s = ParticleState(rng.random((n, 3)), 0.0, 1.0 / n, rng.uniform(1, 1.01, n), np.arange(n), 1.0)
+    p = HydroParams(viscosity="none")
+    d_old = evaluate(s, p)
+    s.u[:] = (1.0 + 0.01 * rng.random(n)) / d_old.rho     # nearly uniform pressure
+    d_old = evaluate(s, p)
+    s.pos += 0.02 * rng.normal(size=(n, 3)) * d_old.spacing.mean()   # enough motion to flip
+    vstar_old = np.empty(n)
+    from dtfehydro.density import star_volumes, tet_volumes
+    vstar_old = star_volumes(d_old.tess, tet_volumes(d_old.tess, s.pos)[0])
+    p_before = 4 * (p.gamma - 1) * s.mass * s.u / vstar_old
+    e_before = np.sum(s.mass * s.u)
+    s.wrap()
+    d_new = evaluate(s, p, vstar_old=vstar_old)
+    assert d_new.n_remapped > 0
+    np.testing.assert_allclose(np.sum(s.mass * s.u), e_before, rtol=1e-13)
+    # pressures continuous up to the tiny energy correction
+    rel = np.abs(d_new.P / p_before - 1)
+    assert np.max(rel) < 1e-3
+
+
+def test_bcc_star_centroids_are_the_particles(bcc_state):
+    """On a BCC lattice every star is centred on its particle: regularisation does nothing."""
+    from dtfehydro.kernels.geometry import star_centroid_offset
+    s = bcc_state
+    d = evaluate(s, HydroParams(viscosity="none"))
+    off = np.empty((s.n, 3))
+    star_centroid_offset(s.pos, s.box, d.tess.tets, d.tess.shifts, d.vol, d.vstar, off)
+    assert np.max(np.abs(off)) < 1e-12
+
+
+@pytest.mark.parametrize("reg,remap", [(0.5, "pressure"), (0.0, "pressure"), (0.0, "none")])
+def test_kdk_step_conserves_momentum_and_energy(reg, remap):
+    """A few steps on a jittered lattice with motion: momentum to round-off; energy to the
+    integrator's O(dt^2) error (remap and regularisation move no energy)."""
+    from dtfehydro.integrator import init_switch, kdk_step, timestep
+    rng = np.random.default_rng(8)
+    pos = bcc_lattice((5, 5, 5), 1.0)
+    n = pos.shape[0]
+    pos = (pos + 0.03 * rng.normal(size=pos.shape)) % 1.0
+    s = ParticleState(pos, 0.05 * rng.normal(size=(n, 3)), 1.0 / n, 1.0, np.arange(n), 1.0)
+    s.vel -= s.vel.mean(axis=0)
+    p = HydroParams(regularise=reg, flip_remap=remap)
+    d = evaluate(s, p)
+    init_switch(s, d, p)
+    e0 = s.kinetic_energy() + s.thermal_energy()
+    for _ in range(10):
+        dt, _ = timestep(s, d, 0.3)
+        d = kdk_step(s, d, p, dt)
+    assert np.all(np.abs(s.momentum()) < 1e-15)
+    e1 = s.kinetic_energy() + s.thermal_energy()
+    assert abs(e1 / e0 - 1) < 1e-4
+
+
+def test_energy_error_is_second_order_in_dt_without_flips():
+    """Smooth adiabatic flow on a BCC lattice (a sound wave: no flips): the energy error of a
+    fixed time interval falls ~4x when dt halves."""
+    from dtfehydro.integrator import kdk_step
+    from dtfehydro.problems import REGISTRY
+    mod = REGISTRY["soundwave"]
+    par = dict(mod.PARAMS, n_x=8, n_yz=2, amplitude=0.05)
+    p = HydroParams(viscosity="none")
+    errs = []
+    for nsteps in (10, 20, 40):
+        s = mod.make_ic(par, p.gamma)
+        d = evaluate(s, p)
+        e0 = s.kinetic_energy() + s.thermal_energy()
+        for _ in range(nsteps):
+            d = kdk_step(s, d, p, 0.2 / nsteps)
+        errs.append(abs(s.kinetic_energy() + s.thermal_energy() - e0) / e0)
+    assert errs[0] / errs[1] > 3.0 and errs[1] / errs[2] > 3.0

@@ -1,0 +1,48 @@
+"""Long validation runs against exact solutions (marked slow: `python -m pytest -m slow`).
+
+They call the same measurement functions as benchmarks/validation.py, which writes the numbers
+and figures of docs/validation.md.  Each asserts an error bound and, where two resolutions
+run, that the error falls with resolution.
+"""
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+V = pytest.importorskip("validation")
+
+pytestmark = pytest.mark.slow
+
+
+def test_soundwave_phase_speed_converges():
+    lo, hi = V.soundwave(16), V.soundwave(32)
+    assert abs(hi["phase_speed"] - 1) < 0.01
+    assert abs(hi["phase_speed"] - 1) < 0.5 * abs(lo["phase_speed"] - 1)   # ~2nd order
+    assert abs(hi["damping_per_period"]) < abs(lo["damping_per_period"])
+    assert abs(hi["energy_drift"]) < 1e-6
+
+
+def test_sod_l1_decreases_with_resolution():
+    lo, hi = V.sod(32), V.sod(64)
+    assert hi["L1_rho"] < lo["L1_rho"]
+    assert hi["L1_rho"] < 0.03
+    assert abs(hi["energy_drift"]) < 1e-3
+
+
+def test_sedov_shock_radius_and_energy():
+    r = V.sedov(16)
+    assert abs(r["radius_error"]) < 0.02
+    assert abs(r["energy_drift"]) < 1e-3
+
+
+def test_gresho_l1_decreases_with_resolution():
+    lo, hi = V.gresho_run(12), V.gresho_run(24)
+    assert hi["L1_vphi"] < lo["L1_vphi"]
+
+
+def test_default_cure_controls_flip_noise():
+    plain = V.noise("plain (no remap, no viscosity)", n=10, t_end=3.0)
+    cured = V.noise("remap + regularise 0.5 + CD viscosity", n=10, t_end=3.0)
+    assert cured["v_trans_final"] < 0.2 * plain["v_trans_final"]
+    assert abs(cured["energy_drift"]) < 1e-4
