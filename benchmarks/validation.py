@@ -110,15 +110,29 @@ def shock_radius(r, rho, rho0=1.0, nbins=60, rmax=0.5):
     return float(mid[kp]), mid, prof
 
 
+def ke_weighted_radius_ratio(gamma: float) -> float:
+    """<r>_KE / R of the exact Sedov-Taylor solution: the kinetic-energy-weighted mean radius
+    in units of the shock radius (a shock-position estimator that smearing of the front over a
+    few particle spacings leaves nearly unchanged, and that ambient gas at rest cannot bias)."""
+    R = float(sedov_radius(1.0, 1.0, gamma, 1.0))
+    r = np.linspace(1e-6, R * (1 - 1e-9), 200001)
+    rho, v, _ = sedov_taylor(1.0, 1.0, gamma, 1.0, r)
+    w = rho * v * v * r * r
+    return float(np.trapezoid(w * r, r) / np.trapezoid(w, r) / R)
+
+
 def sedov(n: int, extra=()):
     sim, cfg, wall = run_deck("sedov", [f"problem.n={n}", "output.snapshot_dt=0"] + list(extra))
     s, d = sim.state, sim.deriv
-    r = np.linalg.norm(s.pos - 0.5 * s.box, axis=1)
+    dx = s.pos - 0.5 * s.box
+    r = np.linalg.norm(dx, axis=1)
     E = cfg.problem.params["E"]
     r_s, mid, prof = shock_radius(r, d.rho)
     r_ex = float(sedov_radius(E, 1.0, cfg.hydro.gamma, s.t))
+    ke = s.mass * np.einsum("ij,ij->i", s.vel, s.vel)
+    r_ke = float(np.sum(ke * r) / np.sum(ke)) / ke_weighted_radius_ratio(cfg.hydro.gamma)
     return {"n": n, "N": s.n, "shock_radius": r_s, "exact_radius": r_ex,
-            "radius_error": r_s / r_ex - 1, "energy_drift": _energy_drift(sim), "steps": s.step,
+            "radius_error": r_s / r_ex - 1, "ke_radius": r_ke, "ke_radius_error": r_ke / r_ex - 1, "energy_drift": _energy_drift(sim), "steps": s.step,
             "wall_per_step": wall / max(s.step, 1), "t": s.t,
             "profile": (r.tolist(), d.rho.tolist()), "binned": (mid.tolist(), prof.tolist())}
 
@@ -185,6 +199,17 @@ def noise(variant: str, n: int = 12, t_end: float = 5.0, amplitude: float = 0.0,
         out["damping_per_period"] = float(1 - np.exp(np.polyfit(t, np.log(amp / amplitude),
                                                                 1)[0]))
         out["series_amp"] = (amp / amplitude).tolist()
+    return out
+
+
+def energy_convergence(variant: str, n: int = 10, t_end: float = 1.0):
+    """Energy drift of the glass + 1% wave over t_end at cfl 0.3 and 0.15: the order in dt."""
+    out = {"variant": variant}
+    for cfl in (0.3, 0.15):
+        r = noise(variant, n=n, t_end=t_end, amplitude=0.01, extra=[f"run.cfl={cfl}"])
+        out[f"drift_{cfl}"] = r["energy_drift"]
+        out["N"] = r["N"]
+    out["order"] = float(np.log2(abs(out["drift_0.3"]) / abs(out["drift_0.15"])))
     return out
 
 
@@ -319,14 +344,20 @@ def write_page(res: dict) -> None:
                   "\n![Sod](figures/sod.png)\n"]
     if "sedov" in res:
         parts += ["## Sedov blast\n",
-                  "gamma = 5/3, E = 1, rho = 1 on a BCC lattice; shock radius where the binned "
-                  "density falls halfway from its peak to the ambient value, against "
-                  "R = 1.15167 (E t^2 / rho)^(1/5).\n",
+                  "gamma = 5/3, E = 1, rho = 1 on a BCC lattice, E in the particles within "
+                  "1.5 cells of the centre. Two shock-radius estimators against "
+                  "R = 1.15167 (E t^2 / rho)^(1/5): R_half, where the binned density falls "
+                  "halfway from its peak to the ambient value (sensitive to the smearing of "
+                  "the front over ~2 spacings, which moves it outwards), and R_KE, the "
+                  "kinetic-energy-weighted mean radius of the particles divided by its exact "
+                  "value in units of R (ke_weighted_radius_ratio: 0.933 for gamma = 5/3).\n",
                   _table(res["sedov"], [("n", g("n", "{}")), ("N", g("N", "{}")),
                                         ("t", g("t", "{:.3g}")),
-                                        ("R measured", g("shock_radius", "{:.4f}")),
                                         ("R exact", g("exact_radius", "{:.4f}")),
+                                        ("R_half", g("shock_radius", "{:.4f}")),
                                         ("error", g("radius_error", "{:+.2%}")),
+                                        ("R_KE", g("ke_radius", "{:.4f}")),
+                                        ("error", g("ke_radius_error", "{:+.2%}")),
                                         ("energy drift", g("energy_drift", "{:.1e}")),
                                         ("s/step", g("wall_per_step", "{:.3f}"))]),
                   "\n![Sedov](figures/sedov.png)\n"]
@@ -362,23 +393,42 @@ def write_page(res: dict) -> None:
         cols += [("s/step", g("wall_per_step", "{:.3f}"))]
         parts += [f"## {title}\n", text + f" N = {res[key][0]['N']}.\n", _table(res[key], cols),
                   f"\n![{key}](figures/{key}.png)\n"]
+    if "energy_dt" in res:
+        parts += ["## Energy conservation and the time step\n",
+                  "Total energy drift of the glass carrying a 1% sound wave over one "
+                  "crossing time at two Courant numbers. Between flips the scheme is "
+                  "second order in dt (tests/unit/test_dtfe.py, on a flip-free BCC wave); "
+                  "across flips the plain scheme's pressure jumps make the drift first "
+                  "order, while the flip remap conserves energy to round-off at each flip.\n",
+                  _table(res["energy_dt"], [("variant", lambda r: r["variant"]),
+                                            ("N", g("N", "{}")),
+                                            ("drift, cfl 0.3", g("drift_0.3", "{:+.2e}")),
+                                            ("drift, cfl 0.15", g("drift_0.15", "{:+.2e}")),
+                                            ("order in dt", g("order", "{:.2f}"))]), ""]
     (ROOT / "docs" / "validation.md").write_text("\n".join(parts))
 
 
 def main(argv=None):
     which = set(argv or sys.argv[1:]) or {"soundwave", "sod", "sedov", "gresho", "noise"}
-    res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    new = {}
     if "soundwave" in which:
-        res["soundwave"] = [soundwave(n) for n in (16, 32)]
+        new["soundwave"] = [soundwave(n) for n in (16, 32)]
     if "sod" in which:
-        res["sod"] = [sod(n) for n in (32, 64)]
+        new["sod"] = [sod(n) for n in (32, 64)]
     if "sedov" in which:
-        res["sedov"] = [sedov(n) for n in (12, 16)]
+        new["sedov"] = [sedov(n) for n in (12, 16)]
     if "gresho" in which:
-        res["gresho"] = [gresho_run(n) for n in (16, 32)]
+        new["gresho"] = [gresho_run(n) for n in (16, 32)]
     if "noise" in which:
-        res["noise_rest"] = [noise(v) for v in NOISE_VARIANTS]
-        res["noise_wave"] = [noise(v, t_end=3.0, amplitude=0.01) for v in NOISE_VARIANTS]
+        new["noise_rest"] = [noise(v) for v in NOISE_VARIANTS]
+        new["noise_wave"] = [noise(v, t_end=3.0, amplitude=0.01) for v in NOISE_VARIANTS]
+    if "energy" in which or "noise" in which:
+        new["energy_dt"] = [energy_convergence(v) for v in
+                            ("plain (no remap, no viscosity)",
+                             "remap + regularise 0.5 + CD viscosity")]
+    # merge with what is on disk (read now: another run may have written other sections)
+    res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    res.update(new)
     RESULTS.write_text(json.dumps(res))
     _plots(res)
     write_page(res)

@@ -1,10 +1,11 @@
 """dtfehydro: self-consistent DTFE particle hydrodynamics.
 
-Public functions: dtfe_density, dtfe_interpolate, read_snapshot.
+Public functions: dtfe_density, dtfe_interpolate, sph_density, read_snapshot.
 """
 __version__ = "0.1.0"
 
 from .density import dtfe_density, dtfe_interpolate  # noqa: E402,F401
+from .sph import sph_density  # noqa: E402,F401
 
 
 def read_snapshot(path):

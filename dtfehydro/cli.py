@@ -1,7 +1,9 @@
-"""Console script ``dtfehydro``: run, check, init, info, glass.
+"""Console script ``dtfehydro``: run, restart, check, init, info, glass.
 
-Exit codes: 0 success, 2 bad input (config, snapshot, missing file, unknown name),
-1 runtime failure (one line; the traceback with DTFEHYDRO_DEBUG=1).
+Exit codes (docs/running.md): 0 success, also a stop on a ``stop`` file or run.wall_limit
+(after a checkpoint); 2 bad input (config, snapshot, checkpoint, initial conditions, missing
+file, unknown name); 1 runtime failure (one line; the traceback with DTFEHYDRO_DEBUG=1);
+128 + signal number after SIGTERM (143) or SIGINT (130) once the checkpoint is written.
 """
 from __future__ import annotations
 
@@ -16,12 +18,15 @@ import numpy as np
 
 from dtfehydro.config import (ConfigError, check_config, config_to_toml, default_deck,
                               dumps_toml, load_config, output_dir, problem_registry)
+from dtfehydro.io.checkpoint import CheckpointError
 from dtfehydro.io.snapshot import SnapshotError, read_snapshot, state_from_snapshot, write_snapshot
 from dtfehydro.registry import RegistryError, lookup
+from dtfehydro.state import StateError
 
 log = logging.getLogger("dtfehydro")
 
-BAD_INPUT = (ConfigError, SnapshotError, FileNotFoundError, RegistryError)
+BAD_INPUT = (ConfigError, SnapshotError, FileNotFoundError, RegistryError, StateError,
+             CheckpointError)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -38,6 +43,13 @@ def _parser() -> argparse.ArgumentParser:
                    metavar="SECTION.KEY=VALUE", help="override a deck value (repeatable)")
     r.add_argument("--output", metavar="DIR", help="run directory (sets output.dir)")
 
+    rs = sub.add_parser("restart", help="continue a run from its newest valid checkpoint")
+    rs.add_argument("run_dir", metavar="RUN_DIR", help="run directory (with checkpoints/)")
+    rs.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="SECTION.KEY=VALUE", help="change a config value (logged; "
+                    "repeatable)")
+    rs.add_argument("--checkpoint", metavar="FILE", help="this checkpoint, not the newest")
+
     c = sub.add_parser("check", help="validate a deck and print the resolved config")
     c.add_argument("deck")
     c.add_argument("--set", dest="overrides", action="append", default=[],
@@ -46,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("init", help="print a commented default deck for a problem")
     i.add_argument("problem")
 
-    n = sub.add_parser("info", help="summarise a snapshot")
+    n = sub.add_parser("info", help="summarise a snapshot or a checkpoint")
     n.add_argument("snapshot")
 
     g = sub.add_parser("glass", help="make a relaxed periodic glass and write it as a snapshot")
@@ -56,6 +68,23 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--steps", type=int, default=None, help="relaxation steps")
     g.add_argument("--out", required=True, metavar="FILE", help="output HDF5 file")
+
+    cp = sub.add_parser("compare", help="DTFE vs SPH densities of a snapshot: scatter with "
+                        "sectors, slices, particle plots, sector table (docs/compare.md)")
+    cp.add_argument("snapshot")
+    cp.add_argument("--out", metavar="DIR", help="output folder (default: <snapshot>_compare)")
+    cp.add_argument("--axis", choices=("x", "y", "z"), default="z", help="slice normal (z)")
+    cp.add_argument("--at", type=float, default=None, help="slice position (default: box/2)")
+    cp.add_argument("--grid", type=int, default=128, help="slice pixels along its first axis")
+    cp.add_argument("--slab", type=float, default=None,
+                    help="thickness of the particle slab plot (default: the mean spacing)")
+    cp.add_argument("--n-neighbours", type=int, default=None,
+                    help="SPH neighbours (default: the snapshot's [hydro] n_neighbours, or 40)")
+
+    th = sub.add_parser("thermo", help="thermal equilibrium curve, stability and cooling "
+                        "times of a cooling/heating model (docs/thermodynamics.md)")
+    from dtfehydro.analysis.thermo import add_arguments as _thermo_arguments
+    _thermo_arguments(th)
     return p
 
 
@@ -64,7 +93,10 @@ def _initial_state(cfg):
         log.info("initial conditions from %s", cfg.ic.file)
         return state_from_snapshot(cfg.ic.file)
     module = lookup("problem", cfg.problem.type, problem_registry())
-    return module.make_ic(cfg.problem.params, cfg.hydro.gamma)
+    try:
+        return module.make_ic(cfg.problem.params, cfg.hydro.gamma)
+    except ValueError as exc:   # the problem's own parameter checks: bad input
+        raise ConfigError(f"{cfg.source}: {exc}") from None
 
 
 def cmd_run(args) -> int:
@@ -79,8 +111,27 @@ def cmd_run(args) -> int:
     from dtfehydro.simulation import Simulation
     log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
              cfg.run.t_end, outdir)
-    Simulation(cfg, state, outdir).run()
-    return 0
+    sim = Simulation(cfg, state, outdir)
+    sim.run()
+    return getattr(sim, "exit_code", 0)
+
+
+def cmd_restart(args) -> int:
+    from dtfehydro.io.checkpoint import latest_checkpoint, read_checkpoint
+    from dtfehydro.simulation import Simulation
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"{run_dir}: no such run directory")
+    ckpt = read_checkpoint(args.checkpoint) if args.checkpoint else \
+        latest_checkpoint(run_dir / "checkpoints")
+    if (run_dir / "stop").exists():
+        (run_dir / "stop").unlink()
+        log.info("removed the stop file left in %s", run_dir)
+    sim = Simulation.from_checkpoint(ckpt, run_dir, args.overrides)
+    log.info("restart %r from %s (t = %g, step %d)", sim.cfg.run.name, ckpt.path,
+             ckpt.state.t, ckpt.state.step)
+    sim.run()
+    return sim.exit_code
 
 
 def cmd_check(args) -> int:
@@ -111,9 +162,28 @@ def _stats_rows(name, a):
     return rows
 
 
+def _checkpoint_as_snapshot(path) -> dict:
+    from dtfehydro.io.checkpoint import read_checkpoint
+    import tomllib
+    c = read_checkpoint(path)
+    s = c.state
+    out = {"header": {"Code": "dtfehydro", "Version": c.version, "Time": s.t, "Step": s.step,
+                      "TimeStepLast": s.dt_last, "BoxSizeXYZ": s.box.tolist(), "NumPart": s.n,
+                      **{f"Run:{k}": v for k, v in c.run.items()},
+                      "PendingOutputs": np.asarray(c.pending_outputs).tolist()},
+           "units": {}, "config": tomllib.loads(c.config_toml) if c.config_toml else {}}
+    for name in ("pos", "vel", "mass", "u", "ids"):
+        out[name] = getattr(s, name)
+    out.update({f"extra:{k}": v for k, v in s.extra.items()})
+    out.update({f"deriv:{k}": v for k, v in c.deriv.items()})
+    return out
+
+
 def cmd_info(args) -> int:
-    snap = read_snapshot(args.snapshot)
-    out = [f"snapshot {args.snapshot}", "", "[Header]"]
+    from dtfehydro.io.checkpoint import is_checkpoint
+    ckpt = is_checkpoint(args.snapshot)
+    snap = _checkpoint_as_snapshot(args.snapshot) if ckpt else read_snapshot(args.snapshot)
+    out = [f"{'checkpoint' if ckpt else 'snapshot'} {args.snapshot}", "", "[Header]"]
     for k, v in snap["header"].items():
         out.append(f"  {k} = {np.asarray(v).tolist() if isinstance(v, np.ndarray) else v}")
     out += ["", "[Units] (cgs)"]
@@ -166,8 +236,39 @@ def _plain_stats(stats: dict) -> dict:
     return out
 
 
-COMMANDS = {"run": cmd_run, "check": cmd_check, "init": cmd_init, "info": cmd_info,
+def cmd_compare(args) -> int:
+    from dtfehydro.analysis.compare import SECTORS, compare_snapshot
+    if args.grid < 2:
+        raise ConfigError(f"--grid: must be >= 2, got {args.grid}")
+    if args.n_neighbours is not None and args.n_neighbours < 1:
+        raise ConfigError(f"--n-neighbours: must be >= 1, got {args.n_neighbours}")
+    d = compare_snapshot(args.snapshot, args.out, axis=args.axis, at=args.at, n_grid=args.grid,
+                         slab=args.slab, n_neighbours=args.n_neighbours)
+    print(f"{args.snapshot}: {d['sector'].size} particles, <rho> = {d['rho_mean']:.6g}")
+    for r in d["table"]:
+        print(f"  sector {r['sector']} ({SECTORS[r['sector']]}): {r['count']} "
+              f"({100 * r['fraction']:.2f}%), median rho_DTFE/rho_SPH {r['median_ratio']:.4g}")
+    for f in d["files"]:
+        print(f"wrote {f}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "restart": cmd_restart, "check": cmd_check, "init": cmd_init, "info": cmd_info,
             "glass": cmd_glass}
+
+
+COMMANDS["compare"] = cmd_compare
+
+
+def cmd_thermo(args) -> int:
+    from dtfehydro.analysis.thermo import run_command
+    try:
+        return run_command(args)
+    except ValueError as exc:   # bad model parameters or ranges: bad input
+        raise ConfigError(f"thermo: {exc}") from None
+
+
+COMMANDS["thermo"] = cmd_thermo
 
 
 def main(argv=None) -> int:
@@ -175,6 +276,7 @@ def main(argv=None) -> int:
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(message)s"))
     level = logging.WARNING if args.quiet else logging.DEBUG if args.verbose else logging.INFO
+    handler.setLevel(level)   # the run sets the logger to INFO for run.log; -q still holds
     old_level = log.level
     log.addHandler(handler)
     log.setLevel(level)

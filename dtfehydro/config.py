@@ -23,8 +23,8 @@ from typing import Any
 from dtfehydro.registry import RegistryError, lookup
 from dtfehydro.units import UnitError, UnitSystem
 
-HYDRO_METHODS = ("dtfe",)
-VISCOSITY_MODELS = ("none", "tess")
+HYDRO_METHODS = ("dtfe", "sph")
+VISCOSITY_MODELS = ("none", "tess", "sph")
 VISCOSITY_SWITCHES = ("none", "cd")
 TESSELLATION_BACKENDS = ("qhull",)
 FLIP_REMAPS = ("pressure", "none")
@@ -52,6 +52,10 @@ class _Section:
         return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
 
 
+WALL = "wall-clock time"   # a dimension of its own: seconds, never code units
+_nonneg_wall = (lambda v: v >= 0, "must be >= 0")
+
+
 @dataclass(frozen=True)
 class RunConfig(_Section):
     name: str = _key(str, "", "run name; output goes to runs/<name>/ (default: the deck's file stem)")
@@ -65,6 +69,9 @@ class RunConfig(_Section):
                          check=(lambda v: v > 0, "must be > 0"))
     log_every: int = _key(int, 10, "progress line every this many steps",
                           check=(lambda v: v >= 1, "must be >= 1"))
+    wall_limit: float = _key(float, 0.0, "wall-clock limit of one run segment: seconds or a "
+                             "string like \"12 h\"; the run checkpoints and exits 0 before it "
+                             "(0 = none)", dim=WALL, check=_nonneg_wall)
 
 
 @dataclass(frozen=True)
@@ -85,6 +92,9 @@ class ICConfig(_Section):
 @dataclass(frozen=True)
 class HydroConfig(_Section):
     method: str = _key(str, "dtfe", "hydro scheme", choices=HYDRO_METHODS)
+    n_neighbours: int = _key(int, 40, "SPH: neighbours inside the kernel support 2h (SPH "
+                             "mode, SPH-kernel viscosity and `compare`)",
+                             check=(lambda v: v >= 1, "must be >= 1"))
     gamma: float = _key(float, 5.0 / 3.0, "adiabatic index", dim="dimensionless",
                         check=(lambda v: v > 1, "must be > 1"))
     flip_remap: str = _key(str, "pressure", "what a flip of the tessellation keeps continuous: "
@@ -108,6 +118,7 @@ _nonneg = (lambda v: v >= 0, "must be >= 0")
 @dataclass(frozen=True)
 class ViscosityConfig(_Section):
     model: str = _key(str, "tess", "artificial viscosity", choices=VISCOSITY_MODELS)
+    balsara: bool = _key(bool, True, "SPH-kernel viscosity: Balsara (1995) shear factor")
     alpha: float = _key(float, 1.0, "linear viscosity coefficient (maximum with a switch)",
                         dim="dimensionless", check=_nonneg)
     beta: float = _key(float, 2.0, "quadratic viscosity coefficient", dim="dimensionless",
@@ -125,6 +136,20 @@ class TessellationConfig(_Section):
     margin: float = _key(float, 3.0, "periodic image margin in mean interparticle spacings",
                          dim="dimensionless", check=(lambda v: v >= 1, "must be >= 1"))
     backend: str = _key(str, "qhull", "Delaunay backend", choices=TESSELLATION_BACKENDS)
+
+
+@dataclass(frozen=True)
+class CheckpointConfig(_Section):
+    every_steps: int = _key(int, 0, "checkpoint every this many steps (0 = off)",
+                            check=(lambda v: v >= 0, "must be >= 0"))
+    every_time: float = _key(float, 0.0, "checkpoint every this much simulation time (0 = off)",
+                             dim="time", check=(lambda v: v >= 0, "must be >= 0"))
+    every_wall: float = _key(float, 3600.0, "checkpoint every this much wall-clock time: "
+                             "seconds or a string like \"30 min\" (0 = off)", dim=WALL,
+                             check=_nonneg_wall)
+    keep: int = _key(int, 3, "keep the newest this many checkpoints",
+                     check=(lambda v: v >= 1, "must be >= 1"))
+    at_end: bool = _key(bool, True, "write a checkpoint when the run ends (t_end or max_steps)")
 
 
 @dataclass(frozen=True)
@@ -158,6 +183,7 @@ class Config:
     hydro: HydroConfig
     viscosity: ViscosityConfig
     tessellation: TessellationConfig
+    checkpoint: CheckpointConfig = CheckpointConfig()
     units: UnitSystem = UnitSystem()
     source: str = "<dict>"
 
@@ -167,8 +193,10 @@ class Config:
 
 
 _SECTIONS = {"run": RunConfig, "output": OutputConfig, "ic": ICConfig, "hydro": HydroConfig,
-             "viscosity": ViscosityConfig, "tessellation": TessellationConfig}
-SECTION_ORDER = ("run", "output", "ic", "problem", "hydro", "viscosity", "tessellation", "units")
+             "viscosity": ViscosityConfig, "tessellation": TessellationConfig,
+             "checkpoint": CheckpointConfig}
+SECTION_ORDER = ("run", "output", "ic", "problem", "hydro", "viscosity", "tessellation",
+                 "checkpoint", "units")
 _UNITS_DOC = {"length": "code length unit", "mass": "code mass unit", "time": "code time unit"}
 
 
@@ -224,6 +252,8 @@ def _coerce(value, type_, elem, dim, units: UnitSystem, raw_text: str | None):
     """Convert ``value`` to ``type_``; raise _Bad(message) when it cannot be."""
     if type_ is None:
         return value
+    if type_ is float and dim == WALL:
+        return _wall_seconds(value)
     if type_ is float:
         try:
             return units.to_code(value, dim)
@@ -258,6 +288,22 @@ def _coerce(value, type_, elem, dim, units: UnitSystem, raw_text: str | None):
                 raise _Bad(f"element {i}: {exc}") from None
         return tuple(out)
     raise _Bad(f"unsupported type {type_!r}")  # pragma: no cover
+
+
+def _wall_seconds(value) -> float:
+    """A wall-clock duration in seconds: a number (seconds) or a string like "12 h"."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if not isinstance(value, str):
+        raise _Bad(f"expected seconds or a string like '12 h', got {_fmt(value)}")
+    from dtfehydro.units import parse_quantity
+    try:
+        q = parse_quantity(value)
+        return float(q.to_value("s"))
+    except UnitError as exc:
+        raise _Bad(str(exc)) from None
+    except Exception:  # astropy UnitConversionError: not a time
+        raise _Bad(f"expected a wall-clock time like '12 h', got {value!r}") from None
 
 
 def _check_value(section, key, value, meta, ctx):
@@ -465,11 +511,13 @@ def load_config(path, overrides=()) -> Config:
     return _build(raw, ctx, base_dir=path.resolve().parent, default_name=path.stem)
 
 
-def config_from_dict(d: dict, source: str = "<snapshot>") -> Config:
-    """Rebuild (and re-validate) a Config from a resolved dict such as ``Config.to_dict()``."""
+def config_from_dict(d: dict, source: str = "<snapshot>", overrides=()) -> Config:
+    """Rebuild (and re-validate) a Config from a resolved dict such as ``Config.to_dict()``;
+    ``overrides`` are "section.key=value" strings as for :func:`load_config`."""
     raw = copy.deepcopy(dict(d))
+    origin = _apply_overrides(raw, overrides)
     name = raw.get("run", {}).get("name") if isinstance(raw.get("run"), dict) else None
-    return _build(raw, _Ctx(source), base_dir=None, default_name=name or "run")
+    return _build(raw, _Ctx(source, origin), base_dir=None, default_name=name or "run")
 
 
 def check_config(path, overrides=()) -> tuple[Config, list[str]]:

@@ -26,7 +26,7 @@ from .tessellation import Tessellation, periodic_delaunay
 @dataclass(frozen=True)
 class HydroParams:
     gamma: float = 5.0 / 3.0
-    viscosity: str = "tess"      # "none" | "tess"
+    viscosity: str = "tess"      # "none" | "tess" | "sph"
     alpha: float = 1.0           # the maximum (or constant) alpha
     beta: float = 2.0            # the quadratic coefficient at alpha = alpha_max
     switch: str = "cd"           # "none" (alpha constant) | "cd"
@@ -37,6 +37,9 @@ class HydroParams:
     remap_fraction: float = 1.0   # fraction f of the flip's pressure jump removed (u *= ratio^f)
     conduction: float = 0.0       # artificial conduction coefficient (0: off)
     regularise: float = 0.5       # drift towards star centroids at speed ~ regularise * c
+    method: str = "dtfe"          # "dtfe" | "sph" (sph.py)
+    n_neighbours: int = 40        # SPH: neighbours inside 2h (SPH mode and "sph" viscosity)
+    balsara: bool = True          # SPH-kernel viscosity: Balsara (1995) shear factor
 
     @classmethod
     def from_config(cls, cfg) -> "HydroParams":
@@ -47,7 +50,9 @@ class HydroParams:
                    flip_remap=cfg.hydro.flip_remap,
                    remap_fraction=cfg.hydro.remap_fraction,
                    conduction=cfg.hydro.conduction,
-                   regularise=cfg.hydro.regularise)
+                   regularise=cfg.hydro.regularise,
+                   method=cfg.hydro.method, n_neighbours=cfg.hydro.n_neighbours,
+                   balsara=v.balsara)
 
 
 @dataclass
@@ -112,7 +117,12 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
     """All derivatives at the current positions.  ``vel`` (default state.vel) is the velocity
     used for dV/dt (the integrator passes the predicted end-of-step velocity).  ``vstar_old``:
     the star volumes of the previous tessellation at the current positions; when given, the
-    flip remap (``params.flip_remap``) is applied to state.u before pressures are computed."""
+    flip remap (``params.flip_remap``) is applied to state.u before pressures are computed.
+    ``params.method == "sph"``: the SPH derivatives (sph.evaluate; ``tess`` and ``vstar_old``
+    unused)."""
+    if params.method == "sph":
+        from . import sph
+        return sph.evaluate(state, params, vel=vel)
     if tess is None:
         tess = tessellate(state, params)
     if vel is None:
@@ -148,14 +158,18 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
         tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, alpha,
                              params.beta / params.alpha if params.alpha > 0 else 0.0, q)
         coef += q
-    elif params.viscosity != "none":
-        raise ValueError(f"unknown viscosity model {params.viscosity!r} (use 'none' or 'tess')")
+    elif params.viscosity not in ("none", "sph"):
+        raise ValueError(f"unknown viscosity model {params.viscosity!r} "
+                         "(use 'none', 'tess' or 'sph')")
     force = np.empty((n, 3))
     dtfe_forces(tess.tets, grad, coef, force)
     acc = force / state.mass[:, None]
     dudt = -(P / DIM_FACTOR) * dvstar / state.mass
     if params.viscosity == "tess":
         viscous_heating(tess.tets, q, dvdt, state.mass, dudt)
+    elif params.viscosity == "sph":     # Monaghan (1992) Pi_ij on the SPH pairs (sph.py)
+        from .sph import add_sph_viscosity
+        add_sph_viscosity(state, params, vel, rho, cs, acc, dudt)
     if params.conduction > 0:
         tet_conduction(tess.tets, state.u, state.mass, cs, vstar, params.conduction, dudt)
     return Derivatives(tess, vol, grad, vstar, nstar, rho, P, cs, spacing, acc, dudt, dvdt, div, q,

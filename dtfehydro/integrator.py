@@ -29,12 +29,18 @@ def timestep(state: ParticleState, d: Derivatives, cfl: float, dt_max: float = n
               the largest vertex sound speed plus twice the compression speed l_T w_T)
     accel:    cfl * sqrt(l_i / |a_i|)
     energy:   0.5 * u_i / |du_i/dt| where u decreases
+    SPH mode (derivatives with ``vsig``, sph.py): courant = cfl * min_i h_i / v_sig,i
+    (Monaghan 1997 signal velocity), l_i = h_i in the accel criterion.
     """
     l = d.spacing
     cand = {}
     with np.errstate(divide="ignore"):
-        cand["courant"] = cfl * float(tet_signal_timestep(d.tess.tets, l, d.cs, d.dvdt_tet,
-                                                          d.vstar, d.nstar.astype(np.float64)))
+        if getattr(d, "vsig", None) is not None:
+            cand["courant"] = cfl * float(np.min(d.h / d.vsig))
+        else:
+            cand["courant"] = cfl * float(tet_signal_timestep(d.tess.tets, l, d.cs, d.dvdt_tet,
+                                                              d.vstar,
+                                                              d.nstar.astype(np.float64)))
         amag = np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc))
         cand["accel"] = float(np.min(cfl * np.sqrt(l / amag)))
         cool = d.dudt < 0
@@ -104,12 +110,13 @@ def kdk_step(state: ParticleState, d: Derivatives, params: HydroParams, dt: floa
     state.u += h * d.dudt
     state.pos += dt * state.vel
     vstar_old = None
-    if params.flip_remap != "none":
+    dtfe = params.method != "sph"     # SPH mode: no flip remap, no regularisation
+    if dtfe and params.flip_remap != "none":
         # the old connectivity at the new (unwrapped) positions: its star volumes differ from
         # the new tessellation's only where the tessellation flipped
         vol_old, _ = tet_volumes(d.tess, state.pos)
         vstar_old = star_volumes(d.tess, vol_old)
-    if params.regularise > 0:
+    if dtfe and params.regularise > 0:
         regularise(state, d, params, dt)
     state.wrap()
     vpred = state.vel + h * d.acc

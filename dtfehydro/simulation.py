@@ -2,9 +2,13 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import logging
 import math
+import signal
+import threading
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -12,14 +16,15 @@ import numpy as np
 from . import __version__
 from .forces import Derivatives, HydroParams, evaluate
 from .integrator import init_switch, kdk_step, timestep
-from .state import ParticleState
-from .tessellation import changed_tets, tet_keys
+from .state import ParticleState, StateError, validate_state
+from .tessellation import TessellationError, changed_tets, tet_keys
 
 log = logging.getLogger("dtfehydro")
 
 DIAG_COLUMNS = ["step", "t", "dt", "dt_criterion", "mass", "px", "py", "pz", "e_kin", "e_th",
                 "e_tot", "rel_e_err", "v_rms", "rho_scatter", "n_tets", "changed_tets",
                 "alpha_mean", "alpha_max", "margin", "wall_s"]
+DT_COLLAPSE = 1e-10   # a time step below this fraction of t_end is a collapse: the run fails
 
 
 def output_times(t_start: float, t_end: float, snapshot_dt: float, extra=()) -> list[float]:
@@ -43,7 +48,7 @@ class Simulation:
         self.state = state
         self.outdir = Path(outdir) if outdir is not None else None
         self.params = HydroParams.from_config(config)
-        if config.hydro.method != "dtfe":
+        if config.hydro.method not in ("dtfe", "sph"):
             raise ValueError(f"hydro.method {config.hydro.method!r} is not available yet")
         self.deriv: Derivatives | None = None
         self._keys = None
@@ -55,10 +60,29 @@ class Simulation:
         self._log_handler = None
         self.on_step = None          # optional callback(sim) after every step (analysis)
         self._last_snapshot_t = None
+        self._outs: list[float] = []      # pending output times
+        self._restored = None             # the Checkpoint this run continues (from_checkpoint)
+        self._next_ckpt_t = math.inf
+        self._last_ckpt_step = None
+        self._last_ckpt_wall = time.perf_counter()
+        self.stop_reason = None
+        self.exit_code = 0
+        self._signal = None
 
     # -- physics -----------------------------------------------------------------
     def initialise(self) -> None:
-        self.deriv = evaluate(self.state, self.params)
+        """Validate the initial conditions (StateError: bad input) and evaluate the first
+        derivatives."""
+        cfg = self.cfg
+        source = cfg.ic.file or f"{cfg.source}: [problem] type = {cfg.problem.type!r}"
+        for w in validate_state(self.state, source):
+            log.warning(w)
+        try:
+            self.deriv = evaluate(self.state, self.params)
+        except TessellationError as exc:
+            raise StateError(f"{source}: {self.state.n} particles in the box "
+                             f"{self.state.box.tolist()} cannot be tessellated with a margin of "
+                             f"{cfg.tessellation.margin:g} spacings ({exc})") from None
         init_switch(self.state, self.deriv, self.params)
         self._keys = tet_keys(self.deriv.tess)
         self.e0 = self.total_energy()
@@ -119,7 +143,9 @@ class Simulation:
         except Exception:   # units module without this helper: dimensionless code units
             return {"length": 1.0, "mass": 1.0, "time": 1.0}
 
-    def _open_outputs(self) -> None:
+    def _open_outputs(self, resume_step: int | None = None) -> None:
+        """Open run.log and diagnostics.csv; ``resume_step``: a restart, which keeps the rows
+        up to that step (later ones were written after the checkpoint) and appends."""
         self.outdir.mkdir(parents=True, exist_ok=True)
         from .config import config_to_toml
         (self.outdir / "config.toml").write_text(config_to_toml(self.cfg))
@@ -128,9 +154,18 @@ class Simulation:
         log.addHandler(self._log_handler)
         if log.level == logging.NOTSET or log.level > logging.INFO:
             log.setLevel(logging.INFO)
-        self._diag_file = open(self.outdir / "diagnostics.csv", "w", newline="")
-        self._diag_writer = csv.DictWriter(self._diag_file, fieldnames=DIAG_COLUMNS)
+        diag = self.outdir / "diagnostics.csv"
+        kept = []
+        if resume_step is not None and diag.exists():
+            with open(diag, newline="") as f:
+                kept = [r for r in csv.DictReader(f)
+                        if r.get("step", "").isdigit() and int(r["step"]) <= resume_step]
+        self._diag_file = open(diag, "w", newline="")
+        self._diag_writer = csv.DictWriter(self._diag_file, fieldnames=DIAG_COLUMNS,
+                                           restval="", extrasaction="ignore")
         self._diag_writer.writeheader()
+        self._diag_writer.writerows(kept)
+        self._diag_file.flush()
 
     def _close_outputs(self) -> None:
         if self._diag_file is not None:
@@ -150,32 +185,48 @@ class Simulation:
 
     # -- the run loop -------------------------------------------------------------------
     def run(self) -> ParticleState:
-        """Run to run.t_end, hitting every output time exactly."""
+        """Run to run.t_end, hitting every output time exactly.
+
+        Checkpoints at the [checkpoint] intervals and at the end; stops early (after a
+        checkpoint) on a ``stop`` file in the run directory, at run.wall_limit, on SIGTERM or
+        SIGINT.  ``self.stop_reason`` says why it stopped early (None: it finished) and
+        ``self.exit_code`` is the exit code the CLI returns (0; 128 + signal number after a
+        signal).  A Simulation made by :meth:`from_checkpoint` continues its checkpoint."""
         cfg = self.cfg
         self.history: list[dict] = []
+        restart = self._restored is not None
+        self.stop_reason, self.exit_code, self._signal = None, 0, None
+        self._segment0 = time.perf_counter()
         if self.outdir is not None:
-            self._open_outputs()
+            self._open_outputs(resume_step=self.state.step if restart else None)
+        old_handlers = self._install_signal_handlers()
         try:
             log.info("dtfehydro %s: %d particles, box %s, method %s, viscosity %s",
                      __version__, self.state.n, self.state.box.tolist(), cfg.hydro.method,
                      self.params.viscosity)
-            self.initialise()
-            self._record(self.diagnostics())
-            self.write_snapshot()
             t_end = cfg.run.t_end
-            outs = output_times(self.state.t, t_end, cfg.output.snapshot_dt,
-                                cfg.output.snapshot_times)
-            k = 0
+            if restart:
+                log.info("restart from %s at t = %.6g, step %d", self._restored.path,
+                         self.state.t, self.state.step)
+            else:
+                self.initialise()
+                self._remove_old_checkpoints()
+                self._record(self.diagnostics())
+                self.write_snapshot()
+                self._outs = output_times(self.state.t, t_end, cfg.output.snapshot_dt,
+                                          cfg.output.snapshot_times)
+                self._next_ckpt_t = self._next_checkpoint_time()
+            self._last_ckpt_wall = time.perf_counter()
             while self.state.t < t_end and self.state.step < cfg.run.max_steps:
-                dt, crit = timestep(self.state, self.deriv, cfg.run.cfl, cfg.run.dt_max,
-                                    self.params)
-                t_next = outs[k]
+                wall_step0 = time.perf_counter()
+                dt, crit = self._timestep()
+                t_next = self._outs[0]
                 hit = False
                 if self.state.t + dt >= t_next * (1 - 1e-12):
                     dt, crit, hit = t_next - self.state.t, crit + "+output", True
                 elif self.state.t + 1.5 * dt > t_next:   # avoid a sliver step before output
                     dt = 0.5 * (t_next - self.state.t)
-                self.step(dt)
+                self._advance(dt)
                 if hit:
                     self.state.t = t_next            # exact, free of round-off accumulation
                 row = self.diagnostics(dt, crit)
@@ -186,16 +237,28 @@ class Simulation:
                     self._progress(row, t_end)
                 if hit:
                     self.write_snapshot()
-                    k += 1
-                if self.outdir is not None and (self.outdir / "stop").exists():
-                    log.info("stop file found: stopping at t = %.6g", self.state.t)
+                    self._outs.pop(0)
+                reason = self._stop_requested(time.perf_counter() - wall_step0)
+                if reason is not None or self._checkpoint_due():
+                    self.write_checkpoint(reason or "interval")
+                if reason is not None:
+                    self.stop_reason = reason
+                    log.warning("stopping at t = %.6g, step %d (%s); continue with "
+                                "`dtfehydro restart %s`", self.state.t, self.state.step, reason,
+                                self.outdir if self.outdir is not None else "RUN_DIR")
                     break
+            if self.stop_reason is None and cfg.checkpoint.at_end:
+                self.write_checkpoint("end")
             if self._last_snapshot_t != self.state.t:
-                self.write_snapshot()          # the end state (max_steps or stop file)
+                # the end state (max_steps or a stop): provisional, the checkpoint holds the
+                # snapshot index before it, so a restart overwrites it with the next output
+                self.write_snapshot()
             log.info("done: t = %.6g after %d steps, energy error %.3e, wall %.1f s",
-                     self.state.t, self.state.step, self.history[-1]["rel_e_err"],
+                     self.state.t, self.state.step,
+                     self.diagnostics()["rel_e_err"],
                      time.perf_counter() - self._wall0)
         finally:
+            self._restore_signal_handlers(old_handlers)
             self._close_outputs()
         return self.state
 
@@ -206,3 +269,265 @@ class Simulation:
         log.info("step %6d  t %.5g  dt %.3g (%s)  E err %+.2e  changed tets %d  wall %.1f s  "
                  "ETA %.0f s", row["step"], row["t"], row["dt"], row["dt_criterion"],
                  row["rel_e_err"], row["changed_tets"], wall, eta)
+
+    # -- failures --------------------------------------------------------------------------
+    def _timestep(self):
+        cfg = self.cfg
+        try:
+            dt, crit = timestep(self.state, self.deriv, cfg.run.cfl, cfg.run.dt_max, self.params)
+        except FloatingPointError as exc:
+            raise self._failure(str(exc)) from None
+        if dt < DT_COLLAPSE * cfg.run.t_end:
+            raise self._failure(f"the time step collapsed to {dt:.3g} (< {DT_COLLAPSE:g} t_end; "
+                                f"criterion {crit}); {self._limiting_particle(crit)}")
+        return dt, crit
+
+    def _advance(self, dt: float) -> None:
+        try:
+            self.step(dt)
+        except (FloatingPointError, ArithmeticError, TessellationError, ValueError) as exc:
+            bad = self._first_bad_particle()
+            raise self._failure(bad or f"{type(exc).__name__}: {exc}") from None
+        bad = self._first_bad_particle(check_deriv=True)
+        if bad:
+            raise self._failure(bad)
+
+    def _first_bad_particle(self, check_deriv: bool = False) -> str:
+        s = self.state
+        checks = [("position", s.pos), ("velocity", s.vel), ("internal energy", s.u)]
+        if check_deriv and self.deriv is not None:
+            checks += [("acceleration", self.deriv.acc), ("du/dt", self.deriv.dudt)]
+        for name, a in checks:
+            bad = ~np.isfinite(a.reshape(s.n, -1)).all(axis=1)
+            if name == "internal energy":
+                bad |= ~(a > 0)
+            if np.any(bad):
+                i = int(np.nonzero(bad)[0][0])
+                return (f"particle id {int(s.ids[i])} (index {i}) has {name} {a[i].tolist()!r} "
+                        f"({int(bad.sum())} bad particles)")
+        return ""
+
+    def _limiting_particle(self, crit: str) -> str:
+        d, s = self.deriv, self.state
+        l = d.spacing
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if crit.startswith("accel"):
+                est = np.sqrt(l / np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc)))
+            elif crit.startswith("energy"):
+                est = np.where(d.dudt < 0, s.u / -d.dudt, np.inf)
+            else:
+                est = l / (d.cs + np.abs(getattr(d, "div", 0.0)) * l)
+        i = int(np.nanargmin(est))
+        return (f"limited by particle id {int(s.ids[i])} (index {i}): spacing {l[i]:.3g}, "
+                f"sound speed {d.cs[i]:.3g}, |a| {float(np.linalg.norm(d.acc[i])):.3g}, "
+                f"u {s.u[i]:.3g}, du/dt {d.dudt[i]:.3g}")
+
+    def _failure(self, what: str) -> "SimulationError":
+        s = self.state
+        path = None
+        if self.outdir is not None:
+            from .io.snapshot import write_snapshot
+            path = self.outdir / f"failure_step{s.step:06d}.h5"
+            try:
+                write_snapshot(path, s, {}, self.cfg.to_dict(), self._units_cgs())
+            except Exception as exc:  # the diagnostic must not hide the failure
+                log.error("could not write the diagnostic snapshot %s: %s", path, exc)
+                path = None
+        msg = f"step {s.step}, t = {s.t:.6g}: {what}"
+        if path is not None:
+            msg += f"; diagnostic snapshot {path}"
+        log.error(msg)
+        return SimulationError(msg)
+
+    # -- stopping ----------------------------------------------------------------------------
+    def _install_signal_handlers(self):
+        if threading.current_thread() is not threading.main_thread():
+            return None
+        old = {}
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                old[sig] = signal.signal(sig, self._on_signal)
+            except (ValueError, OSError):
+                pass
+        return old
+
+    def _restore_signal_handlers(self, old) -> None:
+        for sig, handler in (old or {}).items():
+            signal.signal(sig, handler)
+
+    def _on_signal(self, signum, frame) -> None:
+        if self._signal is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt          # a second Ctrl-C: stop now, no checkpoint
+        self._signal = signum
+        log.warning("%s received: checkpointing and stopping after this step",
+                    signal.Signals(signum).name)
+
+    def _stop_requested(self, step_wall: float) -> str | None:
+        if self._signal is not None:
+            self.exit_code = 128 + int(self._signal)
+            return signal.Signals(self._signal).name
+        if self.outdir is not None and (self.outdir / "stop").exists():
+            (self.outdir / "stop").unlink(missing_ok=True)
+            log.info("stop file found (and removed)")
+            return "stop file"
+        limit = self.cfg.run.wall_limit
+        if limit > 0 and time.perf_counter() - self._segment0 + 1.5 * step_wall >= limit:
+            return f"wall-clock limit {limit:g} s"
+        return None
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    def _next_checkpoint_time(self) -> float:
+        every = self.cfg.checkpoint.every_time
+        if every <= 0:
+            return math.inf
+        return (math.floor(self.state.t / every + 1e-9) + 1) * every
+
+    def _checkpoint_due(self) -> bool:
+        c, s = self.cfg.checkpoint, self.state
+        due = c.every_steps > 0 and s.step % c.every_steps == 0
+        if s.t >= self._next_ckpt_t * (1 - 1e-12):
+            due, self._next_ckpt_t = True, self._next_checkpoint_time()
+        if c.every_wall > 0 and time.perf_counter() - self._last_ckpt_wall >= c.every_wall:
+            due = True
+        return due
+
+    @property
+    def checkpoint_dir(self) -> Path | None:
+        return self.outdir / "checkpoints" if self.outdir is not None else None
+
+    def checkpoint_state(self):
+        """Everything the next step consumes, as a :class:`dtfehydro.io.checkpoint.Checkpoint`:
+        the state (with ``extra``), the derivatives held between steps (evaluated at mid-step
+        u and the predicted velocity, so not recomputable from the state) except the pure
+        geometry of the tessellation (``DERIVABLE``), and the run's bookkeeping."""
+        from .config import config_to_toml
+        from .io.checkpoint import Checkpoint
+        arrays, scalars = {}, {}
+        for name, v in _fields_of(self.deriv).items():
+            if name in DERIVABLE:
+                continue
+            if isinstance(v, np.ndarray) and v.dtype.kind in "fiub":
+                arrays[name] = v
+            elif isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+                scalars[name] = v
+        run = {"e0": float(self.e0), "snap_index": int(self._snap_index),
+               "last_snapshot_t": self._last_snapshot_t, "changed_tets": int(self._changed),
+               "wall_elapsed": time.perf_counter() - self._wall0,
+               "next_checkpoint_t": float(self._next_ckpt_t),
+               "schedule": _schedule_key(self.cfg), "method": self.cfg.hydro.method}
+        return Checkpoint(self.state, config_to_toml(self.cfg), arrays, scalars, run,
+                          np.asarray(self._outs, dtype=np.float64), __version__)
+
+    def write_checkpoint(self, reason: str = "") -> Path | None:
+        """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
+        if self.outdir is None or self._last_ckpt_step == self.state.step:
+            return None
+        from .io.checkpoint import checkpoint_name, prune_checkpoints, write_checkpoint
+        path = write_checkpoint(self.checkpoint_dir / checkpoint_name(self.state.step),
+                                self.checkpoint_state())
+        prune_checkpoints(self.checkpoint_dir, self.cfg.checkpoint.keep)
+        self._last_ckpt_step = self.state.step
+        self._last_ckpt_wall = time.perf_counter()
+        log.info("checkpoint %s at t = %.6g, step %d (%s)", path.name, self.state.t,
+                 self.state.step, reason)
+        return path
+
+    def _remove_old_checkpoints(self) -> None:
+        """A fresh run in a used run directory: the old run's checkpoints must not be taken
+        for this run's."""
+        from .io.checkpoint import list_checkpoints
+        old = list_checkpoints(self.checkpoint_dir) if self.outdir is not None else []
+        if old:
+            log.warning("removing %d checkpoints of an earlier run in %s", len(old),
+                        self.checkpoint_dir)
+            for p in old:
+                p.unlink(missing_ok=True)
+
+    @classmethod
+    def from_checkpoint(cls, source, outdir=None, overrides=()) -> "Simulation":
+        """A Simulation that continues a checkpoint (a path or a Checkpoint) bit for bit.
+
+        ``overrides`` ("section.key=value") change the checkpoint's config; each changed key is
+        logged (a changed physics key ends the bitwise identity with the uninterrupted run).
+        """
+        from .config import config_from_dict
+        from .io.checkpoint import Checkpoint, read_checkpoint
+        ckpt = source if isinstance(source, Checkpoint) else read_checkpoint(source)
+        saved = tomllib.loads(ckpt.config_toml)
+        cfg = config_from_dict(saved, source=str(ckpt.path or "<checkpoint>"),
+                               overrides=overrides)
+        for line in _config_changes(saved, cfg.to_dict()):
+            log.warning("restart: %s", line)
+        sim = cls(cfg, ckpt.state, outdir)
+        sim._restore(ckpt, schedule_changed=ckpt.run.get("schedule") != _schedule_key(cfg))
+        return sim
+
+    def _restore(self, ckpt, schedule_changed: bool = False) -> None:
+        # the tessellation of the checkpointed positions is deterministic: re-tessellating gives
+        # the same tess and geometry; every other derivative comes from the file
+        d = evaluate(self.state.copy(), self.params)
+        fields_now = _fields_of(d)
+        if "vstar" in ckpt.deriv and "vstar" in fields_now and \
+                not np.array_equal(ckpt.deriv["vstar"], fields_now["vstar"]):
+            log.warning("restart: the re-tessellation differs from the checkpointed one; the "
+                        "continuation will not be bitwise identical")
+        for name, a in ckpt.deriv.items():
+            if name in fields_now:
+                setattr(d, name, a)
+        for name, v in ckpt.deriv_scalars.items():
+            if name in fields_now:
+                setattr(d, name, type(fields_now[name])(v))
+        self.deriv = d
+        init_switch(self.state, d, self.params)       # a viscosity switched on at restart
+        self._keys = tet_keys(d.tess) if getattr(d, "tess", None) is not None else None
+        r = ckpt.run
+        self.e0 = float(r["e0"])
+        self._snap_index = int(r["snap_index"])
+        self._last_snapshot_t = r["last_snapshot_t"]
+        self._changed = int(r.get("changed_tets", 0))
+        self._wall0 = time.perf_counter() - float(r.get("wall_elapsed", 0.0))
+        self._last_ckpt_step = self.state.step
+        self._restored = ckpt
+        if schedule_changed or len(ckpt.pending_outputs) == 0:
+            self._outs = output_times(self.state.t, self.cfg.run.t_end,
+                                      self.cfg.output.snapshot_dt, self.cfg.output.snapshot_times)
+        else:
+            self._outs = [float(t) for t in ckpt.pending_outputs]
+        nxt = float(r.get("next_checkpoint_t", math.inf))
+        self._next_ckpt_t = self._next_checkpoint_time() \
+            if schedule_changed or not math.isfinite(nxt) else nxt
+
+
+DERIVABLE = ("grad", "vol")   # pure geometry of (tessellation, positions): not checkpointed
+
+
+class SimulationError(RuntimeError):
+    """A run that cannot go on (NaN, collapsed time step); names step, particle, quantity."""
+
+
+def _fields_of(obj) -> dict:
+    if dataclasses.is_dataclass(obj):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    return dict(vars(obj))
+
+
+def _schedule_key(cfg) -> str:
+    """What the output and checkpoint schedules depend on (a change means: recompute them)."""
+    return repr((cfg.run.t_end, cfg.output.snapshot_dt, tuple(cfg.output.snapshot_times),
+                 cfg.checkpoint.every_time))
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _config_changes(old: dict, new: dict) -> list[str]:
+    a, b = _flat(old), _flat(new)
+    return [f"{k} changed from {a.get(k, '(unset)')!r} to {b.get(k, '(unset)')!r}"
+            for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]

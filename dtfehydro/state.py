@@ -71,3 +71,70 @@ class ParticleState:
 
     def momentum(self) -> np.ndarray:
         return np.sum(self.mass[:, None] * self.vel, axis=0)
+
+
+class StateError(ValueError):
+    """Initial conditions that cannot be run; the message names the source and the particle."""
+
+
+def _first(mask: np.ndarray) -> int:
+    return int(np.nonzero(mask)[0][0])
+
+
+def validate_state(state: ParticleState, source: str = "initial conditions") -> list[str]:
+    """Check initial conditions before a run; returns warnings, raises :class:`StateError`.
+
+    Errors: no particles (or fewer than 5), NaN or infinite values, non-positive masses or
+    internal energies, duplicate ids, duplicate positions.  Positions outside [0, L) are
+    wrapped into the box in place, with a warning (periodic box: an IC in [-L/2, L/2) is
+    legitimate).  Each message names ``source`` and the first offending particle.
+    """
+    n = state.n
+    if n == 0:
+        raise StateError(f"{source}: zero particles")
+    if n < 5:
+        raise StateError(f"{source}: {n} particles; a 3D tessellation needs at least 5")
+
+    def who(i):
+        return f"particle id {int(state.ids[i])} (index {i})"
+
+    arrays = [("position", state.pos), ("velocity", state.vel), ("mass", state.mass),
+              ("internal energy", state.u)] + [(f"extra[{k!r}]", np.asarray(v))
+                                               for k, v in state.extra.items()]
+    for name, a in arrays:
+        if a.dtype.kind != "f":
+            continue
+        bad = ~np.isfinite(a.reshape(n, -1)).all(axis=1) if a.shape[:1] == (n,) else None
+        if bad is not None and np.any(bad):
+            i = _first(bad)
+            raise StateError(f"{source}: {who(i)} has a non-finite {name} {a[i].tolist()!r} "
+                             f"({int(bad.sum())} such particles)")
+    for name, a in (("mass", state.mass), ("internal energy", state.u)):
+        bad = a <= 0
+        if np.any(bad):
+            i = _first(bad)
+            raise StateError(f"{source}: {who(i)} has {name} {float(a[i])!r} <= 0 "
+                             f"({int(bad.sum())} such particles)")
+    order = np.argsort(state.ids, kind="stable")
+    same = state.ids[order][1:] == state.ids[order][:-1]
+    if np.any(same):
+        j = _first(same)
+        raise StateError(f"{source}: particles at index {int(order[j])} and {int(order[j + 1])} "
+                         f"share the id {int(state.ids[order[j]])}")
+    warnings = []
+    outside = np.any((state.pos < 0) | (state.pos >= state.box), axis=1)
+    if np.any(outside):
+        i = _first(outside)
+        warnings.append(f"{source}: {int(outside.sum())} particles outside the box "
+                        f"[0, {state.box.tolist()}) were wrapped into it (first: {who(i)} at "
+                        f"{state.pos[i].tolist()})")
+        state.wrap()
+    order = np.lexsort(state.pos.T[::-1])
+    p = state.pos[order]
+    same = np.all(p[1:] == p[:-1], axis=1)
+    if np.any(same):
+        j = _first(same)
+        a, b = int(order[j]), int(order[j + 1])
+        raise StateError(f"{source}: {who(a)} and {who(b)} have the same position "
+                         f"{state.pos[a].tolist()} ({int(same.sum())} duplicates)")
+    return warnings

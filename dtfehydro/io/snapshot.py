@@ -9,10 +9,13 @@ readers).  The layout, every dataset and attribute: docs/snapshots.md.
                    field passed in (Density, SmoothingLength, ...), each with ``units`` and
                    ``description`` attributes; float64.
 
-Files are written atomically (``path.tmp``, fsync, rename).
+Files are written atomically (``path.tmp``, fsync, rename).  Every dataset carries a
+``sha256`` attribute of its bytes; reading checks it, so a damaged file raises
+:class:`SnapshotError` naming the file and the dataset.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import tomllib
 from pathlib import Path
@@ -211,7 +214,9 @@ def write_snapshot(path, state: ParticleState, fields: dict | None = None,
                 arr = np.asarray(arr)
                 dtype = np.int64 if name == "ParticleIDs" else (
                     arr.dtype if arr.dtype.kind in "iub" else np.float64)
-                ds = g.create_dataset(name, data=np.ascontiguousarray(arr, dtype=dtype))
+                arr = np.ascontiguousarray(arr, dtype=dtype)
+                ds = g.create_dataset(name, data=arr)
+                ds.attrs["sha256"] = _sha256(arr)
                 dim, desc = info.get(name, ("unknown", ""))
                 ds.attrs["description"] = desc
                 ds.attrs["units"] = "unknown" if dim == "unknown" else _units_string(dim)
@@ -250,6 +255,23 @@ def write_snapshot(path, state: ParticleState, fields: dict | None = None,
     return path
 
 
+def _sha256(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+def _read(path, ds) -> np.ndarray:
+    """A dataset's data, its checksum checked (when it has one)."""
+    try:
+        a = ds[()]
+    except (OSError, ValueError, KeyError) as exc:
+        raise SnapshotError(f"{path}: dataset {ds.name} is unreadable, the file is truncated or "
+                            f"damaged ({exc})") from None
+    want = ds.attrs.get("sha256")
+    if want is not None and _sha256(a) != _attr(want):
+        raise SnapshotError(f"{path}: dataset {ds.name} fails its checksum (damaged file)")
+    return a
+
+
 def _attr(v):
     if isinstance(v, bytes):
         return v.decode()
@@ -285,6 +307,16 @@ def _box_from_header(path, header: dict) -> np.ndarray:
 
 
 def read_snapshot(path) -> dict:
+    """Read a snapshot into a dict of arrays and metadata (see :func:`_read_snapshot`).  A truncated or damaged file raises :class:`SnapshotError` naming it."""
+    try:
+        return _read_snapshot(path)
+    except (SnapshotError, FileNotFoundError):
+        raise
+    except (OSError, KeyError, RuntimeError) as exc:
+        raise SnapshotError(f"{path}: damaged snapshot ({type(exc).__name__}: {exc})") from None
+
+
+def _read_snapshot(path) -> dict:
     """Read a snapshot into a dict of arrays and metadata.
 
     Keys: ``pos, vel, mass, u, ids, rho`` (those present), every other /PartType0 dataset
@@ -300,7 +332,7 @@ def read_snapshot(path) -> dict:
         if PART in f:
             for name, ds in f[PART].items():
                 if isinstance(ds, h5py.Dataset):
-                    out[_STATE.get(name, name)] = ds[()]
+                    out[_STATE.get(name, name)] = _read(path, ds)
         out["box"] = _box_from_header(path, header)
         out["time"] = float(header.get("Time", 0.0))
         out["step"] = int(header.get("Step", 0))
@@ -317,6 +349,16 @@ def read_snapshot(path) -> dict:
 
 
 def state_from_snapshot(path) -> ParticleState:
+    """Initial conditions from a snapshot (see :func:`_state_from_snapshot`).  A truncated or damaged file raises :class:`SnapshotError` naming it."""
+    try:
+        return _state_from_snapshot(path)
+    except (SnapshotError, FileNotFoundError):
+        raise
+    except (OSError, KeyError, RuntimeError) as exc:
+        raise SnapshotError(f"{path}: damaged snapshot ({type(exc).__name__}: {exc})") from None
+
+
+def _state_from_snapshot(path) -> ParticleState:
     """Initial conditions from a snapshot (``[ic] file``, ``--ic``): a ParticleState.
 
     Needs /PartType0 Coordinates, Velocities, Masses, InternalEnergy; ParticleIDs default to
@@ -337,7 +379,7 @@ def state_from_snapshot(path) -> ParticleState:
                 if name == "ParticleIDs":
                     continue
                 raise SnapshotError(f"{path}: missing dataset /{PART}/{name}")
-            a = g[name][()]
+            a = _read(path, g[name])
             want = (-1, 3) if cols == 3 else (-1,)
             if (cols == 3 and (a.ndim != 2 or a.shape[1] != 3)) or (cols == 1 and a.ndim != 1):
                 raise SnapshotError(f"{path}: /{PART}/{name} has shape {a.shape}, expected "
@@ -351,7 +393,7 @@ def state_from_snapshot(path) -> ParticleState:
         extra = {}
         for name, ds in g.items():
             if isinstance(ds, h5py.Dataset) and int(ds.attrs.get("state_extra", 0)) == 1:
-                a = ds[()]
+                a = _read(path, ds)
                 if a.shape[:1] != (n,):
                     raise SnapshotError(f"{path}: /{PART}/{name} has {a.shape[:1]} rows, "
                                         f"expected {n}")

@@ -1,0 +1,309 @@
+"""SPH comparison mode (METHOD.md sections 5, 6a): density, forces and SPH-kernel viscosity.
+
+* Neighbours: scipy's periodic cKDTree (``boxsize`` = the box, cubic or rectangular) on the
+  positions wrapped into the box.  2 h_i is set halfway between the distances to the
+  n-th and (n+1)-th nearest *other* particle (n = ``n_neighbours``, default 40; the particle
+  itself is not counted), so exactly n other particles lie strictly inside the kernel support
+  2 h_i.  Where the n-th and (n+1)-th distances tie (lattices) 2 h_i is that distance: the
+  particles on that shell sit on the kernel's edge, where W and dW/dr vanish, and the count
+  strictly inside is smaller than n.  Periodic images count as neighbours (2 h_i may exceed
+  half the box, e.g. in thin tubes; a particle's own images then are neighbours too).
+* Pair list: the union of i's neighbours and j's, i.e. every pair with
+  r_ij < max(2 h_i, 2 h_j), each pair once (i < j, sorted), built once per evaluation.
+* Density (Hernquist & Katz 1989): rho_i = 1/2 sum_j m_j [W(r_ij, h_i) + W(r_ij, h_j)], the
+  sum including j = i, W the M4 cubic spline (kernels/sph.py).
+* Equations of motion and energy, with G_ij = grad_i W_ij = [grad W(h_i) + grad W(h_j)] / 2:
+
+      dv_i/dt = -sum_j m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) G_ij
+      du_i/dt =  sum_j m_j (P_i/rho_i^2 + Pi_ij/2) v_ij . G_ij
+
+  The pressure part of du/dt is P_i/rho_i^2 times the SPH d(rho_i)/dt (so it is adiabatic
+  particle by particle, and a cold particle next to a hot one cannot be driven to u < 0 by
+  its neighbour's pressure, as the fully symmetric split 1/2 (P_i/rho_i^2 + P_j/rho_j^2) can);
+  it is pairwise energy-conservative all the same: the pair (i, j) adds
+  m_i m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) v_ij . G_ij to sum m du/dt and minus that to
+  sum m v . a.  Momentum is exact since the pair forces are antisymmetric.
+* Viscosity (Monaghan 1992) for v_ij . x_ij < 0: mu_ij = h_ij v_ij . x_ij / (r^2 + 0.01 h_ij^2),
+  Pi_ij = f_ij (-alpha c_ij mu_ij + beta mu_ij^2) / rho_ij, constant alpha, beta times the
+  Balsara (1995) factor f_ij = (f_i + f_j)/2, f_i = |div v| / (|div v| + |curl v| + 1e-4 c_i/h_i)
+  from the SPH estimates of div v and curl v (``[viscosity] balsara = false``: f = 1).
+* Viscosity "sph" in DTFE mode (:func:`add_sph_viscosity`): the same Pi_ij on the SPH pairs,
+  with the DTFE densities, added to the DTFE accelerations and du/dt (exactly conservative).
+* Viscosity "tess" in SPH mode: the particles are tessellated too, and the tessellation
+  viscous pressure (viscosity.py) acts on the SPH forces, with its switch (so every deck runs
+  unchanged with ``hydro.method = "sph"``).
+* Time step (integrator.timestep): cfl * min_i h_i / v_sig,i, v_sig,i = max_j (c_i + c_j -
+  3 min(0, v_ij . x_ij / r_ij)) (Monaghan 1997).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import eos
+from .density import _prepare, star_volumes, tet_volumes
+from .forces import Derivatives, HydroParams
+from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_rate
+from .kernels.sph import sph_density as _sph_density_kernel
+from .kernels.sph import sph_forces, sph_velocity_derivatives
+from .kernels.viscosity import tet_viscous_pressure, viscous_heating
+from .state import ParticleState
+from .tessellation import Tessellation, periodic_delaunay
+
+BALSARA_EPS = 1e-4
+MAX_TRIES = 12
+
+
+@dataclass
+class Neighbours:
+    """Smoothing lengths and the symmetric pair list of a particle set."""
+
+    h: np.ndarray        # (N,) smoothing lengths (support 2h)
+    pi: np.ndarray       # (P,) int64, first particle of each pair (pi < pj)
+    pj: np.ndarray       # (P,) int64
+    dx: np.ndarray       # (P,3) x_i - x_j, minimum image
+    r: np.ndarray        # (P,) |dx|
+
+
+def periodic_images(pos, box, reach):
+    """Every periodic image x_j + s L (s integer, (3,)) within ``reach`` of the box [0, L)^3,
+    the primaries (s = 0) first, in order.  Returns (points (M,3), orig (M,), shifts (M,3))."""
+    kmax = np.ceil(reach / box).astype(np.int64)
+    pts, orig, shifts = [pos], [np.arange(pos.shape[0])], [np.zeros((pos.shape[0], 3), np.int64)]
+    for sx in range(-kmax[0], kmax[0] + 1):
+        for sy in range(-kmax[1], kmax[1] + 1):
+            for sz in range(-kmax[2], kmax[2] + 1):
+                if sx == 0 and sy == 0 and sz == 0:
+                    continue
+                sh = np.array([sx, sy, sz])
+                x = pos + sh * box
+                keep = np.all((x >= -reach) & (x < box + reach), axis=1)
+                if np.any(keep):
+                    pts.append(x[keep])
+                    orig.append(np.nonzero(keep)[0])
+                    shifts.append(np.broadcast_to(sh, (int(keep.sum()), 3)))
+    return np.concatenate(pts), np.concatenate(orig), np.concatenate(shifts).astype(np.int64)
+
+
+def neighbours(pos, box, n_neighbours: int = 40) -> Neighbours:
+    """h_i (exactly ``n_neighbours`` other particles, periodic images included, inside 2 h_i)
+    and the symmetric pair list.  ``pos`` must already lie in [0, L).
+
+    Periodic images of every particle within a reach R of the box are searched with a k-d tree
+    (so 2h may exceed half the box, as in thin tubes: a particle's own images are neighbours
+    like any other); R grows until the (n+1)-th neighbour of every particle lies within it,
+    which makes the search exact.  A pair (i, j, s) is x_i and the image x_j + s L, stored once
+    (i < j, or i = j with the shift s > 0 lexicographically, which stands for s and -s).
+    """
+    n = pos.shape[0]
+    k = int(n_neighbours)
+    if k < 1:
+        raise ValueError(f"n_neighbours must be >= 1, got {n_neighbours}")
+    reach = 1.5 * (3.0 * (k + 1) * np.prod(box) / (4.0 * np.pi * n)) ** (1.0 / 3.0)
+    for _ in range(MAX_TRIES):
+        pts, orig, shifts = periodic_images(pos, box, reach)
+        if pts.shape[0] >= k + 2:
+            dist, idx = cKDTree(pts).query(pos, k=k + 2)
+            far = float(np.max(dist[:, k + 1]))
+            if far <= reach:
+                break
+            reach = max(1.5 * reach, 1.01 * far) if np.isfinite(far) else 2.0 * reach
+        else:
+            reach *= 2.0
+    else:
+        raise RuntimeError(f"SPH neighbour search did not converge (reach {reach:.4g})")
+    other = idx != np.arange(n)[:, None]
+    if not np.all(other.sum(axis=1) == k + 1):
+        raise ValueError(f"more than {k + 1} particles coincide with a particle: "
+                         "SPH smoothing lengths are undefined")
+    dist = dist[other].reshape(n, k + 1)
+    idx = idx[other].reshape(n, k + 1)
+    support = 0.5 * (dist[:, k - 1] + dist[:, k])      # 2 h_i
+    inside = dist[:, :k] < support[:, None]
+    a = np.repeat(np.arange(n, dtype=np.int64), inside.sum(axis=1))
+    m = idx[:, :k][inside]
+    b, s = orig[m].astype(np.int64), shifts[m].copy()
+    # canonical form: (i, j, s) == (j, i, -s)
+    kk = int(np.max(np.abs(shifts))) if shifts.size else 0
+    width = 2 * kk + 1
+    code = lambda sh: ((sh[:, 0] + kk) * width + sh[:, 1] + kk) * width + sh[:, 2] + kk  # noqa: E731
+    centre = (kk * width + kk) * width + kk
+    flip = (a > b) | ((a == b) & (code(s) < centre))
+    a, b = np.where(flip, b, a), np.where(flip, a, b)
+    s[flip] *= -1
+    key = np.unique((a * n + b) * width ** 3 + code(s))
+    c = key % width ** 3
+    ab = key // width ** 3
+    pi, pj = ab // n, ab % n
+    sh = np.stack([c // (width * width), (c // width) % width, c % width], axis=1) - kk
+    dx = pos[pi] - (pos[pj] + sh * box)
+    r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+    return Neighbours(0.5 * support, pi, pj, dx, r)
+
+
+def sph_density(pos, mass, box, n_neighbours: int = 40, return_h: bool = False):
+    """SPH density (Hernquist & Katz 1989, M4 cubic spline) of every particle in a periodic box.
+
+    h_i is such that exactly ``n_neighbours`` other particles lie within 2 h_i (see the module
+    docstring for ties).  pos (N,3) (wrapped into the box), mass scalar or (N,), box a float or
+    three floats.  Returns rho, or (rho, h) with ``return_h``.
+    """
+    pos, mass, box = _prepare(pos, mass, box)
+    nb = neighbours(pos, box, n_neighbours)
+    rho = np.empty(pos.shape[0])
+    _sph_density_kernel(nb.pi, nb.pj, nb.r, nb.h, mass, rho)
+    return (rho, nb.h) if return_h else rho
+
+
+def kernel_w(r, h):
+    """The M4 cubic spline W(r, h) (NumPy, vectorised), support 2h."""
+    q = np.asarray(r, dtype=np.float64) / h
+    w = np.where(q < 1.0, 1.0 - 1.5 * q ** 2 + 0.75 * q ** 3,
+                 np.where(q < 2.0, 0.25 * np.clip(2.0 - q, 0.0, None) ** 3, 0.0))
+    return w / (np.pi * np.asarray(h, dtype=np.float64) ** 3)
+
+
+def sph_field(pos, mass, box, h, points) -> np.ndarray:
+    """The SPH kernel estimate sum_j m_j W(|x - x_j|, h_j) at arbitrary ``points`` (K,3),
+    periodic images included."""
+    pos, mass, box = _prepare(pos, mass, box)
+    pts, _, _ = _prepare(points, 0.0, box)
+    h = np.asarray(h, dtype=np.float64)
+    img, orig, _ = periodic_images(pos, box, 2.0 * float(np.max(h)))
+    hits = cKDTree(pts).query_ball_point(img, 2.0 * h[orig])
+    counts = np.array([len(x) for x in hits], dtype=np.int64)
+    out = np.zeros(pts.shape[0])
+    if counts.sum() == 0:
+        return out
+    j = np.repeat(orig, counts)
+    x = np.repeat(img, counts, axis=0)
+    g = np.concatenate([np.asarray(v, dtype=np.int64) for v in hits if len(v)])
+    d = pts[g] - x
+    np.add.at(out, g, mass[j] * kernel_w(np.sqrt(np.einsum("ij,ij->i", d, d)), h[j]))
+    return out
+
+
+def balsara(div, curl, cs, h) -> np.ndarray:
+    """Balsara (1995) factor f_i = |div v| / (|div v| + |curl v| + 1e-4 c_i / h_i)."""
+    a = np.abs(div)
+    c = np.sqrt(np.einsum("ij,ij->i", curl, curl))
+    return a / (a + c + BALSARA_EPS * cs / h)
+
+
+@dataclass
+class SPHDerivatives(Derivatives):
+    """Derivatives of the SPH mode: the fields of :class:`forces.Derivatives` (``spacing`` is
+    h; ``vstar`` is 4 m/rho unless a tessellation is present; ``tess`` is an empty
+    tessellation, n_tets = 0, unless the tessellation viscosity needs one) plus:"""
+
+    h: np.ndarray = None        # (N,) smoothing lengths
+    vsig: np.ndarray = None     # (N,) signal velocities (time step)
+    div_sph: np.ndarray = None  # (N,) SPH velocity divergence
+    curl: np.ndarray = None     # (N,3) SPH velocity curl
+    fbal: np.ndarray = None     # (N,) Balsara factors (1 when off)
+    n_pairs: int = 0
+
+
+def _empty_tessellation(n: int, box) -> Tessellation:
+    return Tessellation(np.empty((0, 4), dtype=np.int64), np.empty((0, 4, 3), dtype=np.int8),
+                        np.asarray(box, dtype=np.float64), n, 0.0, 0)
+
+
+def _velocity_derivatives(nb: Neighbours, mass, rho, vel):
+    n = mass.shape[0]
+    div = np.empty(n)
+    curl = np.empty((n, 3))
+    sph_velocity_derivatives(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, vel, div, curl)
+    return div, curl
+
+
+def evaluate(state: ParticleState, params: HydroParams, vel: np.ndarray | None = None
+             ) -> SPHDerivatives:
+    """All SPH derivatives at the current positions (``vel``: the velocity for du/dt, the
+    viscosity and the switches; default state.vel)."""
+    if vel is None:
+        vel = state.vel
+    n, mass = state.n, state.mass
+    pos = state.pos
+    if np.any(pos < 0) or np.any(pos >= state.box):
+        pos, _, _ = _prepare(pos, mass, state.box)
+    nb = neighbours(pos, state.box, params.n_neighbours)
+    rho = np.empty(n)
+    _sph_density_kernel(nb.pi, nb.pj, nb.r, nb.h, mass, rho)
+    P = eos.pressure(rho, state.u, params.gamma)
+    cs = eos.sound_speed(state.u, params.gamma)
+    div_sph, curl = _velocity_derivatives(nb, mass, rho, vel)
+    fbal = balsara(div_sph, curl, cs, nb.h) if params.balsara else np.ones(n)
+    if params.viscosity == "sph":
+        alpha, beta = params.alpha, params.beta
+    elif params.viscosity in ("none", "tess"):
+        alpha = beta = 0.0
+    else:
+        raise ValueError(f"unknown viscosity model {params.viscosity!r} "
+                         "(use 'none', 'sph' or 'tess')")
+    acc = np.empty((n, 3))
+    dudt = np.empty(n)
+    vsig = np.empty(n)
+    sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, P, cs, vel, fbal, alpha, beta, True,
+               acc, dudt, vsig)
+    div = div_sph
+    if params.viscosity == "tess":
+        tess = periodic_delaunay(pos, state.box, ids=state.ids, margin=params.margin)
+        vol, grad = tet_volumes(tess, pos)
+        vstar = star_volumes(tess, vol)
+        nstar = np.empty(n, dtype=np.int64)
+        star_count(tess.tets, nstar)
+        dvdt = np.empty(tess.n_tets)
+        tet_rate(tess.tets, grad, vel, dvdt)
+        dvstar = np.empty(n)
+        star_sum(tess.tets, dvdt, dvstar)
+        div = dvstar / vstar            # the exact star divergence drives the switch
+        a_sw = state.extra.get("alpha")
+        if a_sw is None:
+            a_sw = np.full(n, params.alpha)
+        q = np.empty(tess.n_tets)
+        tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, a_sw,
+                             params.beta / params.alpha if params.alpha > 0 else 0.0, q)
+        force = np.empty((n, 3))
+        dtfe_forces(tess.tets, grad, q, force)
+        acc += force / mass[:, None]
+        viscous_heating(tess.tets, q, dvdt, mass, dudt)
+    else:
+        tess = _empty_tessellation(n, state.box)
+        vol, grad, dvdt, q = np.empty(0), np.empty((0, 4, 3)), np.empty(0), np.empty(0)
+        vstar = 4.0 * mass / rho
+        nstar = np.zeros(n, dtype=np.int64)
+    return SPHDerivatives(tess, vol, grad, vstar, nstar, rho, P, cs, nb.h.copy(), acc, dudt,
+                          dvdt, div, q, 0, h=nb.h, vsig=vsig, div_sph=div_sph, curl=curl,
+                          fbal=fbal, n_pairs=int(nb.pi.size))
+
+
+def add_sph_viscosity(state: ParticleState, params: HydroParams, vel: np.ndarray,
+                      rho: np.ndarray, cs: np.ndarray, acc: np.ndarray, dudt: np.ndarray
+                      ) -> Neighbours:
+    """DTFE mode with ``viscosity = "sph"``: add the Monaghan (1992) Pi_ij viscosity on the SPH
+    neighbour pairs (with the given, DTFE, densities and the Balsara factor from the SPH
+    estimates of div v and curl v) to ``acc`` and ``dudt`` in place.  Momentum and energy are
+    conserved exactly (antisymmetric pair forces; the heating is minus their power)."""
+    n, mass = state.n, state.mass
+    pos = state.pos
+    if np.any(pos < 0) or np.any(pos >= state.box):
+        pos, _, _ = _prepare(pos, mass, state.box)
+    nb = neighbours(pos, state.box, params.n_neighbours)
+    if params.balsara:
+        rho_sph = np.empty(n)
+        _sph_density_kernel(nb.pi, nb.pj, nb.r, nb.h, mass, rho_sph)
+        div, curl = _velocity_derivatives(nb, mass, rho_sph, vel)
+        fbal = balsara(div, curl, cs, nb.h)
+    else:
+        fbal = np.ones(n)
+    a = np.empty((n, 3))
+    du = np.empty(n)
+    vsig = np.empty(n)
+    sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, np.zeros(n), cs, vel, fbal,
+               params.alpha, params.beta, False, a, du, vsig)
+    acc += a
+    dudt += du
+    return nb

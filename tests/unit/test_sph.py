@@ -1,0 +1,246 @@
+"""SPH mode (dtfehydro.sph, kernels/sph.py): kernels vs twins, density vs brute force, the
+neighbour count, pair list, conservation in all four force/viscosity combinations, config and
+CLI wiring."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dtfehydro
+from dtfehydro.forces import HydroParams, evaluate
+from dtfehydro.ics.lattice import bcc_lattice
+from dtfehydro.integrator import timestep
+from dtfehydro.kernels import sph as KS
+from dtfehydro.sph import neighbours, sph_field
+from dtfehydro.state import ParticleState
+
+from . import twins
+
+DECKS = Path(__file__).resolve().parents[2] / "problems"
+
+
+def _brute(pos, mass, box, k, kmax=1):
+    """All pairs over the periodic images with shifts in [-kmax, kmax]^3 (independent of the
+    tree, the image builder and the pair list): rho, h, and the per-particle counts in 2h."""
+    sh = np.array(np.meshgrid(*[np.arange(-kmax, kmax + 1)] * 3, indexing="ij")).reshape(3, -1).T
+    d = pos[:, None, None, :] - pos[None, :, None, :] - sh[None, None, :, :] * box
+    r = np.sqrt(np.sum(d * d, axis=-1)).reshape(pos.shape[0], -1)     # (N, N * S)
+    rs = np.sort(r, axis=1)[:, 1:]                                    # self (r = 0) dropped
+    h = 0.25 * (rs[:, k - 1] + rs[:, k])
+    hj = np.repeat(h, sh.shape[0])
+    mj = np.repeat(mass, sh.shape[0])
+    w = 0.5 * (twins.cubic_w(r, h[:, None]) + twins.cubic_w(r, hj[None, :]))
+    inside = np.sum(r < 2 * h[:, None], axis=1) - 1                   # self excluded
+    inside[rs[:, k - 1] == rs[:, k]] = -1                             # a tie: no exact count
+    return np.sum(w * mj[None, :], axis=1), h, inside
+
+
+@pytest.mark.parametrize("box", [[1.0, 1.0, 1.0], [1.0, 0.7, 1.3]])
+def test_density_matches_brute_force_and_exactly_40_inside(box):
+    rng = np.random.default_rng(7)
+    box = np.array(box)
+    n = 300
+    pos = rng.random((n, 3)) * box
+    mass = rng.uniform(0.5, 1.5, n) / n
+    rho, h = dtfehydro.sph_density(pos, mass, box, return_h=True)
+    rho_b, h_b, inside = _brute(pos, mass, box, 40)
+    np.testing.assert_allclose(h, h_b, rtol=1e-14)
+    np.testing.assert_allclose(rho, rho_b, rtol=1e-12)
+    assert np.all(inside == 40)
+    rho20, h20 = dtfehydro.sph_density(pos, mass, box, n_neighbours=20, return_h=True)
+    assert np.all(_brute(pos, mass, box, 20)[2] == 20) and np.all(h20 < h)
+
+
+def test_thin_box_periodic_images_count():
+    """2h above half the box (a thin tube): images, a particle's own included, are neighbours."""
+    rng = np.random.default_rng(3)
+    box = np.array([2.0, 0.15, 0.15])
+    n = 200
+    pos = rng.random((n, 3)) * box
+    mass = np.full(n, 1.0 / n)
+    rho, h = dtfehydro.sph_density(pos, mass, box, return_h=True)
+    assert np.max(2 * h) > 0.5 * box[1]
+    rho_b, h_b, inside = _brute(pos, mass, box, 40, kmax=3)
+    np.testing.assert_allclose(h, h_b, rtol=1e-14)
+    np.testing.assert_allclose(rho, rho_b, rtol=1e-12)
+    # a particle's own images at +-L_y, +-L_z tie; where they straddle the 40th/41st place
+    # 2h = L_y exactly and no count of exactly 40 exists (the tie rule, module docstring)
+    tied = inside == -1
+    assert np.all(inside[~tied] == 40) and np.all(np.isclose(2 * h[tied], box[1]))
+    assert tied.sum() < 0.05 * n
+
+
+def test_pair_list_is_the_symmetric_union():
+    rng = np.random.default_rng(11)
+    box = np.array([1.0, 0.9, 0.8])
+    pos = rng.random((250, 3)) * box
+    nb = neighbours(pos, box, 40)
+    d = pos[:, None] - pos[None]
+    d -= box * np.round(d / box)
+    r = np.sqrt(np.sum(d * d, axis=-1))
+    sup = 2 * nb.h
+    want = {(i, j) for i, j in zip(*np.nonzero((r < np.maximum(sup[:, None], sup[None]))))
+            if i < j}
+    assert set(zip(nb.pi.tolist(), nb.pj.tolist())) == want
+    assert len(want) == nb.pi.size                        # each pair once
+    np.testing.assert_allclose(nb.r, r[nb.pi, nb.pj], rtol=1e-13)
+
+
+def test_bcc_density_uniform():
+    box = np.ones(3)
+    pos = bcc_lattice((5, 5, 5), box)
+    rho = dtfehydro.sph_density(pos, 1.0 / pos.shape[0], box)
+    np.testing.assert_allclose(rho, rho[0], rtol=1e-12)
+    assert rho[0] == pytest.approx(1.0, rel=0.05)
+
+
+def _pairs(state, k=40):
+    return neighbours(state.pos, state.box, k)
+
+
+def test_kernels_match_twins(random_state):
+    s = random_state
+    nb = _pairs(s)
+    rho = np.empty(s.n)
+    KS.sph_density(nb.pi, nb.pj, nb.r, nb.h, s.mass, rho)
+    np.testing.assert_allclose(rho, twins.sph_density(nb.pi, nb.pj, nb.r, nb.h, s.mass),
+                               rtol=1e-13)
+    div, curl = np.empty(s.n), np.empty((s.n, 3))
+    KS.sph_velocity_derivatives(nb.pi, nb.pj, nb.dx, nb.r, nb.h, s.mass, rho, s.vel, div, curl)
+    d2, c2 = twins.sph_velocity_derivatives(nb.pi, nb.pj, nb.dx, nb.r, nb.h, s.mass, rho, s.vel)
+    sc = np.abs(d2).max()
+    np.testing.assert_allclose(div, d2, rtol=1e-11, atol=1e-13 * sc)
+    np.testing.assert_allclose(curl, c2, rtol=1e-11, atol=1e-13 * sc)
+    P = 0.6 * rho * s.u
+    cs = np.sqrt(1.0 * s.u)
+    fbal = np.random.default_rng(2).random(s.n)
+    for with_p in (True, False):
+        acc, du, vs = np.empty((s.n, 3)), np.empty(s.n), np.empty(s.n)
+        KS.sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, s.mass, rho, P, cs, s.vel, fbal, 1.0, 2.0,
+                      with_p, acc, du, vs)
+        a2, u2, v2 = twins.sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, s.mass, rho, P, cs, s.vel,
+                                      fbal, 1.0, 2.0, with_p)
+        np.testing.assert_allclose(acc, a2, rtol=1e-10, atol=1e-12 * np.abs(a2).max())
+        np.testing.assert_allclose(du, u2, rtol=1e-10, atol=1e-12 * np.abs(u2).max())
+        np.testing.assert_allclose(vs, v2, rtol=1e-14)
+    for r in (0.0, 0.3, 0.99, 1.0, 1.5, 1.999, 2.0, 2.5):
+        assert KS.cubic_w(r, 1.0) == pytest.approx(twins.cubic_w(np.array([r]), 1.0)[0], abs=1e-15)
+        assert KS.cubic_dw(r, 1.0) == pytest.approx(twins.cubic_dw(np.array([r]), 1.0)[0],
+                                                    abs=1e-15)
+
+
+def test_kernel_normalised_and_gradient_consistent():
+    r = np.linspace(0, 2, 200001)
+    w = twins.cubic_w(r, 1.0)
+    assert np.trapezoid(4 * np.pi * r * r * w, r) == pytest.approx(1.0, rel=1e-8)
+    np.testing.assert_allclose(np.gradient(w, r)[1:-1], twins.cubic_dw(r, 1.0)[1:-1], atol=1e-6)
+
+
+COMBOS = [("sph", "none"), ("sph", "sph"), ("sph", "tess"), ("dtfe", "sph")]
+
+
+@pytest.mark.parametrize("method,visc", COMBOS)
+@pytest.mark.parametrize("bal", [True, False])
+def test_conservation_to_round_off(random_state, method, visc, bal):
+    s = random_state
+    # a converging flow so that the viscosity acts on many pairs
+    s.vel += -0.8 * (s.pos - 0.5 * s.box)
+    d = evaluate(s, HydroParams(method=method, viscosity=visc, balsara=bal, switch="none"))
+    m = s.mass
+    f = m[:, None] * d.acc
+    assert np.all(np.abs(f.sum(axis=0)) < 1e-13 * np.abs(f).sum(axis=0))
+    power = m * np.einsum("ij,ij->i", s.vel, d.acc)
+    heat = m * d.dudt
+    scale = np.abs(power).sum() + np.abs(heat).sum()
+    assert abs(power.sum() + heat.sum()) < 1e-13 * scale
+    # the viscous part alone is conservative too, and dissipative
+    d0 = evaluate(s, HydroParams(method=method, viscosity="none"))
+    pv, hv = m * np.einsum("ij,ij->i", s.vel, d.acc - d0.acc), m * (d.dudt - d0.dudt)
+    if visc != "none":
+        assert abs(pv.sum() + hv.sum()) < 1e-13 * (np.abs(pv).sum() + np.abs(hv).sum())
+        assert hv.sum() > 0
+
+
+def test_viscosity_galilean_and_off_at_rest(random_state):
+    s = random_state
+    p = HydroParams(method="sph", viscosity="sph")
+    d = evaluate(s, p)
+    s2 = s.copy()
+    s2.vel += np.array([3.0, -1.0, 2.0])
+    d2 = evaluate(s2, p)
+    np.testing.assert_allclose(d2.acc, d.acc, rtol=1e-9, atol=1e-9 * np.abs(d.acc).max())
+    np.testing.assert_allclose(d2.dudt, d.dudt, rtol=1e-9, atol=1e-9 * np.abs(d.dudt).max())
+    s3 = s.copy()
+    s3.vel[:] = 0.0                                    # at rest: no viscosity at all
+    e = evaluate(s3, p)
+    e0 = evaluate(s3, HydroParams(method="sph", viscosity="none"))
+    np.testing.assert_array_equal(e.acc, e0.acc)
+    np.testing.assert_array_equal(e.dudt, e0.dudt)
+
+
+def test_balsara_shear_vs_compression(bcc_state):
+    s = bcc_state
+    k = 2 * np.pi
+    s.vel[:, 0] = 0.1 * np.sin(k * s.pos[:, 1])        # pure shear: div v = 0
+    d = evaluate(s, HydroParams(method="sph", viscosity="sph"))
+    assert np.median(d.fbal) < 0.05
+    s.vel[:] = 0.0
+    s.vel[:, 0] = 0.1 * np.sin(k * s.pos[:, 0])        # pure compression: curl v = 0
+    d = evaluate(s, HydroParams(method="sph", viscosity="sph"))
+    assert np.median(d.fbal) > 0.95
+
+
+def test_sph_derivatives_and_timestep(random_state):
+    s = random_state
+    d = evaluate(s, HydroParams(method="sph", viscosity="sph"))
+    assert d.tess.n_tets == 0 and d.n_pairs > 20 * s.n
+    np.testing.assert_array_equal(d.spacing, d.h)
+    dt, crit = timestep(s, d, 0.3)
+    assert 0 < dt <= 0.3 * np.min(d.h / d.vsig) * (1 + 1e-15)
+    assert np.all(d.vsig >= 2 * d.cs.min())
+    dtess = evaluate(s, HydroParams(method="sph", viscosity="tess"))
+    assert dtess.tess.n_tets > 0
+
+
+def test_sph_field_reproduces_density_and_uniform():
+    box = np.ones(3)
+    pos = bcc_lattice((5, 5, 5), box)
+    mass = 1.0 / pos.shape[0]
+    rho, h = dtfehydro.sph_density(pos, mass, box, return_h=True)
+    g = np.random.default_rng(0).random((50, 3))
+    f = sph_field(pos, mass, box, h, g)
+    assert np.all(np.abs(f / rho[0] - 1) < 0.05)
+    # at a particle the scatter estimate with equal h is the density
+    np.testing.assert_allclose(sph_field(pos, mass, box, h, pos[:5]), rho[:5], rtol=1e-12)
+
+
+def test_config_accepts_sph(tmp_path):
+    from dtfehydro.config import ConfigError, load_config
+    deck = tmp_path / "d.toml"
+    deck.write_text("[run]\nt_end = 1.0\n[problem]\ntype = 'sod'\n[hydro]\nmethod = 'sph'\n"
+                    "n_neighbours = 32\n[viscosity]\nmodel = 'sph'\nbalsara = false\n")
+    cfg = load_config(deck)
+    p = HydroParams.from_config(cfg)
+    assert (p.method, p.n_neighbours, p.viscosity, p.balsara) == ("sph", 32, "sph", False)
+    with pytest.raises(ConfigError, match="did you mean 'sph'"):
+        load_config(deck, ["hydro.method=sphh"])
+    with pytest.raises(ConfigError, match="n_neighbours"):
+        load_config(deck, ["hydro.n_neighbours=0"])
+
+
+@pytest.mark.parametrize("visc", ["sph", "tess"])
+def test_sod_runs_in_sph_mode_via_cli(tmp_path, visc):
+    from dtfehydro.cli import main
+    out = tmp_path / visc
+    rc = main(["-q", "run", str(DECKS / "sod.toml"), "--output", str(out), "--set",
+               "hydro.method=sph", "--set", f"viscosity.model={visc}", "--set",
+               "problem.n_x=16", "--set", "run.max_steps=4"])
+    assert rc == 0
+    snaps = sorted(out.glob("snapshot_*.h5"))
+    s = dtfehydro.read_snapshot(snaps[-1])
+    assert s["config"]["hydro"]["method"] == "sph" and s["step"] == 4
+    assert np.all(np.isfinite(s["vel"])) and np.all(s["u"] > 0)
+    rows = (out / "diagnostics.csv").read_text().splitlines()
+    assert len(rows) == 6
+    e_err = float(rows[-1].split(",")[11])
+    assert abs(e_err) < 1e-4
