@@ -290,6 +290,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dtfehydro: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:       # output piped into `head` and the like: not an error
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except Exception as exc:  # runtime failure
         if os.environ.get("DTFEHYDRO_DEBUG") == "1":
             traceback.print_exc()

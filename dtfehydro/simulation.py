@@ -117,7 +117,13 @@ class Simulation:
     # -- outputs ---------------------------------------------------------------------
     def snapshot_fields(self) -> dict:
         d = self.deriv
-        h = (3.0 * d.vstar / (4.0 * 4.0 * np.pi)) ** (1.0 / 3.0)
+        # SmoothingLength is the kernel support radius (the Gadget/yt convention): in SPH mode
+        # 2 h_i; in DTFE mode the radius of the sphere that holds 40 particles at the DTFE
+        # density, (3 * 40 m_i / (4 pi rho_i))^(1/3) (docs/snapshots.md)
+        if getattr(d, "h", None) is not None:
+            h = 2.0 * d.h
+        else:
+            h = (3.0 * 40.0 * d.vstar / (4.0 * 4.0 * np.pi)) ** (1.0 / 3.0)
         f = {"Density": d.rho, "SmoothingLength": h, "StarVolume": d.vstar, "Pressure": d.P,
              "VelocityDivergence": d.div}
         if "alpha" in self.state.extra:

@@ -46,7 +46,7 @@ FIELD_INFO: dict[str, tuple[str | None, str]] = {
     "InternalEnergy": ("specific energy", "specific internal energy u"),
     "ParticleIDs": (None, "unique particle identifiers"),
     "Density": ("density", "DTFE density: 4 m / (volume of the star of Delaunay tetrahedra)"),
-    "SmoothingLength": ("length", "smoothing length h (for SPH-style readers; see docs/snapshots.md)"),
+    "SmoothingLength": ("length", "kernel support radius: 2h in SPH mode, the 40-neighbour radius in DTFE mode (docs/snapshots.md)"),
     "StarVolume": ("volume", "volume of the star (all Delaunay tetrahedra sharing the particle)"),
     "Pressure": ("pressure", "thermal pressure (gamma - 1) rho u"),
     "SoundSpeed": ("velocity", "adiabatic sound speed"),

@@ -164,3 +164,106 @@ def sph_density_brute(pos, mass, box, n_neighbours):
     h = 0.25 * (rs[:, n_neighbours - 1] + rs[:, n_neighbours])
     w = 0.5 * (cubic_w(r, h[:, None]) + cubic_w(r, h[None, :]))
     return (w * mass[None, :]).sum(axis=1), h, r
+
+
+# -- cooling (dtfehydro/kernels/cooling.py) ----------------------------------------------------
+
+def lambda_cool(T, icool, p):
+    T = np.asarray(T, dtype=np.float64)
+    if icool == 1:
+        lt = np.log10(T)
+        lam = 1e-21 * (10.0 ** (-0.1 - 1.88 * (5.23 - lt) ** 4)
+                       + 10.0 ** (-3.24 - 0.17 * np.abs(4.0 - lt) ** p))
+        return np.where(lt > 6.2, 10.0 ** -22.7, lam)
+    if icool == 2:
+        return 2e-26 * (1e7 * np.exp(-1.184e5 / (T + 1000.0))
+                        + 1.4e-2 * np.sqrt(T) * np.exp(-92.0 / T))
+    return np.zeros_like(T)
+
+
+def gamma_heat(n_H, T, iheat, G0, x_e):
+    n_H, T = np.broadcast_arrays(np.asarray(n_H, dtype=np.float64),
+                                 np.asarray(T, dtype=np.float64))
+    if iheat == 1:
+        return np.full(T.shape, 1e-24 * 0.05 * G0)
+    if iheat == 2:
+        x = G0 * np.sqrt(T) / (x_e * n_H)
+        eps = 4.87e-2 / (1 + 4e-3 * x ** 0.73) + 3.65e-2 * (T / 1e4) ** 0.7 / (1 + 2e-4 * x)
+        return 1e-24 * eps * G0
+    if iheat == 3:
+        return np.full(T.shape, 2e-26)
+    return np.zeros(T.shape)
+
+
+def update_u(u, rho, dudt_hydro, dt, icool, iheat, p, G0, x_e, nH_per_rho, T_per_u, u_floor,
+             dl_max, dl_min, eta, max_evals):
+    """The kernel's algorithm restated in plain Python (one particle at a time), with the
+    rates from the twins above; returns (u_new, evals)."""
+    import math
+
+    def F(uu, r, h):
+        T = np.array([uu * T_per_u])
+        n = nH_per_rho * r
+        g = gamma_heat(np.array([n]), T, iheat, G0, x_e)[0]
+        return h + nH_per_rho * (g - n * lambda_cool(T, icool, p)[0])
+
+    def t_int(w, fa, fb):
+        z = fb / fa - 1.0
+        return w / fa if z == 0.0 else (w / fa) * (math.log1p(z) / z)
+
+    def adv(w, fa, fb, t):
+        q = (fb - fa) / w * t
+        d = fa * t if q == 0.0 else fa * t * (math.expm1(q) / q)
+        return min(max(d, 0.0), w) if w > 0 else max(min(d, 0.0), w)
+
+    def one(u0, r, h):
+        x = max(u0, u_floor)
+        fx = F(x, r, h)
+        ev = 1
+        if fx == 0.0 or dt <= 0.0:
+            return x, ev
+        if fx < 0.0 and x <= u_floor:
+            return u_floor, ev
+        s = 1.0 if fx > 0 else -1.0
+        t_left = dt
+        dl = min(max(2.0 * abs(fx) * dt / x, dl_min), dl_max)
+        while ev < max_evals:
+            xn = x * math.exp(s * dl)
+            at_floor = s < 0 and xn <= u_floor
+            if at_floor:
+                xn = u_floor
+            fn = F(xn, r, h)
+            ev += 1
+            if s * fn <= 0.0:
+                if dl > dl_min and not at_floor:
+                    dl *= 0.5
+                    continue
+                if at_floor and (xn - x) * s > dl_min * x:
+                    dl = 0.5 * abs(math.log(xn / x))
+                    continue
+                return x + adv(xn - x, fx, fn, t_left), ev
+            xm = 0.5 * (x + xn)
+            fm = F(xm, r, h)
+            ev += 1
+            if s * fm <= 0.0 or abs(fm - 0.5 * (fx + fn)) > eta * abs(fm):
+                if dl > dl_min:
+                    dl = 0.5 * abs(math.log(xn / x))
+                    continue
+                if s * fm <= 0.0:
+                    return x + adv(xm - x, fx, fm, t_left), ev
+            t1 = t_int(xm - x, fx, fm)
+            if t1 >= t_left:
+                return x + adv(xm - x, fx, fm, t_left), ev
+            t_left -= t1
+            t2 = t_int(xn - xm, fm, fn)
+            if t2 >= t_left:
+                return xm + adv(xn - xm, fm, fn, t_left), ev
+            t_left -= t2
+            x, fx = xn, fn
+            if at_floor:
+                return u_floor, ev
+            dl = min(2.0 * dl, dl_max)
+        return x, -1
+
+    res = [one(float(a), float(b), float(c)) for a, b, c in zip(u, rho, dudt_hydro)]
+    return np.array([r[0] for r in res]), np.array([r[1] for r in res])
