@@ -89,9 +89,24 @@ def bench(n_target: int, reps: int) -> dict:
     step()
     t_step = _time(step, reps)
     t_int = max(t_step - t_tess - t_kern - t_visc, 0.0)
+
+    # SPH mode on the same particles: neighbour search, and a full step
+    from dtfehydro.sph import neighbours
+    ps = HydroParams(method="sph", viscosity="sph")
+    s2 = make_state(n_target)
+    t_ngb = _time(lambda: neighbours(s2.pos, s2.box, ps.n_neighbours), reps)
+    st2 = {"d": evaluate(s2, ps)}
+
+    def sph_step():
+        dt, _ = timestep(s2, st2["d"], 0.3)
+        st2["d"] = kdk_step(s2, st2["d"], ps, dt)
+
+    sph_step()
+    t_sph = _time(sph_step, reps)
     return {"N": n, "n_tets": m, "images": tess.n_images, "tessellation_s": t_tess,
             "kernels_s": t_kern, "viscosity_s": t_visc, "integrator_other_s": t_int,
-            "step_s": t_step, "us_per_particle": 1e6 * t_step / n}
+            "step_s": t_step, "us_per_particle": 1e6 * t_step / n,
+            "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": t_step / t_sph}
 
 
 def main(argv=None):
@@ -109,6 +124,12 @@ def main(argv=None):
         vals = (r["N"], r["n_tets"], r["tessellation_s"], r["kernels_s"], r["viscosity_s"],
                 r["integrator_other_s"], r["step_s"], r["us_per_particle"])
         print(" | ".join(f"{v:>16d}" if isinstance(v, int) else f"{v:>16.4f}" for v in vals))
+    print()
+    print("SPH mode (40 neighbours, Monaghan viscosity + Balsara) on the same particles")
+    print(" | ".join(f"{h:>16s}" for h in ("N", "neighbour search", "SPH step", "DTFE/SPH step")))
+    for r in rows:
+        print(" | ".join([f"{r['N']:>16d}", f"{r['sph_neighbours_s']:>16.4f}",
+                          f"{r['sph_step_s']:>16.4f}", f"{r['dtfe_over_sph']:>16.2f}"]))
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
 

@@ -45,6 +45,13 @@ def run_deck(name: str, overrides=(), keep=None):
     return sim, cfg, time.perf_counter() - t0
 
 
+SPH = ["hydro.method=sph", "viscosity.model=sph"]   # SPH mode with its own (Monaghan) viscosity
+
+
+def _method(extra) -> str:
+    return "sph" if "hydro.method=sph" in extra else "dtfe"
+
+
 def _energy_drift(sim) -> float:
     return float(sim.history[-1]["rel_e_err"])
 
@@ -71,7 +78,7 @@ def soundwave(n_x: int, periods: float = 2.0, extra=()):
     w = -np.polyfit(t, ph, 1)[0]
     c = w / (2 * np.pi / sim.state.box[0])
     decay = np.polyfit(t, np.log(amp / amp0), 1)[0]          # per unit time (period = 1)
-    return {"n_x": n_x, "N": sim.state.n, "phase_speed": float(c),
+    return {"n_x": n_x, "method": _method(extra), "N": sim.state.n, "phase_speed": float(c),
             "damping_per_period": float(1 - np.exp(decay * 1.0)),
             "final_amplitude": float(amp[-1] / amp0), "energy_drift": _energy_drift(sim),
             "steps": sim.state.step, "wall_per_step": wall / max(sim.state.step, 1),
@@ -79,7 +86,7 @@ def soundwave(n_x: int, periods: float = 2.0, extra=()):
 
 
 # --- Sod ------------------------------------------------------------------------------------
-def sod(n_x: int, extra=()):
+def sod(n_x: int, extra=(), label: str = ""):
     sim, cfg, wall = run_deck("sod", [f"problem.n_x={n_x}", "output.snapshot_dt=0"] + list(extra))
     s, d = sim.state, sim.deriv
     mod = REGISTRY["sod"]
@@ -87,7 +94,8 @@ def sod(n_x: int, extra=()):
     x = s.pos[:, 0]
     win = (x > 0.5) & (x < 1.5)
     l1 = float(np.mean(np.abs(d.rho[win] - ex["rho"][win])))
-    return {"n_x": n_x, "N": s.n, "L1_rho": l1, "energy_drift": _energy_drift(sim),
+    return {"n_x": n_x, "method": _method(extra), "label": label or str(n_x), "N": s.n,
+            "L1_rho": l1, "energy_drift": _energy_drift(sim),
             "steps": s.step, "wall_per_step": wall / max(s.step, 1),
             "profile": (x[win].tolist(), d.rho[win].tolist(), s.vel[win, 0].tolist(),
                         d.P[win].tolist())}
@@ -121,7 +129,7 @@ def ke_weighted_radius_ratio(gamma: float) -> float:
     return float(np.trapezoid(w * r, r) / np.trapezoid(w, r) / R)
 
 
-def sedov(n: int, extra=()):
+def sedov(n: int, extra=(), label: str = ""):
     sim, cfg, wall = run_deck("sedov", [f"problem.n={n}", "output.snapshot_dt=0"] + list(extra))
     s, d = sim.state, sim.deriv
     dx = s.pos - 0.5 * s.box
@@ -131,7 +139,8 @@ def sedov(n: int, extra=()):
     r_ex = float(sedov_radius(E, 1.0, cfg.hydro.gamma, s.t))
     ke = s.mass * np.einsum("ij,ij->i", s.vel, s.vel)
     r_ke = float(np.sum(ke * r) / np.sum(ke)) / ke_weighted_radius_ratio(cfg.hydro.gamma)
-    return {"n": n, "N": s.n, "shock_radius": r_s, "exact_radius": r_ex,
+    return {"n": n, "method": _method(extra), "label": label or str(n), "N": s.n,
+            "shock_radius": r_s, "exact_radius": r_ex,
             "radius_error": r_s / r_ex - 1, "ke_radius": r_ke, "ke_radius_error": r_ke / r_ex - 1, "energy_drift": _energy_drift(sim), "steps": s.step,
             "wall_per_step": wall / max(s.step, 1), "t": s.t,
             "profile": (r.tolist(), d.rho.tolist()), "binned": (mid.tolist(), prof.tolist())}
@@ -147,7 +156,8 @@ def gresho_run(n: int, extra=()):
     vphi = np.einsum("ij,ij->i", s.vel[:, :2], ephi)
     vex, _ = gresho(r)
     sel = r < 0.5
-    return {"n": n, "N": s.n, "L1_vphi": float(np.mean(np.abs(vphi[sel] - vex[sel]))),
+    return {"n": n, "method": _method(extra), "N": s.n,
+            "L1_vphi": float(np.mean(np.abs(vphi[sel] - vex[sel]))),
             "energy_drift": _energy_drift(sim), "steps": s.step,
             "wall_per_step": wall / max(s.step, 1), "profile": (r[sel].tolist(), vphi[sel].tolist())}
 
@@ -162,6 +172,7 @@ NOISE_VARIANTS = {
                                      "viscosity.beta=0.6"],
     "remap + CD viscosity": ["hydro.regularise=0"],
     "remap + regularise 0.5 + CD viscosity": ["hydro.regularise=0.5"],
+    "SPH mode (SPH viscosity, Balsara)": SPH,
 }
 
 
@@ -223,7 +234,8 @@ def _plots(res: dict) -> None:
         fig, ax = plt.subplots(figsize=(6, 4))
         for r in res["soundwave"]:
             t, a = r["series"]
-            ax.plot(t, a, label=f"n_x = {r['n_x']} (N = {r['N']})")
+            ax.plot(t, a, ls="-" if r.get("method", "dtfe") == "dtfe" else "--",
+                    label=f"{_m(r)}, n_x = {r['n_x']} (N = {r['N']})")
         ax.set_xlabel("t (wave periods)")
         ax.set_ylabel("velocity amplitude / initial")
         ax.set_title("Linear sound wave, BCC lattice, A = 1e-3")
@@ -236,11 +248,14 @@ def _plots(res: dict) -> None:
         fig, axs = plt.subplots(1, 3, figsize=(12, 3.6))
         xe = np.linspace(0.5, 1.5, 800)
         rho_e, u_e, p_e = riemann_exact(1, 0, 1, 0.125, 0, 0.1, 5 / 3, xe, 0.2, x0=1.0)
+        nmax = max(r["n_x"] for r in res["sod"])
         for r in res["sod"]:
+            if r["n_x"] != nmax:
+                continue
             x, rho, vx, P = (np.array(v) for v in r["profile"])
             o = np.argsort(x)
             for ax, f in zip(axs, (rho, vx, P)):
-                ax.plot(x[o], f[o], ".", ms=2, label=f"n_x = {r['n_x']}")
+                ax.plot(x[o], f[o], ".", ms=2, label=f"{_m(r)}, n_x = {r.get('label', r['n_x'])}")
         for ax, f, lab in zip(axs, (rho_e, u_e, p_e), ("density", "velocity", "pressure")):
             ax.plot(xe, f, "k-", lw=1, label="exact")
             ax.set_xlabel("x")
@@ -253,9 +268,12 @@ def _plots(res: dict) -> None:
     if "sedov" in res:
         fig, ax = plt.subplots(figsize=(6, 4))
         for r in res["sedov"]:
+            if r["n"] != 16 or "plain" in r.get("label", ""):
+                continue
             rr, rho = (np.array(v) for v in r["profile"])
-            ax.plot(rr, rho, ".", ms=1.5, alpha=0.4, label=f"n = {r['n']} (N = {r['N']})")
-        r0 = res["sedov"][-1]
+            ax.plot(rr, rho, ".", ms=1.5, alpha=0.4,
+                    label=f"{_m(r)}, n = {r.get('label', r['n'])} (N = {r['N']})")
+        r0 = [r for r in res["sedov"] if r["n"] == 16][0]
         re = np.linspace(1e-3, 0.5, 500)
         rho_e, _, _ = sedov_taylor(1.0, 1.0, 5 / 3, r0["t"], re)
         ax.plot(re, rho_e, "k-", lw=1, label="Sedov-Taylor")
@@ -269,9 +287,12 @@ def _plots(res: dict) -> None:
         plt.close(fig)
     if "gresho" in res:
         fig, ax = plt.subplots(figsize=(6, 4))
+        nmax = max(r["n"] for r in res["gresho"])
         for r in res["gresho"]:
+            if r["n"] != nmax:
+                continue
             rr, vp = (np.array(v) for v in r["profile"])
-            ax.plot(rr, vp, ".", ms=1.5, alpha=0.5, label=f"n = {r['n']} (N = {r['N']})")
+            ax.plot(rr, vp, ".", ms=1.5, alpha=0.5, label=f"{_m(r)}, n = {r['n']} (N = {r['N']})")
         re = np.linspace(0, 0.5, 500)
         ax.plot(re, gresho(re)[0], "k-", lw=1, label="exact")
         ax.set_xlabel("r")
@@ -307,6 +328,56 @@ def _table(rows, cols):
     return "\n".join([head, sep] + body)
 
 
+def _m(r) -> str:
+    return r.get("method", "dtfe").upper()
+
+
+def _pick(rows, method, **match):
+    for r in rows or []:
+        if r.get("method", "dtfe") == method and all(r.get(k) == v for k, v in match.items()) \
+                and ("label" not in r or r["label"] == str(list(match.values())[0])):
+            return r
+    return None
+
+
+def _summary(res: dict) -> list:
+    """DTFE and SPH side by side, same N, same initial conditions."""
+    rows = []
+    spec = [("sound wave, n_x = 32: phase speed / c_s", "soundwave", {"n_x": 32}, "phase_speed", "{:.4f}"),
+            ("sound wave, n_x = 32: damping per period", "soundwave", {"n_x": 32}, "damping_per_period", "{:+.3f}"),
+            ("Sod, n_x = 64: L1(rho)", "sod", {"n_x": 64}, "L1_rho", "{:.4f}"),
+            ("Sod, n_x = 64: energy drift", "sod", {"n_x": 64}, "energy_drift", "{:+.1e}"),
+            ("Sedov, n = 16: R_KE / R - 1", "sedov", {"n": 16}, "ke_radius_error", "{:+.2%}"),
+            ("Sedov, n = 16: R_half / R - 1", "sedov", {"n": 16}, "radius_error", "{:+.2%}"),
+            ("Sedov, n = 16: energy drift", "sedov", {"n": 16}, "energy_drift", "{:+.1e}"),
+            ("Gresho, n = 32: L1(v_phi)", "gresho", {"n": 32}, "L1_vphi", "{:.4f}"),
+            ("Sod, n_x = 64: s/step", "sod", {"n_x": 64}, "wall_per_step", "{:.3f}"),
+            ("Sedov, n = 16: s/step", "sedov", {"n": 16}, "wall_per_step", "{:.3f}")]
+    for title, key, match, field, fmt in spec:
+        d = _pick(res.get(key), "dtfe", **match)
+        s_ = _pick(res.get(key), "sph", **match)
+        if d is None or s_ is None:
+            continue
+        rows.append((title, fmt.format(d[field]), fmt.format(s_[field])))
+    for key, name in (("noise_rest", "noise, glass at rest"), ("noise_wave", "noise, glass + wave")):
+        d = next((r for r in res.get(key, []) if r["variant"].startswith("remap + regularise")), None)
+        s_ = next((r for r in res.get(key, []) if r["variant"].startswith("SPH")), None)
+        if d and s_:
+            rows.append((f"{name}: transverse v_rms / c_s at the end", f"{d['v_trans_final']:.2e}",
+                         f"{s_['v_trans_final']:.2e}"))
+            rows.append((f"{name}: energy drift", f"{d['energy_drift']:+.1e}",
+                         f"{s_['energy_drift']:+.1e}"))
+    if not rows:
+        return []
+    out = ["## DTFE and SPH side by side\n",
+           "Same initial conditions and N; DTFE in its default configuration, SPH with 40 "
+           "neighbours and Monaghan (1992) viscosity (alpha = 1, beta = 2) with the Balsara "
+           "switch. Details and more resolutions in the sections below.\n",
+           "| quantity | DTFE | SPH |", "|---|---|---|"]
+    out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return out + [""]
+
+
 def write_page(res: dict) -> None:
     g = lambda k, f="{:.3g}": (lambda r: f.format(r[k]))  # noqa: E731
     parts = ["# Validation\n",
@@ -319,13 +390,30 @@ def write_page(res: dict) -> None:
              "tetrahedron, zero acceleration under uniform pressure, sum of star volumes = 4 "
              "box volumes, exact uniform density on BCC, kernels equal to their NumPy twins) "
              "are unit tests: tests/unit/test_dtfe.py, tests/unit/test_kernels.py.\n"]
+    parts += _summary(res)
+    parts += ["## Known open problems\n",
+              "- **Sedov shock radius in DTFE mode.** The kinetic-energy-weighted shock radius "
+              "is 2-5% ahead of the exact one and the error grows with resolution (measured "
+              "-0.2%, +2.1%, +3.2%, +4.6% at n = 12, 16, 20, 28 cells per side, the last two "
+              "by separate runs of `sedov()`), while SPH mode on the same initial conditions "
+              "converges (-0.3%, +0.5% at n = 16, 20). Energy is conserved to 2e-4 - 2e-3. "
+              "Neither the flip remap, the regularisation nor the viscosity switch causes it "
+              "(each switched off moves R by < 1%). Suspects: the equal split of the viscous "
+              "heating among a tetrahedron's four vertices (which preheats the particles ahead "
+              "of the front) and the star volume's averaging across the thin post-shock shell. "
+              "The slow test for it is marked xfail.",
+              "- **DTFE density scatter under the flip remap.** The default keeps velocities "
+              "quiet and energy exact, but lets the per-particle DTFE density wander: a glass "
+              "at 3% scatter ends near 17% (the flips' volume changes go into u at constant "
+              "P, i.e. into entropy fluctuations in pressure equilibrium). See docs/method.md "
+              "section 4 and the noise tables below.\n"]
     if "soundwave" in res:
         parts += ["## Sound wave\n",
                   "Linear wave, A = 1e-3, BCC lattice in a periodic 1 x 0.125 x 0.125 box, "
                   "gamma = 5/3, c_s = 1, two periods. Phase speed from the phase of the "
                   "velocity mode over time; damping from a fit of log amplitude (negative: the "
                   "amplitude grew).\n",
-                  _table(res["soundwave"], [("n_x (cells/wavelength)", g("n_x", "{}")),
+                  _table(res["soundwave"], [("method", _m), ("n_x (cells/wavelength)", g("n_x", "{}")),
                                             ("N", g("N", "{}")),
                                             ("phase speed / c_s", g("phase_speed", "{:.4f}")),
                                             ("damping per period", g("damping_per_period", "{:+.3f}")),
@@ -337,7 +425,8 @@ def write_page(res: dict) -> None:
                   "gamma = 5/3, (rho, P) = (1, 1) | (0.125, 0.1), t = 0.2, periodic tube "
                   "2 x w x w with interfaces at x = 0 and 1; L1 density error against the "
                   "exact Riemann solution (P* = 0.29395, u* = 0.84119) over 0.5 < x < 1.5.\n",
-                  _table(res["sod"], [("n_x", g("n_x", "{}")), ("N", g("N", "{}")),
+                  _table(res["sod"], [("method", _m), ("n_x", lambda r: r.get("label", str(r["n_x"]))),
+                                      ("N", g("N", "{}")),
                                       ("L1(rho)", g("L1_rho", "{:.4f}")),
                                       ("energy drift", g("energy_drift", "{:.1e}")),
                                       ("s/step", g("wall_per_step", "{:.3f}"))]),
@@ -351,7 +440,8 @@ def write_page(res: dict) -> None:
                   "the front over ~2 spacings, which moves it outwards), and R_KE, the "
                   "kinetic-energy-weighted mean radius of the particles divided by its exact "
                   "value in units of R (ke_weighted_radius_ratio: 0.933 for gamma = 5/3).\n",
-                  _table(res["sedov"], [("n", g("n", "{}")), ("N", g("N", "{}")),
+                  _table(res["sedov"], [("method", _m), ("n", lambda r: r.get("label", str(r["n"]))),
+                                        ("N", g("N", "{}")),
                                         ("t", g("t", "{:.3g}")),
                                         ("R exact", g("exact_radius", "{:.4f}")),
                                         ("R_half", g("shock_radius", "{:.4f}")),
@@ -365,7 +455,7 @@ def write_page(res: dict) -> None:
         parts += ["## Gresho vortex\n",
                   "Stationary vortex in a thin periodic slab; L1 error of v_phi at t = 1 over "
                   "r < 0.5.\n",
-                  _table(res["gresho"], [("n", g("n", "{}")), ("N", g("N", "{}")),
+                  _table(res["gresho"], [("method", _m), ("n", g("n", "{}")), ("N", g("N", "{}")),
                                          ("L1(v_phi)", g("L1_vphi", "{:.4f}")),
                                          ("energy drift", g("energy_drift", "{:.1e}")),
                                          ("s/step", g("wall_per_step", "{:.3f}"))]),
@@ -396,10 +486,10 @@ def write_page(res: dict) -> None:
     if "energy_dt" in res:
         parts += ["## Energy conservation and the time step\n",
                   "Total energy drift of the glass carrying a 1% sound wave over one "
-                  "crossing time at two Courant numbers. Between flips the scheme is "
-                  "second order in dt (tests/unit/test_dtfe.py, on a flip-free BCC wave); "
-                  "across flips the plain scheme's pressure jumps make the drift first "
-                  "order, while the flip remap conserves energy to round-off at each flip.\n",
+                  "crossing time at two Courant numbers, and the order in dt it implies. "
+                  "Between flips the scheme is second order in dt (tests/unit/test_dtfe.py, on "
+                  "a flip-free BCC wave). The flip remap conserves energy to round-off at each "
+                  "flip; the drift left is the integrator's.\n",
                   _table(res["energy_dt"], [("variant", lambda r: r["variant"]),
                                             ("N", g("N", "{}")),
                                             ("drift, cfl 0.3", g("drift_0.3", "{:+.2e}")),
@@ -408,17 +498,39 @@ def write_page(res: dict) -> None:
     (ROOT / "docs" / "validation.md").write_text("\n".join(parts))
 
 
+def _compact(obj, max_points: int = 3000):
+    """Round floats to 4 significant digits and thin long per-particle lists (figures only)."""
+    if isinstance(obj, dict):
+        return {k: _compact(v, max_points) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        if len(obj) > max_points and all(isinstance(x, float) for x in obj[:10]):
+            obj = obj[:: -(-len(obj) // max_points)]
+        return [_compact(v, max_points) for v in obj]
+    if isinstance(obj, float):
+        return float(f"{obj:.4g}")
+    return obj
+
+
 def main(argv=None):
     which = set(argv or sys.argv[1:]) or {"soundwave", "sod", "sedov", "gresho", "noise"}
     new = {}
     if "soundwave" in which:
-        new["soundwave"] = [soundwave(n) for n in (16, 32)]
+        new["soundwave"] = [soundwave(n) for n in (16, 32)] + [soundwave(n, extra=SPH)
+                                                              for n in (16, 32)]
     if "sod" in which:
-        new["sod"] = [sod(n) for n in (32, 64)]
+        new["sod"] = [sod(32), sod(64),
+                      sod(64, ["hydro.regularise=0"], "64, regularise 0"),
+                      sod(64, ["hydro.regularise=0", "hydro.flip_remap=none"],
+                          "64, plain (no remap, no regularise)"),
+                      sod(32, SPH), sod(64, SPH)]
     if "sedov" in which:
-        new["sedov"] = [sedov(n) for n in (12, 16)]
+        new["sedov"] = [sedov(12), sedov(16), sedov(20),
+                        sedov(16, ["hydro.regularise=0", "hydro.flip_remap=none"],
+                              "16, plain (no remap, no regularise)"),
+                        sedov(12, SPH), sedov(16, SPH)]
     if "gresho" in which:
-        new["gresho"] = [gresho_run(n) for n in (16, 32)]
+        new["gresho"] = [gresho_run(n) for n in (16, 32)] + [gresho_run(n, SPH)
+                                                            for n in (16, 32)]
     if "noise" in which:
         new["noise_rest"] = [noise(v) for v in NOISE_VARIANTS]
         new["noise_wave"] = [noise(v, t_end=3.0, amplitude=0.01) for v in NOISE_VARIANTS]
@@ -426,10 +538,16 @@ def main(argv=None):
         new["energy_dt"] = [energy_convergence(v) for v in
                             ("plain (no remap, no viscosity)",
                              "remap + regularise 0.5 + CD viscosity")]
+    extra_rows = {}
+    if "noise_sph" in which:        # only the SPH rows of the noise tables
+        v = "SPH mode (SPH viscosity, Balsara)"
+        extra_rows = {"noise_rest": noise(v), "noise_wave": noise(v, t_end=3.0, amplitude=0.01)}
     # merge with what is on disk (read now: another run may have written other sections)
     res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-    res.update(new)
-    RESULTS.write_text(json.dumps(res))
+    res.update(_compact(new))
+    for key, row in _compact(extra_rows).items():
+        res[key] = [r for r in res.get(key, []) if r["variant"] != row["variant"]] + [row]
+    RESULTS.write_text(json.dumps(res, separators=(",", ":")))
     _plots(res)
     write_page(res)
 

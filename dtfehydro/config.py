@@ -69,6 +69,8 @@ class RunConfig(_Section):
                          check=(lambda v: v > 0, "must be > 0"))
     log_every: int = _key(int, 10, "progress line every this many steps",
                           check=(lambda v: v >= 1, "must be >= 1"))
+    log_seconds: float = _key(float, 30.0, "and at least every this many wall-clock seconds "
+                              "(0 = only by steps)", dim=WALL, check=_nonneg_wall)
     wall_limit: float = _key(float, 0.0, "wall-clock limit of one run segment: seconds or a "
                              "string like \"12 h\"; the run checkpoints and exits 0 before it "
                              "(0 = none)", dim=WALL, check=_nonneg_wall)
@@ -119,6 +121,9 @@ _nonneg = (lambda v: v >= 0, "must be >= 0")
 class ViscosityConfig(_Section):
     model: str = _key(str, "tess", "artificial viscosity", choices=VISCOSITY_MODELS)
     balsara: bool = _key(bool, True, "SPH-kernel viscosity: Balsara (1995) shear factor")
+    heating: str = _key(str, "equal", "tess viscosity: how a tetrahedron's viscous heat is shared "
+                        "by its vertices: 'equal' (a quarter each) or 'work' (in proportion to "
+                        "the compression each vertex drives)", choices=("equal", "work"))
     alpha: float = _key(float, 1.0, "linear viscosity coefficient (maximum with a switch)",
                         dim="dimensionless", check=_nonneg)
     beta: float = _key(float, 2.0, "quadratic viscosity coefficient", dim="dimensionless",

@@ -18,7 +18,8 @@ import numpy as np
 from . import eos
 from .density import DIM_FACTOR, star_volumes, tet_volumes
 from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate
-from .kernels.viscosity import tet_conduction, tet_viscous_pressure, viscous_heating
+from .kernels.viscosity import (tet_conduction, tet_viscous_pressure, viscous_heating,
+                                viscous_heating_work)
 from .state import ParticleState
 from .tessellation import Tessellation, periodic_delaunay
 
@@ -32,6 +33,7 @@ class HydroParams:
     switch: str = "cd"           # "none" (alpha constant) | "cd"
     alpha_min: float = 0.0
     decay: float = 0.2           # alpha decays at the rate decay * c / l
+    heating: str = "equal"       # tess viscosity heat split: "equal" | "work"
     margin: float = 3.0          # tessellation margin in mean spacings
     flip_remap: str = "pressure"  # "pressure" | "none": what a flip of the tessellation keeps
     remap_fraction: float = 1.0   # fraction f of the flip's pressure jump removed (u *= ratio^f)
@@ -52,7 +54,7 @@ class HydroParams:
                    conduction=cfg.hydro.conduction,
                    regularise=cfg.hydro.regularise,
                    method=cfg.hydro.method, n_neighbours=cfg.hydro.n_neighbours,
-                   balsara=v.balsara)
+                   balsara=v.balsara, heating=v.heating)
 
 
 @dataclass
@@ -166,7 +168,10 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
     acc = force / state.mass[:, None]
     dudt = -(P / DIM_FACTOR) * dvstar / state.mass
     if params.viscosity == "tess":
-        viscous_heating(tess.tets, q, dvdt, state.mass, dudt)
+        if params.heating == "work":
+            viscous_heating_work(tess.tets, q, dvdt, grad, vel, state.mass, dudt)
+        else:
+            viscous_heating(tess.tets, q, dvdt, state.mass, dudt)
     elif params.viscosity == "sph":     # Monaghan (1992) Pi_ij on the SPH pairs (sph.py)
         from .sph import add_sph_viscosity
         add_sph_viscosity(state, params, vel, rho, cs, acc, dudt)

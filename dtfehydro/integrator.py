@@ -26,7 +26,8 @@ def timestep(state: ParticleState, d: Derivatives, cfl: float, dt_max: float = n
     """Global time step and the name of the criterion that set it.
 
     courant:  cfl * min over tetrahedra of l_T / v_sig,T (kernels.geometry.tet_signal_timestep:
-              the largest vertex sound speed plus twice the compression speed l_T w_T)
+              v_sig,T = c_T (1 + alpha_T) + (2 + beta_T) l_T w_T, the largest vertex sound
+              speed and the viscous signal speed of the tessellation viscosity)
     accel:    cfl * sqrt(l_i / |a_i|)
     energy:   0.5 * u_i / |du_i/dt| where u decreases
     SPH mode (derivatives with ``vsig``, sph.py): courant = cfl * min_i h_i / v_sig,i
@@ -38,9 +39,17 @@ def timestep(state: ParticleState, d: Derivatives, cfl: float, dt_max: float = n
         if getattr(d, "vsig", None) is not None:
             cand["courant"] = cfl * float(np.min(d.h / d.vsig))
         else:
+            if params is not None and params.viscosity == "tess":
+                alpha = state.extra.get("alpha")
+                if alpha is None:
+                    alpha = np.full(state.n, params.alpha)
+                boa = params.beta / params.alpha if params.alpha > 0 else 0.0
+            else:
+                alpha, boa = np.zeros(state.n), 0.0
             cand["courant"] = cfl * float(tet_signal_timestep(d.tess.tets, l, d.cs, d.dvdt_tet,
                                                               d.vstar,
-                                                              d.nstar.astype(np.float64)))
+                                                              d.nstar.astype(np.float64),
+                                                              alpha, boa))
         amag = np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc))
         cand["accel"] = float(np.min(cfl * np.sqrt(l / amag)))
         cool = d.dudt < 0

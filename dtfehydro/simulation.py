@@ -223,6 +223,7 @@ class Simulation:
                                           cfg.output.snapshot_times)
                 self._next_ckpt_t = self._next_checkpoint_time()
             self._last_ckpt_wall = time.perf_counter()
+            self._last_progress_wall = time.perf_counter()
             while self.state.t < t_end and self.state.step < cfg.run.max_steps:
                 wall_step0 = time.perf_counter()
                 dt, crit = self._timestep()
@@ -239,8 +240,12 @@ class Simulation:
                 self._record(row)
                 if self.on_step is not None:
                     self.on_step(self)
-                if self.state.step % cfg.run.log_every == 0 or hit:
+                wall_now = time.perf_counter()
+                if (self.state.step % cfg.run.log_every == 0 or hit
+                        or (cfg.run.log_seconds > 0
+                            and wall_now - self._last_progress_wall >= cfg.run.log_seconds)):
                     self._progress(row, t_end)
+                    self._last_progress_wall = wall_now
                 if hit:
                     self.write_snapshot()
                     self._outs.pop(0)

@@ -108,28 +108,37 @@ def tet_mean(tets, f, out):
 
 
 @jit
-def tet_signal_timestep(tets, spacing, cs, dvdt, vstar, nstar):
-    """min over tetrahedra of l_T / v_sig,T with l_T the smallest vertex spacing and
-    v_sig,T = max_k c_k + 2 l_T w_T, w_T = max(0, -dV_T/dt / V_c) the compression rate
-    (V_c as in the viscosity).  A cold particle next to a hot one sees the hot sound speed,
-    so a shock cannot cross a particle spacing in one step (a neighbour limiter in the spirit
-    of Saitoh & Makino 2009)."""
+def tet_signal_timestep(tets, spacing, cs, dvdt, vstar, nstar, alpha, beta_over_alpha):
+    """min over tetrahedra of l_T / v_sig,T, with l_T the smallest vertex spacing and
+
+        v_sig,T = c_T (1 + alpha_T) + (2 + beta_T) l_T w_T,
+
+    c_T the largest vertex sound speed, alpha_T the largest vertex viscosity alpha, beta_T =
+    beta_over_alpha alpha_T, w_T = max(0, -dV_T/dt / V_c) the compression rate (V_c as in the
+    viscosity).  A cold particle next to a hot one sees the hot sound speed, so a shock cannot
+    cross a particle spacing in one step (a neighbour limiter in the spirit of Saitoh & Makino
+    2009); the alpha and beta terms are the viscous signal speed (cf. Monaghan 1997's
+    v_sig = c_i + c_j - 3 w_ij for alpha = 1, beta = 2), so the viscous update stays stable.
+    """
     best = np.inf
     for t in range(tets.shape[0]):
         l = np.inf
         c = 0.0
         vc = 0.0
+        a = 0.0
         for k in range(4):
             i = tets[t, k]
             if spacing[i] < l:
                 l = spacing[i]
             if cs[i] > c:
                 c = cs[i]
+            if alpha[i] > a:
+                a = alpha[i]
             vc += vstar[i] / nstar[i]
         w = -dvdt[t] / (0.25 * vc)
         if w < 0.0:
             w = 0.0
-        dtt = l / (c + 2.0 * l * w)
+        dtt = l / (c * (1.0 + a) + (2.0 + beta_over_alpha * a) * l * w)
         if dtt < best:
             best = dtt
     return best

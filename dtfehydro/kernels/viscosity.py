@@ -78,3 +78,38 @@ def tet_conduction(tets, u, mass, cs, vstar, coeff, dudt):
         for k in range(4):
             i = tets[t, k]
             dudt[i] += kt * (ubar - u[i])
+
+
+@jit
+def viscous_heating_work(tets, q, dvdt, grad, vel, mass, dudt):
+    """Add the viscous heating -q_T dV_T/dt to dudt, shared among the four vertices in
+    proportion to w_k = max(0, -dV_T/dx_k . (v_k - vbar_T)), the part of the compression each
+    vertex drives in the tetrahedron's centre-of-velocity frame (Galilean invariant; a fast
+    vertex ramming three at rest takes 3/4).  Equal shares where all w_k vanish.  The total is
+    exactly minus the power of the viscous forces, as in viscous_heating."""
+    w = np.empty(4)
+    for t in range(tets.shape[0]):
+        if q[t] == 0.0:
+            continue
+        vb0 = 0.0
+        vb1 = 0.0
+        vb2 = 0.0
+        for k in range(4):
+            i = tets[t, k]
+            vb0 += 0.25 * vel[i, 0]
+            vb1 += 0.25 * vel[i, 1]
+            vb2 += 0.25 * vel[i, 2]
+        ws = 0.0
+        for k in range(4):
+            i = tets[t, k]
+            x = -(grad[t, k, 0] * (vel[i, 0] - vb0) + grad[t, k, 1] * (vel[i, 1] - vb1)
+                  + grad[t, k, 2] * (vel[i, 2] - vb2))
+            if x < 0.0:
+                x = 0.0
+            w[k] = x
+            ws += x
+        htot = -q[t] * dvdt[t]
+        for k in range(4):
+            i = tets[t, k]
+            share = w[k] / ws if ws > 0.0 else 0.25
+            dudt[i] += htot * share / mass[i]

@@ -78,6 +78,21 @@ def test_conduction_centroid_timestep_match_twins(random_state):
                                                                d.vol, d.vstar),
                                rtol=1e-10, atol=1e-14)
     ns = d.nstar.astype(float)
-    dt = tet_signal_timestep(t.tets, d.spacing, d.cs, d.dvdt_tet, d.vstar, ns)
+    alpha = np.random.default_rng(3).random(s.n)
+    dt = tet_signal_timestep(t.tets, d.spacing, d.cs, d.dvdt_tet, d.vstar, ns, alpha, 2.0)
     assert dt == pytest.approx(twins.tet_signal_timestep(t.tets, d.spacing, d.cs, d.dvdt_tet,
-                                                         d.vstar, ns), rel=1e-13)
+                                                         d.vstar, ns, alpha, 2.0), rel=1e-13)
+
+
+def test_work_weighted_heating_matches_twin_and_total(random_state):
+    s = random_state
+    s.extra["alpha"] = np.ones(s.n)
+    d = evaluate(s, HydroParams(viscosity="tess"))
+    t = d.tess
+    du = np.zeros(s.n)
+    KV.viscous_heating_work(t.tets, d.q, d.dvdt_tet, d.grad, s.vel, s.mass, du)
+    np.testing.assert_allclose(du, twins.viscous_heating_work(t.tets, d.q, d.dvdt_tet, d.grad,
+                                                              s.vel, s.mass, s.n),
+                               rtol=1e-10, atol=1e-12 * np.abs(du).max())
+    assert np.all(du >= 0)
+    np.testing.assert_allclose(np.sum(s.mass * du), -np.sum(d.q * d.dvdt_tet), rtol=1e-12)

@@ -71,12 +71,13 @@ def star_centroid_offset(pos, box, tets, shifts, vol, vstar):
     return out / vstar[:, None]
 
 
-def tet_signal_timestep(tets, spacing, cs, dvdt, vstar, nstar):
+def tet_signal_timestep(tets, spacing, cs, dvdt, vstar, nstar, alpha, beta_over_alpha):
     l = spacing[tets].min(axis=1)
     c = cs[tets].max(axis=1)
+    a = alpha[tets].max(axis=1)
     vc = np.mean(vstar[tets] / nstar[tets], axis=1)
     w = np.maximum(-dvdt / vc, 0.0)
-    return float(np.min(l / (c + 2 * l * w)))
+    return float(np.min(l / (c * (1 + a) + (2 + beta_over_alpha * a) * l * w)))
 
 
 # -- SPH (dtfehydro/kernels/sph.py) ------------------------------------------------------------
@@ -267,3 +268,17 @@ def update_u(u, rho, dudt_hydro, dt, icool, iheat, p, G0, x_e, nH_per_rho, T_per
 
     res = [one(float(a), float(b), float(c)) for a, b, c in zip(u, rho, dudt_hydro)]
     return np.array([r[0] for r in res]), np.array([r[1] for r in res])
+
+
+def viscous_heating_work(tets, q, dvdt, grad, vel, mass, n):
+    v = vel[tets]                                    # (M,4,3)
+    vb = v.mean(axis=1, keepdims=True)
+    w = np.maximum(-np.einsum("mkj,mkj->mk", grad, v - vb), 0.0)
+    ws = w.sum(axis=1, keepdims=True)
+    share = np.where(ws > 0, w / np.where(ws > 0, ws, 1.0), 0.25)
+    h = (-q * dvdt)[:, None] * share
+    h[q == 0] = 0.0
+    du = np.zeros(n)
+    for k in range(4):
+        np.add.at(du, tets[:, k], h[:, k])
+    return du / mass
