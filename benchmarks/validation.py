@@ -311,7 +311,7 @@ def _plots(res: dict) -> None:
             axs[0].semilogy(t, np.maximum(vt, 1e-8), label=r["variant"])
             axs[1].plot(t, scat, label=r["variant"])
         axs[0].set_ylabel("transverse v_rms / c_s")
-        axs[1].set_ylabel("DTFE density scatter std/mean")
+        axs[1].set_ylabel("density scatter std/mean (each method's own estimate)")
         for ax in axs:
             ax.set_xlabel("t (box sound-crossing times)")
         axs[0].legend(fontsize=7)
@@ -398,10 +398,22 @@ def write_page(res: dict) -> None:
               "by separate runs of `sedov()`), while SPH mode on the same initial conditions "
               "converges (-0.3%, +0.5% at n = 16, 20). Energy is conserved to 2e-4 - 2e-3. "
               "Neither the flip remap, the regularisation nor the viscosity switch causes it "
-              "(each switched off moves R by < 1%). Suspects: the equal split of the viscous "
-              "heating among a tetrahedron's four vertices (which preheats the particles ahead "
-              "of the front) and the star volume's averaging across the thin post-shock shell. "
+              "(each switched off moves R by < 1%), nor the split of the viscous heat "
+              "(`viscosity.heating = \"work\"`: +1.9%). It scales with the strength of the "
+              "tessellation viscosity (alpha, beta = 0.5, 1: +1.2%; 1, 2: +2.1%; 2, 8: +4.7% at "
+              "n = 16), and DTFE forces with the SPH-kernel viscosity give -1.0%: the "
+              "per-tetrahedron viscous pressure, an isotropic push on all four vertices "
+              "(pre-shock ones included), is the suspect. "
               "The slow test for it is marked xfail.",
+              "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov "
+              "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
+              "(neighbours 27 to 50) straddles the SPH kernel's edge when 2h is set by exactly "
+              "40 neighbours, so only ~26 neighbours carry weight: the SPH sound speed comes out "
+              "9% low at both resolutions (0.90-0.91 c_s; with n_neighbours = 64 it is 1.011 "
+              "c_s, measured at n_x = 16) and the SPH Gresho error is large. The SPH numbers "
+              "below on lattice initial conditions carry this handicap (the noise tests use a "
+              "glass and do not: there SPH's sound wave runs at 0.996 c_s). A fair comparison needs glass initial conditions for these "
+              "problems, or a neighbour number that does not sit on a lattice shell.",
               "- **DTFE density scatter under the flip remap.** The default keeps velocities "
               "quiet and energy exact, but lets the per-particle DTFE density wander: a glass "
               "at 3% scatter ends near 17% (the flips' volume changes go into u at constant "
