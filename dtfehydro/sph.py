@@ -50,7 +50,7 @@ from .kernels.sph import sph_density as _sph_density_kernel
 from .kernels.sph import sph_forces, sph_velocity_derivatives
 from .kernels.viscosity import tet_viscous_pressure, viscous_heating
 from .state import ParticleState
-from .tessellation import Tessellation, periodic_delaunay
+from .tessellation import Tessellation, periodic_delaunay, periodic_images
 
 BALSARA_EPS = 1e-4
 MAX_TRIES = 12
@@ -65,26 +65,6 @@ class Neighbours:
     pj: np.ndarray       # (P,) int64
     dx: np.ndarray       # (P,3) x_i - x_j, minimum image
     r: np.ndarray        # (P,) |dx|
-
-
-def periodic_images(pos, box, reach):
-    """Every periodic image x_j + s L (s integer, (3,)) within ``reach`` of the box [0, L)^3,
-    the primaries (s = 0) first, in order.  Returns (points (M,3), orig (M,), shifts (M,3))."""
-    kmax = np.ceil(reach / box).astype(np.int64)
-    pts, orig, shifts = [pos], [np.arange(pos.shape[0])], [np.zeros((pos.shape[0], 3), np.int64)]
-    for sx in range(-kmax[0], kmax[0] + 1):
-        for sy in range(-kmax[1], kmax[1] + 1):
-            for sz in range(-kmax[2], kmax[2] + 1):
-                if sx == 0 and sy == 0 and sz == 0:
-                    continue
-                sh = np.array([sx, sy, sz])
-                x = pos + sh * box
-                keep = np.all((x >= -reach) & (x < box + reach), axis=1)
-                if np.any(keep):
-                    pts.append(x[keep])
-                    orig.append(np.nonzero(keep)[0])
-                    shifts.append(np.broadcast_to(sh, (int(keep.sum()), 3)))
-    return np.concatenate(pts), np.concatenate(orig), np.concatenate(shifts).astype(np.int64)
 
 
 def neighbours(pos, box, n_neighbours: int = 40) -> Neighbours:

@@ -91,27 +91,26 @@ def mean_spacing(n: int, box) -> float:
     return float((np.prod(box) / n) ** (1.0 / 3.0))
 
 
-def _images(pos: np.ndarray, box: np.ndarray, d: float):
-    """Primary points followed by the periodic images within the margin d of the box."""
-    n = pos.shape[0]
-    kmax = [int(np.ceil(d / box[a])) for a in range(3)]
-    pts = [pos]
-    orig = [np.arange(n)]
-    shf = [np.zeros((n, 3), dtype=np.int8)]
+def periodic_images(pos, box, reach):
+    """Every periodic image x_j + s L (s integer, (3,)) within ``reach`` of the box [0, L)^3,
+    the primaries (s = 0) first, in order.  Returns (points (M,3), orig (M,), shifts (M,3)).
+    Several shifts per axis when reach > L.  Shared by the tessellation and the SPH search."""
+    box = np.asarray(box, dtype=np.float64)
+    kmax = np.ceil(reach / box).astype(np.int64)
+    pts, orig, shifts = [pos], [np.arange(pos.shape[0])], [np.zeros((pos.shape[0], 3), np.int64)]
     for sx in range(-kmax[0], kmax[0] + 1):
         for sy in range(-kmax[1], kmax[1] + 1):
             for sz in range(-kmax[2], kmax[2] + 1):
                 if sx == 0 and sy == 0 and sz == 0:
                     continue
-                s = np.array([sx, sy, sz])
-                p = pos + s * box
-                inside = np.all((p >= -d) & (p < box + d), axis=1)
-                idx = np.nonzero(inside)[0]
-                if idx.size:
-                    pts.append(p[idx])
-                    orig.append(idx)
-                    shf.append(np.broadcast_to(s.astype(np.int8), (idx.size, 3)))
-    return np.concatenate(pts), np.concatenate(orig), np.concatenate(shf)
+                sh = np.array([sx, sy, sz])
+                x = pos + sh * box
+                keep = np.all((x >= -reach) & (x < box + reach), axis=1)
+                if np.any(keep):
+                    pts.append(x[keep])
+                    orig.append(np.nonzero(keep)[0])
+                    shifts.append(np.broadcast_to(sh, (int(keep.sum()), 3)))
+    return np.concatenate(pts), np.concatenate(orig), np.concatenate(shifts).astype(np.int64)
 
 
 def _signed_volumes(x: np.ndarray) -> np.ndarray:
@@ -148,7 +147,7 @@ def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
     jit = jitter(ids) * (JITTER * s)
     d = margin * s
     for attempt in range(MAX_TRIES):
-        pts, orig, shf = _images(pos, box, d)
+        pts, orig, shf = periodic_images(pos, box, d)
         pts_j = pts + jit[orig]
         try:
             tri = Delaunay(pts_j)
