@@ -306,14 +306,24 @@ def _box_from_header(path, header: dict) -> np.ndarray:
     return box
 
 
+def _damage_is_snapshot_error(read):
+    """Wrap a reader: HDF5/OS/key errors of a truncated or damaged file become a
+    :class:`SnapshotError` naming the file."""
+    def wrapped(path):
+        try:
+            return read(path)
+        except (SnapshotError, FileNotFoundError):
+            raise
+        except (OSError, KeyError, RuntimeError) as exc:
+            raise SnapshotError(f"{path}: damaged snapshot ({type(exc).__name__}: {exc})") from None
+    wrapped.__name__ = read.__name__.lstrip("_")
+    return wrapped
+
+
 def read_snapshot(path) -> dict:
-    """Read a snapshot into a dict of arrays and metadata (see :func:`_read_snapshot`).  A truncated or damaged file raises :class:`SnapshotError` naming it."""
-    try:
-        return _read_snapshot(path)
-    except (SnapshotError, FileNotFoundError):
-        raise
-    except (OSError, KeyError, RuntimeError) as exc:
-        raise SnapshotError(f"{path}: damaged snapshot ({type(exc).__name__}: {exc})") from None
+    """Read a snapshot into a dict of arrays and metadata (see :func:`_read_snapshot`).  A
+    truncated or damaged file raises :class:`SnapshotError` naming it."""
+    return _damage_is_snapshot_error(_read_snapshot)(path)
 
 
 def _read_snapshot(path) -> dict:
@@ -349,13 +359,9 @@ def _read_snapshot(path) -> dict:
 
 
 def state_from_snapshot(path) -> ParticleState:
-    """Initial conditions from a snapshot (see :func:`_state_from_snapshot`).  A truncated or damaged file raises :class:`SnapshotError` naming it."""
-    try:
-        return _state_from_snapshot(path)
-    except (SnapshotError, FileNotFoundError):
-        raise
-    except (OSError, KeyError, RuntimeError) as exc:
-        raise SnapshotError(f"{path}: damaged snapshot ({type(exc).__name__}: {exc})") from None
+    """Initial conditions from a snapshot (see :func:`_state_from_snapshot`).  A truncated or
+    damaged file raises :class:`SnapshotError` naming it."""
+    return _damage_is_snapshot_error(_state_from_snapshot)(path)
 
 
 def _state_from_snapshot(path) -> ParticleState:
