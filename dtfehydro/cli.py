@@ -93,8 +93,10 @@ def _initial_state(cfg):
         log.info("initial conditions from %s", cfg.ic.file)
         return state_from_snapshot(cfg.ic.file)
     module = lookup("problem", cfg.problem.type, problem_registry())
+    import inspect
+    kw = {"config": cfg} if "config" in inspect.signature(module.make_ic).parameters else {}
     try:
-        return module.make_ic(cfg.problem.params, cfg.hydro.gamma)
+        return module.make_ic(cfg.problem.params, cfg.hydro.gamma, **kw)
     except ValueError as exc:   # the problem's own parameter checks: bad input
         raise ConfigError(f"{cfg.source}: {exc}") from None
 

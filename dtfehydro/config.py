@@ -157,6 +157,50 @@ class CheckpointConfig(_Section):
     at_end: bool = _key(bool, True, "write a checkpoint when the run ends (t_end or max_steps)")
 
 
+COOLING_MODELS = ("none", "gi97", "ki02")
+HEATING_MODELS = ("auto", "none", "pe_const", "pe_bt94", "ki02")
+_pos = (lambda v: v > 0 and math.isfinite(v), "must be positive and finite")
+
+
+@dataclass(frozen=True)
+class ThermoConfig(_Section):
+    """``[thermo]``: radiative cooling and heating (dtfehydro.cooling, docs/thermodynamics.md).
+    Temperatures are in K and n_H in cm^-3 whatever the code units."""
+    cooling: str = _key(str, "none", "radiative cooling model: 'none' (adiabatic), 'gi97' "
+                        "(Gerritsen & Icke 1997 fit to Dalgarno & McCray 1972) or 'ki02' "
+                        "(Koyama & Inutsuka 2002, Vazquez-Semadeni et al. 2007)",
+                        choices=COOLING_MODELS)
+    heating: str = _key(str, "auto", "heating model: 'auto' (gi97 -> pe_const, ki02 -> ki02, "
+                        "none -> none), 'none', 'pe_const' (eps = 0.05), 'pe_bt94' (Bakes & "
+                        "Tielens 1994) or 'ki02' (2e-26 erg/s per H)", choices=HEATING_MODELS)
+    G0: float = _key(float, 1.7, "FUV field in Habing units", dim="dimensionless", check=_pos)
+    T_floor: float = _key(float, 10.0, "temperature floor of the radiative update, in K",
+                          dim="dimensionless", check=_pos)
+    x_e: float = _key(float, 0.1, "electron fraction n_e/n_H (pe_bt94 heating)",
+                      dim="dimensionless", check=_pos)
+    gi97_exponent: float = _key(float, 2.0, "exponent p of the low-temperature gi97 term (2: "
+                                "published; 3: an unpublished variant)", dim="dimensionless",
+                                check=_pos)
+    X: float = _key(float, 0.7462686567164178, "hydrogen mass fraction (He/H = 0.085 by "
+                    "number)", dim="dimensionless",
+                    check=(lambda v: 0 < v <= 1, "must be in (0, 1]"))
+    mu: float = _key(float, 1.2350230414746546, "mean molecular weight (neutral H + He)",
+                     dim="dimensionless", check=_pos)
+    eta: float = _key(float, 1e-3, "relative error allowed in the implicit radiative update",
+                      dim="dimensionless", check=(lambda v: 0 < v < 1, "must be in (0, 1)"))
+
+    def model(self, gamma: float):
+        """The :class:`dtfehydro.cooling.RadiativeModel` of this section (None: adiabatic)."""
+        if self.cooling == "none" and self.heating in ("auto", "none"):
+            return None
+        from dtfehydro.cooling import RadiativeModel
+        return RadiativeModel(cooling=self.cooling,
+                              heating=None if self.heating == "auto" else self.heating,
+                              G0=self.G0, T_floor=self.T_floor, x_e=self.x_e,
+                              gi97_exponent=self.gi97_exponent, X=self.X, mu=self.mu,
+                              gamma=gamma, eta=self.eta)
+
+
 @dataclass(frozen=True)
 class ProblemConfig:
     """``[problem]``: the problem ``type`` and its parameters (defaults filled in)."""
@@ -189,6 +233,7 @@ class Config:
     viscosity: ViscosityConfig
     tessellation: TessellationConfig
     checkpoint: CheckpointConfig = CheckpointConfig()
+    thermo: ThermoConfig = ThermoConfig()
     units: UnitSystem = UnitSystem()
     source: str = "<dict>"
 
@@ -199,9 +244,9 @@ class Config:
 
 _SECTIONS = {"run": RunConfig, "output": OutputConfig, "ic": ICConfig, "hydro": HydroConfig,
              "viscosity": ViscosityConfig, "tessellation": TessellationConfig,
-             "checkpoint": CheckpointConfig}
+             "checkpoint": CheckpointConfig, "thermo": ThermoConfig}
 SECTION_ORDER = ("run", "output", "ic", "problem", "hydro", "viscosity", "tessellation",
-                 "checkpoint", "units")
+                 "checkpoint", "thermo", "units")
 _UNITS_DOC = {"length": "code length unit", "mass": "code mass unit", "time": "code time unit"}
 
 
@@ -632,7 +677,7 @@ def default_deck(problem: str) -> str:
                 add(f"{_toml_key(key)} = {_toml_value(value)}", docs.get(key, ""))
             continue
         if section == "units":
-            for key, value in UnitSystem().to_dict().items():
+            for key, value in getattr(module, "UNITS", UnitSystem().to_dict()).items():
                 add(f"{key} = {_toml_value(value)}", _UNITS_DOC[key])
             continue
         for f in fields(_SECTIONS[section]):
@@ -643,8 +688,10 @@ def default_deck(problem: str) -> str:
             if section == "run" and f.name == "name":
                 add(f"# name = {_toml_value(problem)}", comment)
             elif m["required"]:
-                add(f"{f.name} = {_toml_value(float(t_end))}", comment)
+                t = t_end if isinstance(t_end, str) else float(t_end)
+                add(f"{f.name} = {_toml_value(t)}", comment)
             else:
-                add(f"{f.name} = {_toml_value(_plain(f.default))}", comment)
+                value = getattr(module, section.upper(), {}).get(f.name, _plain(f.default))
+                add(f"{f.name} = {_toml_value(value)}", comment)
     width = max(len(t) for t, c in rows if c)
     return "\n".join(f"{t:<{width}}  # {c}" if c else t for t, c in rows) + "\n"

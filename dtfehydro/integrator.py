@@ -112,11 +112,31 @@ def regularise(state: ParticleState, d: Derivatives, params: HydroParams, dt: fl
     state.pos += lam[:, None] * off
 
 
-def kdk_step(state: ParticleState, d: Derivatives, params: HydroParams, dt: float) -> Derivatives:
-    """Advance the state by dt in place; returns the derivatives at the end of the step."""
+def kick_energy(state: ParticleState, d: Derivatives, h: float, radiate=None) -> None:
+    """u over a half step h: u += du/dt h, or, with radiative cooling and heating, the implicit
+    update of du/dt = du/dt|_hydro (held constant) + du/dt|_rad(u, rho) per particle
+    (``radiate(u, rho, dudt_hydro, h) -> (u_new, radiated per mass)``, e.g.
+    :meth:`dtfehydro.cooling.RadiativeModel.update_u_code`).  The energy radiated is
+    accumulated per particle in ``state.extra["e_rad"]`` (negative: net heating)."""
+    if radiate is None:
+        state.u += h * d.dudt
+        return
+    u_new, rad = radiate(state.u, d.rho, d.dudt, h)
+    state.u[:] = u_new
+    e_rad = state.extra.get("e_rad")
+    if e_rad is None:
+        e_rad = state.extra["e_rad"] = np.zeros(state.n)
+    e_rad += state.mass * rad
+
+
+def kdk_step(state: ParticleState, d: Derivatives, params: HydroParams, dt: float,
+             radiate=None) -> Derivatives:
+    """Advance the state by dt in place; returns the derivatives at the end of the step.
+    ``radiate``: the radiative update of :func:`kick_energy` (None: adiabatic), applied in
+    both half kicks with the density of the tessellation (or SPH estimate) at hand."""
     h = 0.5 * dt
     state.vel += h * d.acc
-    state.u += h * d.dudt
+    kick_energy(state, d, h, radiate)
     state.pos += dt * state.vel
     vstar_old = None
     dtfe = params.method != "sph"     # SPH mode: no flip remap, no regularisation
@@ -131,7 +151,7 @@ def kdk_step(state: ParticleState, d: Derivatives, params: HydroParams, dt: floa
     vpred = state.vel + h * d.acc
     dn = evaluate(state, params, vel=vpred, vstar_old=vstar_old)
     state.vel += h * dn.acc
-    state.u += h * dn.dudt
+    kick_energy(state, dn, h, radiate)
     state.t += dt
     state.step += 1
     state.dt_last = dt

@@ -22,7 +22,7 @@ from .tessellation import TessellationError, changed_tets, tet_keys
 log = logging.getLogger("dtfehydro")
 
 DIAG_COLUMNS = ["step", "t", "dt", "dt_criterion", "mass", "px", "py", "pz", "e_kin", "e_th",
-                "e_tot", "rel_e_err", "v_rms", "rho_scatter", "n_tets", "changed_tets",
+                "e_tot", "e_rad", "rel_e_err", "v_rms", "rho_scatter", "rho_max", "rho_min", "n_tets", "changed_tets",
                 "alpha_mean", "alpha_max", "margin", "wall_s"]
 DT_COLLAPSE = 1e-10   # a time step below this fraction of t_end is a collapse: the run fails
 
@@ -48,6 +48,12 @@ class Simulation:
         self.state = state
         self.outdir = Path(outdir) if outdir is not None else None
         self.params = HydroParams.from_config(config)
+        thermo = getattr(config, "thermo", None)
+        self.radiative = thermo.model(config.hydro.gamma) if thermo is not None else None
+        self._radiate = None
+        if self.radiative is not None:
+            model, units = self.radiative, config.units
+            self._radiate = lambda u, rho, dudt, dt: model.update_u_code(u, rho, dudt, dt, units)
         if config.hydro.method not in ("dtfe", "sph"):
             raise ValueError(f"hydro.method {config.hydro.method!r} is not available yet")
         self.deriv: Derivatives | None = None
@@ -84,14 +90,23 @@ class Simulation:
                              f"{self.state.box.tolist()} cannot be tessellated with a margin of "
                              f"{cfg.tessellation.margin:g} spacings ({exc})") from None
         init_switch(self.state, self.deriv, self.params)
+        if self.radiative is not None and "e_rad" not in self.state.extra:
+            self.state.extra["e_rad"] = np.zeros(self.state.n)
         self._keys = tet_keys(self.deriv.tess)
         self.e0 = self.total_energy()
 
+    def radiated_energy(self) -> float:
+        """Energy radiated since the start (negative: net heating), summed in index order."""
+        e_rad = self.state.extra.get("e_rad")
+        return float(np.sum(e_rad)) if e_rad is not None else 0.0
+
     def total_energy(self) -> float:
-        return self.state.kinetic_energy() + self.state.thermal_energy()
+        """Kinetic + thermal + radiated: conserved by the scheme."""
+        return (self.state.kinetic_energy() + self.state.thermal_energy()
+                + self.radiated_energy())
 
     def step(self, dt: float) -> None:
-        self.deriv = kdk_step(self.state, self.deriv, self.params, dt)
+        self.deriv = kdk_step(self.state, self.deriv, self.params, dt, self._radiate)
         keys = tet_keys(self.deriv.tess)
         self._changed = changed_tets(self._keys, keys)
         self._keys = keys
@@ -100,15 +115,18 @@ class Simulation:
     def diagnostics(self, dt: float = 0.0, criterion: str = "") -> dict:
         s, d = self.state, self.deriv
         p = s.momentum()
-        ek, eth = s.kinetic_energy(), s.thermal_energy()
+        ek, eth, erad = s.kinetic_energy(), s.thermal_energy(), self.radiated_energy()
         et = ek + eth
         mtot = float(s.mass.sum())
         vrms = float(np.sqrt(np.sum(s.mass * np.einsum("ij,ij->i", s.vel, s.vel)) / mtot))
         alpha = s.extra.get("alpha")
         return {"step": s.step, "t": s.t, "dt": dt, "dt_criterion": criterion, "mass": mtot,
                 "px": p[0], "py": p[1], "pz": p[2], "e_kin": ek, "e_th": eth, "e_tot": et,
-                "rel_e_err": (et - self.e0) / abs(self.e0) if self.e0 else 0.0,
+                "e_rad": erad,
+                "rel_e_err": (et + erad - self.e0) / abs(self.e0) if self.e0 else 0.0,
                 "v_rms": vrms, "rho_scatter": float(np.std(d.rho) / np.mean(d.rho)),
+                "rho_max": float(np.max(d.rho) / np.mean(d.rho)),
+                "rho_min": float(np.min(d.rho) / np.mean(d.rho)),
                 "n_tets": d.tess.n_tets, "changed_tets": self._changed,
                 "alpha_mean": float(alpha.mean()) if alpha is not None else 0.0,
                 "alpha_max": float(alpha.max()) if alpha is not None else 0.0,
@@ -128,6 +146,10 @@ class Simulation:
              "VelocityDivergence": d.div}
         if "alpha" in self.state.extra:
             f["ViscosityAlpha"] = self.state.extra["alpha"]
+        if self.radiative is not None:
+            fu = self.cfg.units.cgs_factor("specific energy")
+            f["Temperature"] = self.radiative.temperature(self.state.u * fu)
+            f["RadiatedEnergy"] = self.state.extra["e_rad"]
         return f
 
     def write_snapshot(self) -> Path | None:

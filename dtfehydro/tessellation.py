@@ -17,8 +17,11 @@ Method (docs/method.md, section 1):
   particle id is a primary point.  Vertices are stored as particle ids plus integer box shifts.
 * The margin check: the circumsphere of every kept tetrahedron must lie inside the padded box
   [-d, L + d]^3; otherwise a point outside the padding could violate the empty-sphere property.
-  On failure the margin grows by 1.5x and the box is tessellated again (logged).  A wrong
-  tessellation is never returned.
+  On failure the margin grows by 1.5x and the box is tessellated again (logged).
+* The volume check: the kept signed volumes must sum to the box volume (1e-8 relative); a
+  deficit means a periodic tetrahedron was missed (seen next to large voids, where the padded
+  triangulation covers primary space with copies whose smallest-id vertex is an image), and the
+  margin grows by 1.5x as above.  A wrong tessellation is never returned.
 """
 from __future__ import annotations
 
@@ -185,9 +188,19 @@ def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
                             box, n, d, pts.shape[0] - n, attempt)
         if keep_qhull:
             tess.qhull, tess.image_orig, tess.image_pos = tri, orig, pts
-        _check_volume(tess, pos)
+        try:
+            _check_volume(tess, pos)
+        except TessellationError as exc:
+            # a periodic tetrahedron was missed although every kept one passed the margin
+            # check: near a large void the padded triangulation can cover a primary region with
+            # copies kept elsewhere (their smallest-id vertex is an image).  A thicker margin
+            # repairs it (measured on a two-phase ISM set: 3 spacings short by 6e-4 of the box,
+            # 4.5 exact)
+            log.info("%s; retrying with a margin of %.3g spacings", exc, 1.5 * d / s)
+            d *= 1.5
+            continue
         return tess
-    raise TessellationError(f"the tessellation margin check failed {MAX_TRIES} times "
+    raise TessellationError(f"the tessellation margin or volume check failed {MAX_TRIES} times "
                             f"(last margin {d / s:.3g} spacings)")
 
 

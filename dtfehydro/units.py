@@ -103,8 +103,10 @@ class UnitSystem:
     def code_unit(self, dimension: str) -> u.Quantity:
         """The code unit of ``dimension`` (a key of :data:`DIMENSIONS`) as a cgs Quantity."""
         el, em, et = DIMENSIONS[dimension]
-        return (self.length_cgs ** el * self.mass_cgs ** em * self.time_cgs ** et
-                * u.cm ** el * u.g ** em * u.s ** et)
+        # built from the unit strings themselves, so that "15 Myr" in code units of "1 Myr"
+        # is exactly 15 (astropy cancels equal units before scaling)
+        return (_quantity(self.length, "length") ** el * _quantity(self.mass, "mass") ** em
+                * _quantity(self.time, "time") ** et)
 
     def cgs_factor(self, dimension: str) -> float:
         """cgs value of one code unit of ``dimension``."""

@@ -1,9 +1,10 @@
-"""Test problems: one module per problem with PARAMS, make_ic(params, gamma) and exact().
+"""Test problems: one module per problem with PARAMS, make_ic(params, gamma[, config])
+and (where one exists) exact().
 
 See docs/architecture.md ("Problems" contract).  ``REGISTRY`` maps the deck's
 ``[problem] type`` to the module.
 """
-from dtfehydro.problems import gresho, noise, sedov, sod, soundwave
+from dtfehydro.problems import gresho, ism, noise, sedov, sod, soundwave
 
 REGISTRY = {
     "soundwave": soundwave,
@@ -11,6 +12,7 @@ REGISTRY = {
     "sedov": sedov,
     "gresho": gresho,
     "noise": noise,
+    "ism": ism,
 }
 
 __all__ = ["REGISTRY"]

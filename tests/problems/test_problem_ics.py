@@ -16,6 +16,8 @@ def params(name, **kw):
     p = dict(REGISTRY[name].PARAMS)
     if name == "noise":
         p["lattice"] = "bcc"
+    if name == "ism":           # a small, quick glass (the deck's 8000 take minutes to relax)
+        p.update(n=512, glass_steps=20)
     p.update(kw)
     return p
 
@@ -48,18 +50,23 @@ def test_contract(name):
 def test_deck_matches_params(name):
     deck = tomllib.loads((DECKS / f"{name}.toml").read_text())
     assert deck["problem"]["type"] == name
-    allowed = {"run": {"name", "t_end", "cfl", "max_steps", "dt_max", "log_every"},
+    allowed = {"run": {"name", "t_end", "cfl", "max_steps", "dt_max", "log_every",
+                       "log_seconds"},
                "output": {"dir", "snapshot_dt", "snapshot_times"}, "ic": {"file"},
                "problem": {"type"} | set(REGISTRY[name].PARAMS), "hydro": {"method", "gamma"},
                "viscosity": {"model", "alpha", "beta", "switch", "alpha_min", "decay"},
-               "tessellation": {"margin", "backend"}}
+               "tessellation": {"margin", "backend"},
+               "checkpoint": {"every_wall"}, "units": {"length", "mass", "time"},
+               "thermo": {"cooling", "heating", "G0", "T_floor"}}
     for sec, keys in deck.items():
         assert sec in allowed and set(keys) <= allowed[sec], (sec, keys)
     p = dict(REGISTRY[name].PARAMS)
     p.update({k: v for k, v in deck["problem"].items() if k != "type"})
     if name == "noise":
         p["lattice"] = "bcc"
-    REGISTRY[name].make_ic(p, deck["hydro"]["gamma"])
+    if name == "ism":
+        p.update(n=512, glass_steps=20)
+    REGISTRY[name].make_ic(p, deck.get("hydro", {}).get("gamma", 5 / 3))
 
 
 def test_soundwave_density_and_velocity():

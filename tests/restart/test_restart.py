@@ -241,3 +241,25 @@ def test_snapshot_write_is_independent_of_checkpoint_settings(tmp_path, referenc
     assert len(list_checkpoints(out / "checkpoints")) == 2
     assert_same_run(reference("tess"), out)
 
+
+
+ISM = Path(__file__).resolve().parents[2] / "problems" / "ism_small.toml"
+ISM_SMALL = ["problem.n=512", "problem.glass_steps=20", "run.t_end='3 Myr'",
+             "output.snapshot_dt='1 Myr'"]
+
+
+@pytest.mark.parametrize("method", ["dtfe", "sph"])
+def test_restart_with_cooling_is_bitwise(method, tmp_path):
+    """The radiative update (and the radiated energy it accumulates per particle) restarts
+    bitwise too."""
+    mode = ["hydro.method=sph", "viscosity.model=sph"] if method == "sph" else []
+
+    def go(out, *extra):
+        return main(["-q", "run", str(ISM), "--output", str(out), *_args(ISM_SMALL),
+                     *_args(mode), *_args(extra)])
+    assert go(tmp_path / "ref") == 0
+    assert go(tmp_path / "run", "run.max_steps=3") == 0
+    assert "e_rad" in read_checkpoint(list_checkpoints(tmp_path / "run" / "checkpoints")[-1]
+                                      ).state.extra
+    assert restart(tmp_path / "run", "run.max_steps=1000") == 0
+    assert_same_run(tmp_path / "ref", tmp_path / "run")

@@ -224,7 +224,7 @@ def test_round_trip(tmp_path):
     cfg = load_config(deck(tmp_path, text))
     d = cfg.to_dict()
     assert list(d) == ["run", "output", "ic", "problem", "hydro", "viscosity", "tessellation",
-                       "checkpoint", "units"]
+                       "checkpoint", "thermo", "units"]
     assert d["output"]["snapshot_times"] == [0.1, 0.3]
     assert d["problem"] == {"type": "fake", "n": 8, "rho": 1.0, "width": 0.5,
                             "box": [1.0, 2.0, 3.0], "mode": "x", "smooth": False}

@@ -81,6 +81,32 @@ def test_thin_margin_is_detected_and_enlarged(caplog):
     assert np.array_equal(np.sort(tet_keys(t)), np.sort(tet_keys(ref)))
 
 
+def test_incomplete_cover_is_detected_and_the_margin_enlarged(caplog, monkeypatch):
+    """A triangulation whose kept tetrahedra all pass the circumsphere check but do not fill the
+    box (seen next to the large voids of a two-phase ISM at 3 spacings) is never returned: the
+    volume check makes the margin grow, as the circumsphere check does."""
+    import dtfehydro.tessellation as T
+    rng = np.random.default_rng(11)
+    pos = rng.random((600, 3))
+    real = T._check_volume
+    calls = []
+
+    def flaky(tess, p):
+        calls.append(tess.margin)
+        if len(calls) == 1:          # the first triangulation "misses" a tetrahedron
+            tess = T.Tessellation(tess.tets[1:], tess.shifts[1:], tess.box, tess.n_particles,
+                                  tess.margin, tess.n_images)
+        real(tess, p)
+    monkeypatch.setattr(T, "_check_volume", flaky)
+    with caplog.at_level(logging.INFO, logger="dtfehydro"):
+        t = periodic_delaunay(pos, 1.0, margin=3.0)
+    assert "incomplete" in caplog.text and t.retries == 1
+    assert calls[1] == pytest.approx(1.5 * calls[0])
+    monkeypatch.setattr(T, "_check_volume", real)
+    ref = periodic_delaunay(pos, 1.0, margin=3.0)
+    assert np.array_equal(np.sort(tet_keys(t)), np.sort(tet_keys(ref)))
+
+
 def test_mass_weighted_identity_random_masses():
     rng = np.random.default_rng(5)
     pos = rng.random((700, 3))
