@@ -156,7 +156,8 @@ def gresho_run(n: int, extra=()):
     vphi = np.einsum("ij,ij->i", s.vel[:, :2], ephi)
     vex, _ = gresho(r)
     sel = r < 0.5
-    return {"n": n, "method": _method(extra), "N": s.n,
+    lattice = "glass" if "problem.lattice=glass" in extra else "bcc"
+    return {"n": n, "method": _method(extra), "N": s.n, "lattice": lattice,
             "L1_vphi": float(np.mean(np.abs(vphi[sel] - vex[sel]))),
             "energy_drift": _energy_drift(sim), "steps": s.step,
             "wall_per_step": wall / max(s.step, 1), "profile": (r[sel].tolist(), vphi[sel].tolist())}
@@ -359,6 +360,18 @@ def _summary(res: dict) -> list:
         if d is None or s_ is None:
             continue
         rows.append((title, fmt.format(d[field]), fmt.format(s_[field])))
+    for n in (16, 32):
+        gl = {r["method"]: r for r in res.get("glass_gresho", []) if r["n"] == n}
+        if "dtfe" in gl and "sph" in gl:
+            rows.append((f"Gresho on a glass, n = {n}: L1(v_phi)", f"{gl['dtfe']['L1_vphi']:.4f}",
+                         f"{gl['sph']['L1_vphi']:.4f}"))
+    d = next((r for r in res.get("noise_wave", []) if r["variant"].startswith("remap + regularise")), None)
+    s_ = next((r for r in res.get("noise_wave", []) if r["variant"].startswith("SPH")), None)
+    if d and s_ and "phase_speed" in d and "phase_speed" in s_:
+        rows.append(("sound wave on a glass (N = 3456, A = 0.01): phase speed / c_s",
+                     f"{d['phase_speed']:.4f}", f"{s_['phase_speed']:.4f}"))
+        rows.append(("sound wave on a glass: damping per period",
+                     f"{d['damping_per_period']:+.3f}", f"{s_['damping_per_period']:+.3f}"))
     for key, name in (("noise_rest", "noise, glass at rest"), ("noise_wave", "noise, glass + wave")):
         d = next((r for r in res.get(key, []) if r["variant"].startswith("remap + regularise")), None)
         s_ = next((r for r in res.get(key, []) if r["variant"].startswith("SPH")), None)
@@ -472,6 +485,18 @@ def write_page(res: dict) -> None:
                                          ("energy drift", g("energy_drift", "{:.1e}")),
                                          ("s/step", g("wall_per_step", "{:.3f}"))]),
                   "\n![Gresho](figures/gresho.png)\n"]
+    if "glass_gresho" in res:
+        parts += ["## Gresho vortex on a glass: DTFE and SPH without the lattice bias\n",
+                  "The same vortex on a DTFE-relaxed glass of the same N in the same slab "
+                  "(`problem.lattice = \"glass\"`), so that SPH's 40 neighbours do not sit on "
+                  "a BCC shell. The glass's own density scatter (~3%) is a pressure noise the "
+                  "vortex carries from the start, which costs DTFE accuracy against the "
+                  "lattice.\n",
+                  _table(res["glass_gresho"], [("method", _m), ("n", g("n", "{}")),
+                                               ("N", g("N", "{}")),
+                                               ("L1(v_phi)", g("L1_vphi", "{:.4f}")),
+                                               ("energy drift", g("energy_drift", "{:.1e}")),
+                                               ("s/step", g("wall_per_step", "{:.3f}"))])]
     for key, title, text in (
             ("noise_rest", "Noise: glass at rest",
              "DTFE-relaxed glass (200 relaxation steps), uniform u (so the initial pressure "
@@ -543,6 +568,9 @@ def main(argv=None):
     if "gresho" in which:
         new["gresho"] = [gresho_run(n) for n in (16, 32)] + [gresho_run(n, SPH)
                                                             for n in (16, 32)]
+    if "glass" in which:            # DTFE and SPH from the same glass: no lattice-shell bias
+        new["glass_gresho"] = [gresho_run(n, ["problem.lattice=glass"] + e)
+                               for n in (16, 32) for e in ([], SPH)]
     if "noise" in which:
         new["noise_rest"] = [noise(v) for v in NOISE_VARIANTS]
         new["noise_wave"] = [noise(v, t_end=3.0, amplitude=0.01) for v in NOISE_VARIANTS]

@@ -54,6 +54,11 @@ FIELD_INFO: dict[str, tuple[str | None, str]] = {
     "InternalEnergyRate": ("specific energy rate", "du/dt"),
     "ViscosityAlpha": ("dimensionless", "viscosity switch coefficient alpha"),
     "alpha": ("dimensionless", "viscosity switch coefficient alpha (state.extra)"),
+    "Temperature": (None, "temperature in K, T = (gamma - 1) mu m_H u / k_B with the [thermo] "
+                          "composition (runs with cooling or heating)"),
+    "RadiatedEnergy": ("energy", "energy radiated by the particle since the start (negative: "
+                                 "net heating)"),
+    "e_rad": ("energy", "energy radiated since the start (state.extra)"),
 }
 
 _STATE = {"Coordinates": "pos", "Velocities": "vel", "Masses": "mass",
@@ -187,6 +192,8 @@ def write_snapshot(path, state: ParticleState, fields: dict | None = None,
             for flag in ("Flag_Sfr", "Flag_Cooling", "Flag_Feedback", "Flag_StellarAge",
                          "Flag_Metals", "Flag_Entropy_ICs"):
                 h[flag] = np.int32(0)
+            cooling = (config_dict or {}).get("thermo", {}).get("cooling", "none")
+            h["Flag_Cooling"] = np.int32(cooling not in ("none", None))
             h["Flag_DoublePrecision"] = np.int32(1)
             h["Dimension"] = np.int32(3)
             h["Code"] = np.bytes_(b"dtfehydro")  # fixed-length: yt calls .decode()

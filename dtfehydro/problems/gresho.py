@@ -1,6 +1,8 @@
 """Gresho-Chan vortex: a stationary rotating flow in pressure balance (thin periodic slab).
 
-Box (1, 1, n_z/n), BCC lattice of n x n x n_z cells, rho = 1, centre (0.5, 0.5);
+Box (1, 1, n_z/n), BCC lattice of n x n x n_z cells (or, lattice = "glass", a DTFE-relaxed
+glass of the same 2 n^2 n_z particles: the SPH comparison, since SPH with exactly 40 neighbours
+is biased on a lattice, docs/validation.md), rho = 1, centre (0.5, 0.5);
 v_phi(r) and p(r) from analysis.exact.gresho (peak v_phi = 1 at r = 0.2, p = 3 + 4 ln 2
 outside r = 0.4, so the Mach number at the peak is ~ 0.35 for gamma = 5/3).
 u = p/((gamma-1) rho).  The exact solution is the initial state at all times.
@@ -15,9 +17,12 @@ from dtfehydro.problems._common import check_gamma, make_state, positive_int
 
 NAME = "gresho"
 PARAMS = {
-    "n": 32,     # BCC cells across x and y (N = 2 n^2 n_z)
-    "n_z": 2,    # BCC cells in the thin z direction
+    "n": 32,            # BCC cells across x and y (N = 2 n^2 n_z)
+    "n_z": 2,           # BCC cells in the thin z direction
+    "lattice": "bcc",   # "bcc" | "glass" (a DTFE-relaxed glass of the same N and box)
+    "glass_steps": 200,  # relaxation steps of the glass generator (seed 1)
 }
+LATTICES = ("bcc", "glass")
 
 RHO0 = 1.0
 
@@ -25,6 +30,10 @@ RHO0 = 1.0
 def _check(params):
     n = positive_int(params, "n", NAME, minimum=4)
     n_z = positive_int(params, "n_z", NAME)
+    lattice = params.get("lattice", "bcc")
+    if lattice not in LATTICES:
+        raise ValueError(f"[problem] {NAME}: lattice must be one of {LATTICES}, got {lattice!r}")
+    positive_int(params, "glass_steps", NAME) if "glass_steps" in params else None
     return n, n_z
 
 
@@ -48,7 +57,13 @@ def make_ic(params: dict, gamma: float):
     g = check_gamma(gamma)
     n, n_z = _check(params)
     box = box_of(params)
-    pos = bcc_lattice((n, n, n_z), box)
+    if params.get("lattice", "bcc") == "glass":
+        from dtfehydro.ics.glass import make_glass  # lazy: the relaxation is costly
+        glass, _ = make_glass(2 * n * n * n_z, box, seed=1,
+                              steps=int(params.get("glass_steps", 200)))
+        pos = np.asarray(glass.pos, dtype=np.float64)
+    else:
+        pos = bcc_lattice((n, n, n_z), box)
     vel, p = _fields(pos)
     mass = np.full(pos.shape[0], RHO0 * np.prod(box) / pos.shape[0])
     return make_state(pos, vel, mass, p / ((g - 1) * RHO0), box)
