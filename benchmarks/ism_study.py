@@ -30,7 +30,7 @@ from dtfehydro.analysis.ism import (T_COLD, T_WARM, cold_clumps, density_pdf,  #
 from dtfehydro.analysis.thermo import equilibrium_curve  # noqa: E402
 from dtfehydro.io.snapshot import read_snapshot  # noqa: E402
 
-PHASE_TIMES = (0.0, 5.0, 10.0, 15.0)     # Myr (code time of the ism decks)
+PHASE_TIMES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0)    # Myr (code time of the ism decks)
 
 
 def snapshots(run: Path) -> list[Path]:
@@ -88,7 +88,7 @@ def fig_phase(runs: dict, path: Path):
             p = snapshot_phases(s)
             if curve is None:
                 curve = equilibrium_curve(p["model"], n_min=1e-3, n_max=1e4, num=301)
-            h = ax.hist2d(np.log10(p["n_H"]), np.log10(p["T"]), bins=(70, 70),
+            h = ax.hist2d(np.log10(p["n_H"]), np.log10(p["T"]), bins=(140, 110),
                           range=((-3, 4), (0.8, 4.5)), weights=p["mass"] / p["mass"].sum(),
                           cmap="viridis", norm=matplotlib.colors.LogNorm(1e-5, 1e-1))
             ax.plot(np.log10(curve.n_H), np.log10(curve.T), ".", color="tab:red", ms=0.6,
@@ -173,8 +173,11 @@ def main(argv=None) -> int:
     ap.add_argument("--dtfe", default="runs/ism")
     ap.add_argument("--sph", default="runs/ism_sph")
     ap.add_argument("--docs", default="docs")
-    ap.add_argument("--t-compare", type=float, default=15.0,
-                    help="time of the snapshots given to `compare` (Myr)")
+    ap.add_argument("--variants", nargs="*", default=None,
+                    help="run directories of ism_small variants to tabulate (default: "
+                         "runs/ismv_*)")
+    ap.add_argument("--t-compare", type=float, nargs="+", default=[15.0, 30.0],
+                    help="times of the snapshots given to `compare` (Myr)")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
     figs = docs / "figures"
@@ -189,24 +192,24 @@ def main(argv=None) -> int:
     fig_fractions(stats, figs / "ism_fractions.png")
     fig_pdf_energy(runs, stats, figs / "ism_pdf_energy.png")
     comp = {}
-    for lab, run in runs.items():
-        snap = None
-        for p in snapshots(run):
-            if abs(read_snapshot(p)["time"] - args.t_compare) < 1e-6 * args.t_compare:
-                snap = p
-        if snap is None:
-            continue
-        out = run / f"compare_{args.t_compare:g}Myr"
-        d = compare_snapshot(snap, out)
-        shutil.copy(out / "scatter.png", figs / f"ism_compare_{lab.lower()}_scatter.png")
-        shutil.copy(out / "slices.png", figs / f"ism_compare_{lab.lower()}_slices.png")
-        shutil.copy(out / "particles.png", figs / f"ism_compare_{lab.lower()}_particles.png")
-        comp[lab] = {"snapshot": str(snap), "table": d["table"]}
-        # the seed's claims on this snapshot
-        s = read_snapshot(snap)
-        p = snapshot_phases(s)
-        cl = cold_clumps(p["pos"], p["box"], p["T"], p["mass"])
-        comp[lab]["clump_masses_code"] = cl.tolist()
+    for t_c in args.t_compare:
+        for lab, run in runs.items():
+            snap = None
+            for p in snapshots(run):
+                if abs(read_snapshot(p)["time"] - t_c) < 1e-6 * t_c:
+                    snap = p
+            if snap is None:
+                continue
+            out = run / f"compare_{t_c:g}Myr"
+            d = compare_snapshot(snap, out)
+            tag = f"{lab.lower()}_{t_c:g}"
+            for kind in ("scatter", "slices", "particles"):
+                shutil.copy(out / f"{kind}.png", figs / f"ism_compare_{tag}_{kind}.png")
+            s = read_snapshot(snap)
+            p = snapshot_phases(s)
+            cl = cold_clumps(p["pos"], p["box"], p["T"], p["mass"])
+            comp[f"{lab} {t_c:g}"] = {"run": lab, "t": t_c, "tag": tag, "snapshot": str(snap),
+                                      "table": d["table"], "clump_masses_code": cl.tolist()}
     result = {lab: {"rows": st["rows"],
                     "final": {k: float(v[-1]) for k, v in st["diag"].items()},
                     "steps": int(st["diag"]["step"][-1]),
@@ -214,6 +217,23 @@ def main(argv=None) -> int:
                     "max_abs_rel_e_err": float(np.nanmax(np.abs(st["diag"]["rel_e_err"])))}
               for lab, st in stats.items()}
     result["compare"] = comp
+    vdirs = args.variants if args.variants is not None else sorted(
+        str(p) for p in Path("runs").glob("ismv_*"))
+    result["variants"] = []
+    for v in vdirs:
+        v = Path(v)
+        if not v.is_dir() or not snapshots(v):
+            continue
+        st = run_stats(v)
+        c = st["config"]
+        result["variants"].append({
+            "run": v.name, "N": int(c["problem"]["n"]), "method": c["hydro"]["method"],
+            "viscosity": c["viscosity"]["model"], "flip_remap": c["hydro"]["flip_remap"],
+            "regularise": c["hydro"]["regularise"],
+            "rows": [{k: r[k] for k in ("t", "mass_cold", "volume_warm", "rho_max", "rho_min")}
+                     for r in st["rows"]],
+            "max_abs_rel_e_err": float(np.nanmax(np.abs(st["diag"]["rel_e_err"]))),
+            "wall_per_step": float(st["diag"]["wall_s"][-1] / max(st["diag"]["step"][-1], 1))})
     (docs / "ism_results.json").write_text(json.dumps(result, indent=1))
     write_page(docs / "ism.md", runs, stats, result)
     print(f"wrote {docs / 'ism.md'} and figures in {figs}")
@@ -285,11 +305,13 @@ def write_page(path: Path, runs, stats, result):
     if result["compare"]:
         add("## The seed's analysis: DTFE against SPH densities on the same particles")
         add("")
-        add("`dtfehydro compare` on the 15 Myr snapshot of each run (sectors as defined in "
+        add("`dtfehydro compare` on the snapshots of each run at "
+            + ", ".join(sorted({f"{c['t']:g}" for c in result["compare"].values()}))
+            + " Myr (sectors as defined in "
             "docs/compare.md: 1: rho_SPH/<rho> < 1; 2: 1-10 with DTFE below SPH; 3: 1-10 with "
             "DTFE above SPH; 4: rho_SPH/<rho> > 10).")
         add("")
-        add("| run | sector | particles | fraction | median rho_DTFE/rho_SPH | 16-84% spread |")
+        add("| run, t [Myr] | sector | particles | fraction | median rho_DTFE/rho_SPH | 16-84% spread |")
         add("|---|---|---|---|---|---|")
         for lab, c in result["compare"].items():
             for r in c["table"]:
@@ -297,12 +319,31 @@ def write_page(path: Path, runs, stats, result):
                     f"{_fmt(r.get('median_ratio'), '{:.3f}')} | "
                     f"{_fmt(r.get('p16_ratio'), '{:.3f}')} - {_fmt(r.get('p84_ratio'), '{:.3f}')} |")
         add("")
-        for lab in result["compare"]:
-            lo = lab.lower()
-            add(f"![{lab} scatter](figures/ism_compare_{lo}_scatter.png)")
-            add(f"![{lab} slices](figures/ism_compare_{lo}_slices.png)")
-            add(f"![{lab} particles](figures/ism_compare_{lo}_particles.png)")
+        for lab, c in result["compare"].items():
+            add(f"{lab} Myr:")
             add("")
+            for kind in ("scatter", "slices", "particles"):
+                add(f"![{lab} {kind}](figures/ism_compare_{c['tag']}_{kind}.png)")
+            add("")
+    if result.get("variants"):
+        add("## What sets the pace: variants of the small problem")
+        add("")
+        add("problems/ism_small.toml (8000 particles, the same 15 pc spacing in a 0.3 kpc box) "
+            "with one ingredient changed at a time; cold mass fraction and density contrast.")
+        add("")
+        times = (10.0, 15.0, 20.0, 25.0)
+        add("| run | method | viscosity | flip remap | regularise | "
+            + " | ".join(f"cold mass {t:g}" for t in times) + " | "
+            + " | ".join(f"rho_max {t:g}" for t in times) + " | max energy error |")
+        add("|---|---|---|---|---|" + "---|" * (2 * len(times)) + "---|")
+        for v in result["variants"]:
+            by_t = {round(r["t"], 6): r for r in v["rows"]}
+            cm = [_fmt(by_t[t]["mass_cold"], "{:.3f}") if t in by_t else "n/a" for t in times]
+            rm = [_fmt(by_t[t]["rho_max"], "{:.2f}") if t in by_t else "n/a" for t in times]
+            add(f"| {v['run']} | {v['method']} | {v['viscosity']} | {v['flip_remap']} | "
+                f"{v['regularise']:g} | " + " | ".join(cm) + " | " + " | ".join(rm)
+                + f" | {v['max_abs_rel_e_err']:.1e} |")
+        add("")
     findings = Path(__file__).with_name("ism_findings.md")
     if findings.exists():        # the hand-written reading of the numbers above
         add(findings.read_text().strip())

@@ -156,7 +156,7 @@ def gresho_run(n: int, extra=()):
     vphi = np.einsum("ij,ij->i", s.vel[:, :2], ephi)
     vex, _ = gresho(r)
     sel = r < 0.5
-    lattice = "glass" if "problem.lattice=glass" in extra else "bcc"
+    lattice = "glass" if "problem.lattice=glass" in extra else "bcc"   # (glass: n_z = 4)
     return {"n": n, "method": _method(extra), "N": s.n, "lattice": lattice,
             "L1_vphi": float(np.mean(np.abs(vphi[sel] - vex[sel]))),
             "energy_drift": _energy_drift(sim), "steps": s.step,
@@ -345,7 +345,9 @@ def _summary(res: dict) -> list:
     """DTFE and SPH side by side, same N, same initial conditions."""
     rows = []
     spec = [("sound wave, n_x = 32: phase speed / c_s", "soundwave", {"n_x": 32}, "phase_speed", "{:.4f}"),
+            ("sound wave, n_x = 64: phase speed / c_s", "soundwave", {"n_x": 64}, "phase_speed", "{:.4f}"),
             ("sound wave, n_x = 32: damping per period", "soundwave", {"n_x": 32}, "damping_per_period", "{:+.3f}"),
+            ("sound wave, n_x = 64: damping per period", "soundwave", {"n_x": 64}, "damping_per_period", "{:+.3f}"),
             ("Sod, n_x = 64: L1(rho)", "sod", {"n_x": 64}, "L1_rho", "{:.4f}"),
             ("Sod, n_x = 64: energy drift", "sod", {"n_x": 64}, "energy_drift", "{:+.1e}"),
             ("Sedov, n = 16: R_KE / R - 1", "sedov", {"n": 16}, "ke_radius_error", "{:+.2%}"),
@@ -487,8 +489,9 @@ def write_page(res: dict) -> None:
                   "\n![Gresho](figures/gresho.png)\n"]
     if "glass_gresho" in res:
         parts += ["## Gresho vortex on a glass: DTFE and SPH without the lattice bias\n",
-                  "The same vortex on a DTFE-relaxed glass of the same N in the same slab "
-                  "(`problem.lattice = \"glass\"`), so that SPH's 40 neighbours do not sit on "
+                  "The same vortex on a DTFE-relaxed glass (`problem.lattice = \"glass\"`) in a "
+                  "slab 4 cells thick instead of 2 (a glass needs several particles across the "
+                  "slab; N = 8 n^2), DTFE and SPH from the same glass, so that SPH's 40 neighbours do not sit on "
                   "a BCC shell. The glass's own density scatter (~3%) is a pressure noise the "
                   "vortex carries from the start, which costs DTFE accuracy against the "
                   "lattice.\n",
@@ -552,8 +555,8 @@ def main(argv=None):
     which = set(argv or sys.argv[1:]) or {"soundwave", "sod", "sedov", "gresho", "noise"}
     new = {}
     if "soundwave" in which:
-        new["soundwave"] = [soundwave(n) for n in (16, 32)] + [soundwave(n, extra=SPH)
-                                                              for n in (16, 32)]
+        new["soundwave"] = [soundwave(n) for n in (16, 32, 64)] + [soundwave(n, extra=SPH)
+                                                                  for n in (16, 32, 64)]
     if "sod" in which:
         new["sod"] = [sod(32), sod(64),
                       sod(64, ["hydro.regularise=0"], "64, regularise 0"),
@@ -569,7 +572,7 @@ def main(argv=None):
         new["gresho"] = [gresho_run(n) for n in (16, 32)] + [gresho_run(n, SPH)
                                                             for n in (16, 32)]
     if "glass" in which:            # DTFE and SPH from the same glass: no lattice-shell bias
-        new["glass_gresho"] = [gresho_run(n, ["problem.lattice=glass"] + e)
+        new["glass_gresho"] = [gresho_run(n, ["problem.lattice=glass", "problem.n_z=4"] + e)
                                for n in (16, 32) for e in ([], SPH)]
     if "noise" in which:
         new["noise_rest"] = [noise(v) for v in NOISE_VARIANTS]

@@ -25,3 +25,14 @@ def test_every_problem_parameter_is_documented():
     for name, mod in REGISTRY.items():
         for key in mod.PARAMS:
             assert f"`{key}`" in text, f"problem {name}: parameter {key} missing in docs/config.md"
+
+
+def test_readme_first_lines_name_a_valid_deck_and_the_test_command():
+    text = (DOCS.parent / "README.md").read_text()
+    block = re.search(r"```bash\n(.*?)```", text, re.S).group(1).strip().splitlines()
+    assert len(block) == 2 and block[1].strip() == "python -m pytest"
+    m = re.search(r"pip install -e '\.\[test\]' && dtfehydro run (\S+)$", block[0])
+    assert m, block[0]
+    from dtfehydro.config import check_config
+    cfg, warnings = check_config(DOCS.parent / m.group(1))
+    assert not warnings and cfg.run.t_end > 0

@@ -16,8 +16,8 @@ pytestmark = pytest.mark.slow
 
 
 def test_soundwave_phase_speed_converges():
-    lo, hi = V.soundwave(16), V.soundwave(32)
-    assert abs(hi["phase_speed"] - 1) < 0.01
+    lo, hi = V.soundwave(32), V.soundwave(64)
+    assert abs(lo["phase_speed"] - 1) < 0.01 and abs(hi["phase_speed"] - 1) < 0.01
     assert abs(hi["phase_speed"] - 1) < 0.5 * abs(lo["phase_speed"] - 1)   # ~2nd order
     assert abs(hi["damping_per_period"]) < abs(lo["damping_per_period"])
     assert abs(hi["energy_drift"]) < 1e-6
