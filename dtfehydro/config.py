@@ -24,7 +24,7 @@ from dtfehydro.registry import RegistryError, lookup
 from dtfehydro.units import UnitError, UnitSystem
 
 HYDRO_METHODS = ("dtfe", "sph")
-VISCOSITY_MODELS = ("none", "tess", "sph")
+VISCOSITY_MODELS = ("none", "tess", "edge", "sph")
 VISCOSITY_SWITCHES = ("none", "cd")
 TESSELLATION_BACKENDS = ("qhull",)
 FLIP_REMAPS = ("pressure", "none")

@@ -18,16 +18,18 @@ import numpy as np
 from . import eos
 from .density import DIM_FACTOR, star_volumes, tet_volumes
 from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate
-from .kernels.viscosity import (tet_conduction, tet_viscous_pressure, viscous_heating,
-                                viscous_heating_work)
+from .kernels.viscosity import (edge_viscosity, edge_volume_sum, tet_conduction,
+                                tet_viscous_pressure, viscous_heating, viscous_heating_work)
 from .state import ParticleState
-from .tessellation import Tessellation, periodic_delaunay
+from .tessellation import Tessellation, delaunay_edges, periodic_delaunay
+
+SWITCHED_MODELS = ("tess", "edge")   # viscosity models with a per-particle alpha (the switch)
 
 
 @dataclass(frozen=True)
 class HydroParams:
     gamma: float = 5.0 / 3.0
-    viscosity: str = "tess"      # "none" | "tess" | "sph"
+    viscosity: str = "tess"      # "none" | "tess" | "edge" | "sph"
     alpha: float = 1.0           # the maximum (or constant) alpha
     beta: float = 2.0            # the quadratic coefficient at alpha = alpha_max
     switch: str = "cd"           # "none" (alpha constant) | "cd"
@@ -74,6 +76,7 @@ class Derivatives:
     div: np.ndarray      # (N,) velocity divergence of the star, (dV_i/dt) / V_i
     q: np.ndarray        # (M,) viscous pressure
     n_remapped: int = 0  # particles whose u the flip remap changed this evaluation
+    q_edge: np.ndarray = None   # (E,) edge viscous pressures ("edge" viscosity), else None
 
 
 def tessellate(state: ParticleState, params: HydroParams) -> Tessellation:
@@ -160,9 +163,9 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
         tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, alpha,
                              params.beta / params.alpha if params.alpha > 0 else 0.0, q)
         coef += q
-    elif params.viscosity not in ("none", "sph"):
+    elif params.viscosity not in ("none", "sph", "edge"):
         raise ValueError(f"unknown viscosity model {params.viscosity!r} "
-                         "(use 'none', 'tess' or 'sph')")
+                         "(use 'none', 'tess', 'edge' or 'sph')")
     force = np.empty((n, 3))
     dtfe_forces(tess.tets, grad, coef, force)
     acc = force / state.mass[:, None]
@@ -172,10 +175,35 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
             viscous_heating_work(tess.tets, q, dvdt, grad, vel, state.mass, dudt)
         else:
             viscous_heating(tess.tets, q, dvdt, state.mass, dudt)
+    q_edge = None
+    if params.viscosity == "edge":
+        q_edge = add_edge_viscosity(state, params, tess, state.pos, vol, vel, rho, cs, acc,
+                                    dudt)
     elif params.viscosity == "sph":     # Monaghan (1992) Pi_ij on the SPH pairs (sph.py)
         from .sph import add_sph_viscosity
         add_sph_viscosity(state, params, vel, rho, cs, acc, dudt)
     if params.conduction > 0:
         tet_conduction(tess.tets, state.u, state.mass, cs, vstar, params.conduction, dudt)
     return Derivatives(tess, vol, grad, vstar, nstar, rho, P, cs, spacing, acc, dudt, dvdt, div, q,
-                       n_remapped)
+                       n_remapped, q_edge)
+
+
+def switch_alpha(state: ParticleState, params: HydroParams) -> np.ndarray:
+    """The per-particle viscosity alpha (the switch state; constant alpha without one)."""
+    alpha = state.extra.get("alpha")
+    return np.full(state.n, params.alpha) if alpha is None else alpha
+
+
+def add_edge_viscosity(state: ParticleState, params: HydroParams, tess: Tessellation,
+                       pos: np.ndarray, vol: np.ndarray, vel: np.ndarray, rho: np.ndarray, cs: np.ndarray,
+                       acc: np.ndarray, dudt: np.ndarray) -> np.ndarray:
+    """Add the Delaunay-edge viscosity (kernels.viscosity.edge_viscosity) to ``acc`` and
+    ``dudt`` in place; returns the viscous pressure of every edge."""
+    ed = delaunay_edges(tess)
+    svol = np.empty(ed.n_edges)
+    edge_volume_sum(ed.tet_edge, vol, svol)
+    q = np.empty(ed.n_edges)
+    boa = params.beta / params.alpha if params.alpha > 0 else 0.0
+    edge_viscosity(pos, tess.box, ed.pi, ed.pj, ed.shift, svol, vel, rho, cs,
+                   switch_alpha(state, params), boa, state.mass, acc, dudt, q)
+    return q

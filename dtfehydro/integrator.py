@@ -15,7 +15,9 @@ import numpy as np
 
 from .density import star_volumes, tet_volumes
 from .kernels.geometry import star_centroid_offset, tet_signal_timestep
-from .forces import Derivatives, HydroParams, evaluate
+from .kernels.viscosity import edge_signal_timestep
+from .forces import SWITCHED_MODELS, Derivatives, HydroParams, evaluate
+from .tessellation import delaunay_edges
 from .state import ParticleState
 
 U_FLOOR_FRACTION = 1e-12
@@ -27,7 +29,10 @@ def timestep(state: ParticleState, d: Derivatives, cfl: float, dt_max: float = n
 
     courant:  cfl * min over tetrahedra of l_T / v_sig,T (kernels.geometry.tet_signal_timestep:
               v_sig,T = c_T (1 + alpha_T) + (2 + beta_T) l_T w_T, the largest vertex sound
-              speed and the viscous signal speed of the tessellation viscosity)
+              speed and the viscous signal speed of the tessellation viscosity); with the
+              edge viscosity also the minimum over Delaunay edges of l_ij / v_sig,ij
+              (kernels.viscosity.edge_signal_timestep, v_sig,ij = c_ij (1 + alpha_ij) +
+              (2 + beta_ij) mu_ij), the tetrahedron one then without its alpha terms
     accel:    cfl * sqrt(l_i / |a_i|)
     energy:   0.5 * u_i / |du_i/dt| where u decreases
     SPH mode (derivatives with ``vsig``, sph.py): courant = cfl * min_i h_i / v_sig,i
@@ -50,6 +55,15 @@ def timestep(state: ParticleState, d: Derivatives, cfl: float, dt_max: float = n
                                                               d.vstar,
                                                               d.nstar.astype(np.float64),
                                                               alpha, boa))
+            if params is not None and params.viscosity == "edge":
+                alpha = state.extra.get("alpha")
+                if alpha is None:
+                    alpha = np.full(state.n, params.alpha)
+                boa = params.beta / params.alpha if params.alpha > 0 else 0.0
+                ed = delaunay_edges(d.tess)
+                dte = edge_signal_timestep(state.pos, d.tess.box, ed.pi, ed.pj, ed.shift,
+                                           state.vel, l, d.cs, alpha, boa)
+                cand["courant"] = min(cand["courant"], cfl * float(dte))
         amag = np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc))
         cand["accel"] = float(np.min(cfl * np.sqrt(l / amag)))
         cool = d.dudt < 0
@@ -69,7 +83,7 @@ def update_switch(state: ParticleState, d: Derivatives, params: HydroParams, dt:
     the star's exact volume rate; alpha_loc = alpha_max l^2 A / (c^2 + l^2 A).  alpha jumps up to
     alpha_loc and otherwise decays to max(alpha_loc, alpha_min) at the rate decay * c / l.
     """
-    if params.viscosity != "tess" or params.switch == "none":
+    if params.viscosity not in SWITCHED_MODELS or params.switch == "none":
         return
     if params.switch != "cd":
         raise ValueError(f"unknown viscosity switch {params.switch!r} (use 'none' or 'cd')")
@@ -89,7 +103,7 @@ def update_switch(state: ParticleState, d: Derivatives, params: HydroParams, dt:
 
 def init_switch(state: ParticleState, d: Derivatives | None, params: HydroParams) -> None:
     """Create the switch state if the state does not carry it (fresh start)."""
-    if params.viscosity != "tess":
+    if params.viscosity not in SWITCHED_MODELS:
         return
     if "alpha" not in state.extra:
         a0 = params.alpha if params.switch == "none" else params.alpha_min

@@ -32,6 +32,7 @@
 * Viscosity "tess" in SPH mode: the particles are tessellated too, and the tessellation
   viscous pressure (viscosity.py) acts on the SPH forces, with its switch (so every deck runs
   unchanged with ``hydro.method = "sph"``).
+* Viscosity "edge" in SPH mode: likewise, the Delaunay-edge viscosity on the SPH forces.
 * Time step (integrator.timestep): cfl * min_i h_i / v_sig,i, v_sig,i = max_j (c_i + c_j -
   3 min(0, v_ij . x_ij / r_ij)) (Monaghan 1997).
 """
@@ -218,18 +219,19 @@ def evaluate(state: ParticleState, params: HydroParams, vel: np.ndarray | None =
     fbal = balsara(div_sph, curl, cs, nb.h) if params.balsara else np.ones(n)
     if params.viscosity == "sph":
         alpha, beta = params.alpha, params.beta
-    elif params.viscosity in ("none", "tess"):
+    elif params.viscosity in ("none", "tess", "edge"):
         alpha = beta = 0.0
     else:
         raise ValueError(f"unknown viscosity model {params.viscosity!r} "
-                         "(use 'none', 'sph' or 'tess')")
+                         "(use 'none', 'sph', 'tess' or 'edge')")
     acc = np.empty((n, 3))
     dudt = np.empty(n)
     vsig = np.empty(n)
     sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, P, cs, vel, fbal, alpha, beta, True,
                acc, dudt, vsig)
     div = div_sph
-    if params.viscosity == "tess":
+    q_edge = None
+    if params.viscosity in ("tess", "edge"):
         tess = periodic_delaunay(pos, state.box, ids=state.ids, margin=params.margin)
         vol, grad = tet_volumes(tess, pos)
         vstar = star_volumes(tess, vol)
@@ -243,13 +245,17 @@ def evaluate(state: ParticleState, params: HydroParams, vel: np.ndarray | None =
         a_sw = state.extra.get("alpha")
         if a_sw is None:
             a_sw = np.full(n, params.alpha)
-        q = np.empty(tess.n_tets)
-        tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, a_sw,
-                             params.beta / params.alpha if params.alpha > 0 else 0.0, q)
-        force = np.empty((n, 3))
-        dtfe_forces(tess.tets, grad, q, force)
-        acc += force / mass[:, None]
-        viscous_heating(tess.tets, q, dvdt, mass, dudt)
+        q = np.zeros(tess.n_tets)
+        if params.viscosity == "tess":
+            tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, a_sw,
+                                 params.beta / params.alpha if params.alpha > 0 else 0.0, q)
+            force = np.empty((n, 3))
+            dtfe_forces(tess.tets, grad, q, force)
+            acc += force / mass[:, None]
+            viscous_heating(tess.tets, q, dvdt, mass, dudt)
+        else:
+            from .forces import add_edge_viscosity
+            q_edge = add_edge_viscosity(state, params, tess, pos, vol, vel, rho, cs, acc, dudt)
     else:
         tess = _empty_tessellation(n, state.box)
         vol, grad, dvdt, q = np.empty(0), np.empty((0, 4, 3)), np.empty(0), np.empty(0)
@@ -257,7 +263,7 @@ def evaluate(state: ParticleState, params: HydroParams, vel: np.ndarray | None =
         nstar = np.zeros(n, dtype=np.int64)
     return SPHDerivatives(tess, vol, grad, vstar, nstar, rho, P, cs, nb.h.copy(), acc, dudt,
                           dvdt, div, q, 0, h=nb.h, vsig=vsig, div_sph=div_sph, curl=curl,
-                          fbal=fbal, n_pairs=int(nb.pi.size))
+                          fbal=fbal, n_pairs=int(nb.pi.size), q_edge=q_edge)
 
 
 def add_sph_viscosity(state: ParticleState, params: HydroParams, vel: np.ndarray,

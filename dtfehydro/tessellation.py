@@ -63,10 +63,62 @@ class Tessellation:
     qhull: object = None          # the scipy Delaunay object (only with keep_qhull=True)
     image_orig: np.ndarray = None  # particle index of every Qhull point (only with keep_qhull)
     image_pos: np.ndarray = None   # true (unjittered) coordinates of every Qhull point
+    _edges: object = None          # cache of delaunay_edges(self)
 
     @property
     def n_tets(self) -> int:
         return self.tets.shape[0]
+
+
+@dataclass
+class Edges:
+    """The Delaunay edges of a periodic tessellation, each periodic edge once.
+
+    pi, pj   (E,) int64    the two particles, pi < pj
+    shift    (E,3) int64   box shift of pj: the edge runs from x[pi] to x[pj] + shift * box
+    tet_edge (M,6) int64   edge index of the 6 edges of every tetrahedron, in the order
+                           (0,1) (0,2) (0,3) (1,2) (1,3) (2,3) of its vertices
+    """
+
+    pi: np.ndarray
+    pj: np.ndarray
+    shift: np.ndarray
+    tet_edge: np.ndarray
+
+    @property
+    def n_edges(self) -> int:
+        return self.pi.shape[0]
+
+
+TET_EDGES = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+
+
+def delaunay_edges(tess: Tessellation) -> Edges:
+    """Unique periodic Delaunay edges (cached on the tessellation).  Two tetrahedra share an
+    edge when they join the same two particles with the same relative box shift; an edge and
+    its reverse (pj -> pi, -shift) are the same edge."""
+    if tess._edges is not None:
+        return tess._edges
+    n = tess.n_particles
+    if n >= 1 << 21:
+        raise ValueError("delaunay_edges: more than 2^21 particles are not supported")
+    a = np.array([e[0] for e in TET_EDGES])
+    b = np.array([e[1] for e in TET_EDGES])
+    i = tess.tets[:, a].reshape(-1)                        # (6M,)
+    j = tess.tets[:, b].reshape(-1)
+    s = (tess.shifts[:, b].astype(np.int64) - tess.shifts[:, a]).reshape(-1, 3)
+    swap = i > j
+    i, j = np.where(swap, j, i), np.where(swap, i, j)
+    s[swap] = -s[swap]
+    if np.any(np.abs(s) > 60):
+        raise ValueError("delaunay_edges: box shift out of range")
+    code = ((s[:, 0] + 64) << 14) | ((s[:, 1] + 64) << 7) | (s[:, 2] + 64)
+    key = ((i * n + j) << 21) | code
+    uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    tess._edges = Edges(np.ascontiguousarray(i[first]), np.ascontiguousarray(j[first]),
+                        np.ascontiguousarray(s[first]),
+                        np.ascontiguousarray(inv.reshape(-1, 6).astype(np.int64)))
+    return tess._edges
 
 
 def _splitmix64(x: np.ndarray) -> np.ndarray:

@@ -113,3 +113,89 @@ def viscous_heating_work(tets, q, dvdt, grad, vel, mass, dudt):
             i = tets[t, k]
             share = w[k] / ws if ws > 0.0 else 0.25
             dudt[i] += htot * share / mass[i]
+
+
+# ------------------------------------------------------------------ Delaunay-edge viscosity
+@jit
+def edge_volume_sum(tet_edge, vol, out):
+    """out[e] = sum of V_T over the tetrahedra T that contain edge e (out zeroed here).
+
+    sum_e out[e] = 6 V_box; a flat tetrahedron (V_T = 0) adds nothing."""
+    out[:] = 0.0
+    for t in range(tet_edge.shape[0]):
+        for k in range(6):
+            out[tet_edge[t, k]] += vol[t]
+
+
+@jit
+def edge_viscosity(pos, box, pi, pj, shift, svol, vel, rho, cs, alpha, beta_over_alpha, mass,
+                   acc, dudt, q):
+    """Pairwise viscosity on the Delaunay edges, added to acc and dudt; q[e] the viscous
+    pressure of every edge (0 where the pair recedes).
+
+    For an approaching pair (v_ij . x_ij < 0, x_ij = x_i - x_j, v_ij = v_i - v_j):
+        mu   = -v_ij . x_ij / |x_ij|
+        q_ij = rho_ij (alpha_ij c_ij mu + beta_ij mu^2)   (pair means; beta_ij = boa alpha_ij)
+        A_ij = S_ij / (2 |x_ij|),  S_ij = sum of V_T over the tetrahedra around the edge
+        m_i dv_i/dt += q_ij A_ij x_ij/|x_ij|,  m_j dv_j/dt -= the same
+        m_i du_i/dt += q_ij A_ij mu / 2,  and the same for j
+    A_ij is the edge's share of the stars' volume (sum_j S_ij = 3 V_i): a uniform q acts as an
+    isotropic pressure q on average (sum over edges of A_ij |x_ij| = 3 V_box, as for Voronoi
+    faces).  Central, antisymmetric forces: momentum and angular momentum exact; the heating is
+    minus their power: energy exact.
+    """
+    for e in range(pi.shape[0]):
+        i = pi[e]
+        j = pj[e]
+        dx = pos[i, 0] - pos[j, 0] - shift[e, 0] * box[0]
+        dy = pos[i, 1] - pos[j, 1] - shift[e, 1] * box[1]
+        dz = pos[i, 2] - pos[j, 2] - shift[e, 2] * box[2]
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        vdx = ((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy
+               + (vel[i, 2] - vel[j, 2]) * dz)
+        a = 0.5 * (alpha[i] + alpha[j])
+        if vdx >= 0.0 or r == 0.0 or a <= 0.0 or svol[e] <= 0.0:
+            q[e] = 0.0
+            continue
+        mu = -vdx / r
+        qe = 0.5 * (rho[i] + rho[j]) * (a * 0.5 * (cs[i] + cs[j]) * mu
+                                        + beta_over_alpha * a * mu * mu)
+        q[e] = qe
+        f = qe * svol[e] / (2.0 * r * r)          # q A / r: times (dx, dy, dz) is the force
+        acc[i, 0] += f * dx / mass[i]
+        acc[i, 1] += f * dy / mass[i]
+        acc[i, 2] += f * dz / mass[i]
+        acc[j, 0] -= f * dx / mass[j]
+        acc[j, 1] -= f * dy / mass[j]
+        acc[j, 2] -= f * dz / mass[j]
+        h = 0.5 * f * (-vdx)                      # half of q A mu
+        dudt[i] += h / mass[i]
+        dudt[j] += h / mass[j]
+
+
+@jit
+def edge_signal_timestep(pos, box, pi, pj, shift, vel, spacing, cs, alpha, beta_over_alpha):
+    """min over edges of l_ij / v_sig,ij with l_ij the smaller spacing and
+
+        v_sig,ij = c_ij (1 + alpha_ij) + (2 + beta_ij) mu_ij,
+
+    c_ij and alpha_ij the larger of the pair, mu_ij = max(0, -v_ij . x_ij / |x_ij|): the
+    signal speed of the edge viscosity, as tet_signal_timestep for the tessellation one."""
+    best = np.inf
+    for e in range(pi.shape[0]):
+        i = pi[e]
+        j = pj[e]
+        dx = pos[i, 0] - pos[j, 0] - shift[e, 0] * box[0]
+        dy = pos[i, 1] - pos[j, 1] - shift[e, 1] * box[1]
+        dz = pos[i, 2] - pos[j, 2] - shift[e, 2] * box[2]
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        vdx = ((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy
+               + (vel[i, 2] - vel[j, 2]) * dz)
+        mu = -vdx / r if (vdx < 0.0 and r > 0.0) else 0.0
+        l = spacing[i] if spacing[i] < spacing[j] else spacing[j]
+        c = cs[i] if cs[i] > cs[j] else cs[j]
+        a = alpha[i] if alpha[i] > alpha[j] else alpha[j]
+        dte = l / (c * (1.0 + a) + (2.0 + beta_over_alpha * a) * mu)
+        if dte < best:
+            best = dte
+    return best

@@ -135,7 +135,7 @@ def test_uniform_pressure_gives_zero_acceleration(random_state):
     assert np.max(np.abs(d.acc)) < 1e-12 * scale
 
 
-@pytest.mark.parametrize("visc", ["none", "tess"])
+@pytest.mark.parametrize("visc", ["none", "tess", "edge"])
 def test_momentum_and_energy_rates_vanish(random_state, visc):
     s = random_state
     s.extra["alpha"] = np.random.default_rng(2).random(s.n)
@@ -160,13 +160,14 @@ def test_torque_vanishes_per_tetrahedron(random_state):
     assert np.all(np.abs(torque) <= 1e-12 * scale[:, None])
 
 
-def test_galilean_invariance(random_state):
+@pytest.mark.parametrize("visc", ["tess", "edge"])
+def test_galilean_invariance(random_state, visc):
     s = random_state
     s.extra["alpha"] = np.full(s.n, 0.7)
-    d1 = evaluate(s, HydroParams(viscosity="tess"))
+    d1 = evaluate(s, HydroParams(viscosity=visc))
     s2 = s.copy()
     s2.vel += np.array([3.0, -2.0, 5.0])
-    d2 = evaluate(s2, HydroParams(viscosity="tess"))
+    d2 = evaluate(s2, HydroParams(viscosity=visc))
     np.testing.assert_allclose(d1.acc, d2.acc, rtol=1e-9, atol=1e-9 * np.abs(d1.acc).max())
     np.testing.assert_allclose(d1.dudt, d2.dudt, rtol=1e-8, atol=1e-9 * np.abs(d1.dudt).max())
 
@@ -179,6 +180,53 @@ def test_viscosity_only_dissipates(random_state):
     assert np.all(d1.q >= 0)
     heating = np.sum(s.mass * (d1.dudt - d0.dudt))
     assert heating > 0
+
+
+def test_edge_viscosity_conserves_angular_momentum_and_dissipates(random_state):
+    """Central pair forces: zero total torque (about any origin, since the total force is
+    zero) to round-off; the heating is positive and equals minus the viscous power."""
+    s = random_state
+    s.extra["alpha"] = np.random.default_rng(6).random(s.n)
+    d0 = evaluate(s, HydroParams(viscosity="none"))
+    d1 = evaluate(s, HydroParams(viscosity="edge"))
+    f = s.mass[:, None] * (d1.acc - d0.acc)
+    from dtfehydro.tessellation import delaunay_edges
+    ed = delaunay_edges(d1.tess)
+    # unwrapped positions: every edge's force acts along its image vector, so sum the
+    # torques pair by pair (x_i x F + (x_j + s L) x (-F) = (x_i - x_j - s L) x F = 0)
+    dx = s.pos[ed.pi] - s.pos[ed.pj] - ed.shift * s.box
+    assert np.all(d1.q_edge >= 0) and np.count_nonzero(d1.q_edge) > 0
+    heat = np.sum(s.mass * (d1.dudt - d0.dudt))
+    assert heat > 0
+    assert abs(heat + np.sum(f * s.vel)) < 1e-12 * heat
+    assert np.all(np.abs(f.sum(axis=0)) < 1e-13 * np.abs(f).sum())
+    # per-edge force is parallel to the edge: reconstruct the forces from q and compare
+    r = np.linalg.norm(dx, axis=1)
+    from dtfehydro.kernels.viscosity import edge_volume_sum
+    sv = np.empty(ed.n_edges)
+    edge_volume_sum(ed.tet_edge, d1.vol, sv)
+    fe = (d1.q_edge * sv / (2 * r * r))[:, None] * dx
+    torque = np.cross(dx, fe)
+    assert np.max(np.abs(torque)) <= 1e-14 * np.max(np.abs(fe) * r[:, None])
+    f2 = np.zeros((s.n, 3))
+    np.add.at(f2, ed.pi, fe)
+    np.add.at(f2, ed.pj, -fe)
+    np.testing.assert_allclose(f, f2, rtol=1e-9, atol=1e-12 * np.abs(f).max())
+
+
+def test_edge_viscosity_uniform_compression_is_isotropic(bcc_state):
+    """A homologous compression v = -x (relative to a particle) on a BCC lattice: every edge
+    approaches with mu = r_ij, and the pair forces on a particle cancel (cubic symmetry)."""
+    s = bcc_state
+    s.vel = -(s.pos - 0.5)
+    s.extra["alpha"] = np.ones(s.n)
+    d = evaluate(s, HydroParams(viscosity="edge"))
+    d0 = evaluate(s, HydroParams(viscosity="none"))
+    # interior particles (far from the velocity jump at the box edge) feel no net force
+    inner = np.all(np.abs(s.pos - 0.5) < 0.2, axis=1)
+    assert inner.sum() > 10
+    da = d.acc - d0.acc
+    assert np.max(np.abs(da[inner])) < 1e-10 * np.max(np.abs(da))
 
 
 def test_flip_remap_keeps_pressure_and_energy():
@@ -214,8 +262,9 @@ def test_bcc_star_centroids_are_the_particles(bcc_state):
     assert np.max(np.abs(off)) < 1e-12
 
 
-@pytest.mark.parametrize("reg,remap", [(0.5, "pressure"), (0.0, "pressure"), (0.0, "none")])
-def test_kdk_step_conserves_momentum_and_energy(reg, remap):
+@pytest.mark.parametrize("reg,remap,visc", [(0.5, "pressure", "tess"), (0.0, "pressure", "tess"),
+                                            (0.0, "none", "tess"), (0.5, "pressure", "edge")])
+def test_kdk_step_conserves_momentum_and_energy(reg, remap, visc):
     """A few steps on a jittered lattice with motion: momentum to round-off; energy to the
     integrator's O(dt^2) error (remap and regularisation move no energy)."""
     from dtfehydro.integrator import init_switch, kdk_step, timestep
@@ -225,12 +274,12 @@ def test_kdk_step_conserves_momentum_and_energy(reg, remap):
     pos = (pos + 0.03 * rng.normal(size=pos.shape)) % 1.0
     s = ParticleState(pos, 0.05 * rng.normal(size=(n, 3)), 1.0 / n, 1.0, np.arange(n), 1.0)
     s.vel -= s.vel.mean(axis=0)
-    p = HydroParams(regularise=reg, flip_remap=remap)
+    p = HydroParams(regularise=reg, flip_remap=remap, viscosity=visc)
     d = evaluate(s, p)
     init_switch(s, d, p)
     e0 = s.kinetic_energy() + s.thermal_energy()
     for _ in range(10):
-        dt, _ = timestep(s, d, 0.3)
+        dt, _ = timestep(s, d, 0.3, params=p)
         d = kdk_step(s, d, p, dt)
     assert np.all(np.abs(s.momentum()) < 1e-15)
     e1 = s.kinetic_energy() + s.thermal_energy()

@@ -96,3 +96,58 @@ def test_work_weighted_heating_matches_twin_and_total(random_state):
                                rtol=1e-10, atol=1e-12 * np.abs(du).max())
     assert np.all(du >= 0)
     np.testing.assert_allclose(np.sum(s.mass * du), -np.sum(d.q * d.dvdt_tet), rtol=1e-12)
+
+
+def test_delaunay_edges_match_brute_force(random_state):
+    from dtfehydro.tessellation import delaunay_edges
+    s = random_state
+    t = _tess(s)
+    ed = delaunay_edges(t)
+    assert delaunay_edges(t) is ed                       # cached on the tessellation
+    ref = twins.delaunay_edges(t.tets, t.shifts)
+    got = {(int(i), int(j), tuple(int(x) for x in sh)): e
+           for e, (i, j, sh) in enumerate(zip(ed.pi, ed.pj, ed.shift))}
+    assert set(got) == set(ref) and ed.n_edges == len(ref)
+    assert np.all(ed.pi < ed.pj)
+    for key, tl in ref.items():                          # every tetrahedron points at its edge
+        for tt in tl:
+            assert got[key] in ed.tet_edge[tt]
+    # the edge vectors are the tetrahedra's edges: as short as the local spacing
+    dx = s.pos[ed.pj] + ed.shift * s.box - s.pos[ed.pi]
+    assert np.max(np.linalg.norm(dx, axis=1)) < 0.5 * np.min(s.box)
+
+
+def test_edge_viscosity_kernels_match_twins(random_state):
+    from dtfehydro.tessellation import delaunay_edges
+    s = random_state
+    d = evaluate(s, HydroParams(viscosity="none"))
+    t = d.tess
+    ed = delaunay_edges(t)
+    sv = np.empty(ed.n_edges)
+    KV.edge_volume_sum(ed.tet_edge, d.vol, sv)
+    np.testing.assert_allclose(sv, twins.edge_volume_sum(ed.tet_edge, d.vol, ed.n_edges),
+                               rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(sv.sum(), 6 * np.prod(s.box), rtol=1e-12)
+    # sum_j S_ij = 3 V_i
+    per = np.zeros(s.n)
+    np.add.at(per, ed.pi, sv)
+    np.add.at(per, ed.pj, sv)
+    np.testing.assert_allclose(per, 3 * d.vstar, rtol=1e-12)
+    alpha = np.random.default_rng(5).random(s.n)
+    acc = np.zeros((s.n, 3))
+    du = np.zeros(s.n)
+    q = np.empty(ed.n_edges)
+    KV.edge_viscosity(s.pos, s.box, ed.pi, ed.pj, ed.shift, sv, s.vel, d.rho, d.cs, alpha, 2.0,
+                      s.mass, acc, du, q)
+    a2, du2, q2 = twins.edge_viscosity(s.pos, s.box, ed.pi, ed.pj, ed.shift, sv, s.vel, d.rho,
+                                       d.cs, alpha, 2.0, s.mass)
+    np.testing.assert_allclose(q, q2, rtol=1e-12, atol=1e-300)
+    assert 0.3 * ed.n_edges < np.count_nonzero(q) < 0.7 * ed.n_edges
+    np.testing.assert_allclose(acc, a2, rtol=1e-10, atol=1e-12 * np.abs(acc).max())
+    np.testing.assert_allclose(du, du2, rtol=1e-10, atol=1e-12 * np.abs(du).max())
+    assert np.all(du >= 0)
+    dt = KV.edge_signal_timestep(s.pos, s.box, ed.pi, ed.pj, ed.shift, s.vel, d.spacing, d.cs,
+                                 alpha, 2.0)
+    assert dt == pytest.approx(twins.edge_signal_timestep(s.pos, s.box, ed.pi, ed.pj, ed.shift,
+                                                          s.vel, d.spacing, d.cs, alpha, 2.0),
+                               rel=1e-13)

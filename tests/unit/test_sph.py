@@ -136,7 +136,8 @@ def test_kernel_normalised_and_gradient_consistent():
     np.testing.assert_allclose(np.gradient(w, r)[1:-1], twins.cubic_dw(r, 1.0)[1:-1], atol=1e-6)
 
 
-COMBOS = [("sph", "none"), ("sph", "sph"), ("sph", "tess"), ("dtfe", "sph")]
+COMBOS = [("sph", "none"), ("sph", "sph"), ("sph", "tess"), ("sph", "edge"), ("dtfe", "sph"),
+          ("dtfe", "edge")]
 
 
 @pytest.mark.parametrize("method,visc", COMBOS)
@@ -228,7 +229,7 @@ def test_config_accepts_sph(tmp_path):
         load_config(deck, ["hydro.n_neighbours=0"])
 
 
-@pytest.mark.parametrize("visc", ["sph", "tess"])
+@pytest.mark.parametrize("visc", ["sph", "tess", "edge"])
 def test_sod_runs_in_sph_mode_via_cli(tmp_path, visc):
     from dtfehydro.cli import main
     out = tmp_path / visc

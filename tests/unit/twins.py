@@ -282,3 +282,52 @@ def viscous_heating_work(tets, q, dvdt, grad, vel, mass, n):
     for k in range(4):
         np.add.at(du, tets[:, k], h[:, k])
     return du / mass
+
+
+def delaunay_edges(tets, shifts):
+    """Brute force: {(i, j, shift of j relative to i): [tet indices]}, i < j."""
+    out = {}
+    for t in range(tets.shape[0]):
+        for a, b in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
+            i, j = int(tets[t, a]), int(tets[t, b])
+            s = tuple(int(x) for x in shifts[t, b].astype(int) - shifts[t, a])
+            if i > j:
+                i, j, s = j, i, tuple(-x for x in s)
+            out.setdefault((i, j, s), []).append(t)
+    return out
+
+
+def edge_volume_sum(tet_edge, vol, n_edges):
+    return np.bincount(tet_edge.reshape(-1), weights=np.repeat(vol, 6), minlength=n_edges)
+
+
+def edge_viscosity(pos, box, pi, pj, shift, svol, vel, rho, cs, alpha, beta_over_alpha, mass):
+    dx = pos[pi] - pos[pj] - shift * box
+    r = np.linalg.norm(dx, axis=1)
+    vdx = np.einsum("ij,ij->i", vel[pi] - vel[pj], dx)
+    a = 0.5 * (alpha[pi] + alpha[pj])
+    on = (vdx < 0) & (r > 0) & (a > 0) & (svol > 0)
+    mu = np.where(on, -vdx / np.where(r > 0, r, 1.0), 0.0)
+    q = np.where(on, 0.5 * (rho[pi] + rho[pj]) * (a * 0.5 * (cs[pi] + cs[pj]) * mu
+                                                 + beta_over_alpha * a * mu ** 2), 0.0)
+    area = np.where(on, svol / (2 * np.where(r > 0, r, 1.0)), 0.0)
+    f = (q * area / np.where(r > 0, r, 1.0))[:, None] * dx
+    n = pos.shape[0]
+    force = np.zeros((n, 3))
+    np.add.at(force, pi, f)
+    np.add.at(force, pj, -f)
+    heat = np.zeros(n)
+    np.add.at(heat, pi, 0.5 * q * area * mu)
+    np.add.at(heat, pj, 0.5 * q * area * mu)
+    return force / mass[:, None], heat / mass, q
+
+
+def edge_signal_timestep(pos, box, pi, pj, shift, vel, spacing, cs, alpha, beta_over_alpha):
+    dx = pos[pi] - pos[pj] - shift * box
+    r = np.linalg.norm(dx, axis=1)
+    vdx = np.einsum("ij,ij->i", vel[pi] - vel[pj], dx)
+    mu = np.where(vdx < 0, -vdx / r, 0.0)
+    l = np.minimum(spacing[pi], spacing[pj])
+    c = np.maximum(cs[pi], cs[pj])
+    a = np.maximum(alpha[pi], alpha[pj])
+    return float(np.min(l / (c * (1 + a) + (2 + beta_over_alpha * a) * mu)))
