@@ -119,9 +119,11 @@ def fig_fractions(stats: dict, path: Path):
                          label=f"{lab} {ph}")
             axes[1].plot(t, [r[f"volume_{ph}"] for r in st["rows"]], ls, color=col,
                          label=f"{lab} {ph}")
-        d = st["diag"]
-        axes[2].semilogy(d["t"], d["rho_max"], ls, color="k", label=f"{lab} max")
-        axes[2].semilogy(d["t"], d["rho_min"], ls, color="tab:gray", label=f"{lab} min")
+        # from the snapshots (the same M / V_box normalisation as the tables)
+        axes[2].semilogy(t, [r["rho_max"] for r in st["rows"]], ls, color="k",
+                         label=f"{lab} max")
+        axes[2].semilogy(t, [r["rho_min"] for r in st["rows"]], ls, color="tab:gray",
+                         label=f"{lab} min")
     axes[0].set_ylabel("mass fraction")
     axes[1].set_ylabel("volume fraction")
     axes[2].set_ylabel("rho / <rho>")
@@ -282,7 +284,8 @@ def write_page(path: Path, runs, stats, result):
     add("")
     add("![phase diagrams](figures/ism_phase.png)")
     add("")
-    add("Mass-weighted density-temperature diagrams at 0, 5, 10, 15 Myr (top: DTFE, bottom: "
+    add("Mass-weighted density-temperature diagrams at "
+        + ", ".join(f"{t:g}" for t in PHASE_TIMES) + " Myr (top: DTFE, bottom: "
         "SPH), with the thermal-equilibrium curve T_eq(n_H) (red) and the phase cuts (dotted).")
     add("")
     add("![fractions](figures/ism_fractions.png)")
@@ -340,8 +343,9 @@ def write_page(path: Path, runs, stats, result):
             by_t = {round(r["t"], 6): r for r in v["rows"]}
             cm = [_fmt(by_t[t]["mass_cold"], "{:.3f}") if t in by_t else "n/a" for t in times]
             rm = [_fmt(by_t[t]["rho_max"], "{:.2f}") if t in by_t else "n/a" for t in times]
-            add(f"| {v['run']} | {v['method']} | {v['viscosity']} | {v['flip_remap']} | "
-                f"{v['regularise']:g} | " + " | ".join(cm) + " | " + " | ".join(rm)
+            remap, reg = ((v["flip_remap"], f"{v['regularise']:g}") if v["method"] == "dtfe"
+                          else ("n/a", "n/a"))      # DTFE-only options
+            add(f"| {v['run']} | {v['method']} | {v['viscosity']} | {remap} | {reg} | " + " | ".join(cm) + " | " + " | ".join(rm)
                 + f" | {v['max_abs_rel_e_err']:.1e} |")
         add("")
     findings = Path(__file__).with_name("ism_findings.md")

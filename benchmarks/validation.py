@@ -565,6 +565,8 @@ def main(argv=None):
                       sod(32, SPH), sod(64, SPH)]
     if "sedov" in which:
         new["sedov"] = [sedov(12), sedov(16), sedov(20),
+                        sedov(16, ["viscosity.model=tess"], "16, tess viscosity"),
+                        sedov(20, ["viscosity.model=tess"], "20, tess viscosity"),
                         sedov(16, ["hydro.regularise=0", "hydro.flip_remap=none"],
                               "16, plain (no remap, no regularise)"),
                         sedov(12, SPH), sedov(16, SPH)]
