@@ -53,6 +53,7 @@ class _Section:
 
 
 WALL = "wall-clock time"   # a dimension of its own: seconds, never code units
+TEMPERATURE = "temperature"  # K, never code units
 _nonneg_wall = (lambda v: v >= 0, "must be >= 0")
 
 
@@ -174,8 +175,8 @@ class ThermoConfig(_Section):
                         "none -> none), 'none', 'pe_const' (eps = 0.05), 'pe_bt94' (Bakes & "
                         "Tielens 1994) or 'ki02' (2e-26 erg/s per H)", choices=HEATING_MODELS)
     G0: float = _key(float, 1.7, "FUV field in Habing units", dim="dimensionless", check=_pos)
-    T_floor: float = _key(float, 10.0, "temperature floor of the radiative update, in K",
-                          dim="dimensionless", check=_pos)
+    T_floor: float = _key(float, 10.0, "temperature floor of the radiative update: K, or a "
+                          "string like \"10 K\"", dim=TEMPERATURE, check=_pos)
     x_e: float = _key(float, 0.1, "electron fraction n_e/n_H (pe_bt94 heating)",
                       dim="dimensionless", check=_pos)
     gi97_exponent: float = _key(float, 2.0, "exponent p of the low-temperature gi97 term (2: "
@@ -304,6 +305,8 @@ def _coerce(value, type_, elem, dim, units: UnitSystem, raw_text: str | None):
         return value
     if type_ is float and dim == WALL:
         return _wall_seconds(value)
+    if type_ is float and dim == TEMPERATURE:
+        return _kelvin(value)
     if type_ is float:
         try:
             return units.to_code(value, dim)
@@ -338,6 +341,22 @@ def _coerce(value, type_, elem, dim, units: UnitSystem, raw_text: str | None):
                 raise _Bad(f"element {i}: {exc}") from None
         return tuple(out)
     raise _Bad(f"unsupported type {type_!r}")  # pragma: no cover
+
+
+def _kelvin(value) -> float:
+    """A temperature in K: a number (K) or a string like "10 K" (or "1e4 K")."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if not isinstance(value, str):
+        raise _Bad(f"expected a temperature like '10 K', got {_fmt(value)}")
+    from dtfehydro.units import parse_quantity
+    import astropy.units as u
+    try:
+        return float(parse_quantity(value).to_value(u.K, equivalencies=u.temperature()))
+    except UnitError as exc:
+        raise _Bad(str(exc)) from None
+    except Exception:
+        raise _Bad(f"expected a temperature like '10 K', got {value!r}") from None
 
 
 def _wall_seconds(value) -> float:

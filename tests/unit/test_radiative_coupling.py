@@ -114,6 +114,7 @@ def test_ism_initial_conditions_have_the_asked_density_and_temperature():
     ("thermo.G0=-1", ["[thermo] G0", "positive"]),
     ("problem.n_H='0.3 km'", ["n_H", "number density"]),
     ("problem.T='1e4'", ["T", "temperature"]),
+    ("thermo.T_floor='20 km'", ["[thermo] T_floor", "temperature"]),
 ])
 def test_bad_thermo_and_ism_input(setting, words, tmp_path):
     from dtfehydro.cli import main
@@ -128,6 +129,11 @@ def test_bad_thermo_and_ism_input(setting, words, tmp_path):
     assert "Traceback" not in msg
     for w in words:
         assert w in msg, (w, msg)
+
+
+def test_temperatures_with_units():
+    assert load_config(DECK, ["thermo.T_floor='25 K'"]).thermo.T_floor == 25.0
+    assert load_config(DECK, ["thermo.T_floor=25"]).thermo.T_floor == 25.0
 
 
 def test_no_thermo_section_means_adiabatic():
