@@ -80,7 +80,15 @@ class Derivatives:
 
 
 def tessellate(state: ParticleState, params: HydroParams) -> Tessellation:
-    return periodic_delaunay(state.pos, state.box, ids=state.ids, margin=params.margin)
+    """The periodic Delaunay tessellation of the state.  Starts from the margin that passed last
+    time for this state (``state.margin_hint``, in spacings, not checkpointed), so that a
+    clumpy set does not fail the margin check at every step; the canonical tetrahedron order
+    makes the result independent of the margin used."""
+    from .tessellation import mean_spacing
+    hint = max(params.margin, getattr(state, "margin_hint", 0.0))
+    tess = periodic_delaunay(state.pos, state.box, ids=state.ids, margin=hint)
+    state.margin_hint = tess.margin / mean_spacing(state.n, state.box)
+    return tess
 
 
 def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarray,

@@ -14,7 +14,11 @@ Method (docs/method.md, section 1):
   signed volumes of the periodic triangulation sum to the box volume exactly (a topological
   identity), so sum_i V_i = 4 V_box whatever the degeneracy.
 * Each physical (periodic) tetrahedron is kept once: the copy whose vertex with the smallest
-  particle id is a primary point.  Vertices are stored as particle ids plus integer box shifts.
+  particle id is a primary point.  Vertices are stored as particle ids plus integer box shifts,
+  in a canonical order (vertices by ascending id, then the last two swapped for a positive
+  orientation; tetrahedra by their sorted ids), so the result is the same whatever the margin
+  that passed or the order of the input: a run may start each step from the last margin that
+  passed (``margin_hint``) and stay bitwise reproducible.
 * The margin check: the circumsphere of every kept tetrahedron must lie inside the padded box
   [-d, L + d]^3; otherwise a point outside the padding could violate the empty-sphere property.
   On failure the margin grows by 1.5x and the box is tessellated again (logged).
@@ -185,7 +189,7 @@ def circumspheres(x: np.ndarray):
 
 
 def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
-                      keep_qhull: bool = False) -> Tessellation:
+                      keep_qhull: bool = False) -> Tessellation:  # noqa: C901
     """Tessellate the periodic box.  ``margin`` is in mean interparticle spacings.
 
     ``ids`` (default: arange) seed the deterministic jitter; pass the particle ids so that the
@@ -222,6 +226,13 @@ def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
             raise TessellationError("a tetrahedron joins a particle to its own image: the box is "
                                     "too small for the particle number (need several particles "
                                     "per box side)")
+        # canonical vertex order (ascending particle id; ids are distinct within a tet), so that
+        # the result does not depend on Qhull's input order or on the margin (more or fewer
+        # images): vertex 0 is then the smallest-id vertex, the primary copy (shift 0)
+        o = np.argsort(ids[vid], axis=1, kind="stable")
+        vid = np.take_along_axis(vid, o, axis=1)
+        vsh = np.take_along_axis(vsh, o[:, :, None], axis=1)
+        simp = np.take_along_axis(simp, o, axis=1)
         xj = pts_j[simp]
         cen, rad = circumspheres(xj)
         ok = np.all((cen - rad[:, None] >= -d) & (cen + rad[:, None] <= box + d), axis=1)
@@ -231,6 +242,15 @@ def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
                      "padded box); retrying with %.3g", d / s, nbad, 1.5 * d / s)
             d *= 1.5
             continue
+        # canonical tetrahedron order: by the sorted ids, ties (the same four particles through
+        # different images, in small boxes) by the shifts
+        sid = ids[vid]
+        code = np.zeros(vid.shape[0], dtype=np.int64)
+        for k in range(1, 4):
+            for a in range(3):
+                code = code * 16 + (vsh[:, k, a].astype(np.int64) + 8)
+        order = np.lexsort((code, sid[:, 3], sid[:, 2], sid[:, 1], sid[:, 0]))
+        vid, vsh, xj = vid[order], vsh[order], xj[order]
         # orientation from the jittered (non-degenerate) coordinates
         neg = _signed_volumes(xj) < 0
         vid[neg, 2], vid[neg, 3] = vid[neg, 3].copy(), vid[neg, 2].copy()

@@ -303,3 +303,26 @@ def test_energy_error_is_second_order_in_dt_without_flips():
             d = kdk_step(s, d, p, 0.2 / nsteps)
         errs.append(abs(s.kinetic_energy() + s.thermal_energy() - e0) / e0)
     assert errs[0] / errs[1] > 3.0 and errs[1] / errs[2] > 3.0
+
+
+def test_tessellation_is_canonical_whatever_the_margin_and_order():
+    """Canonical vertex and tetrahedron order: a thicker margin (more images, another Qhull
+    input) or a permuted particle set gives bitwise the same tets and shifts, hence the same
+    volumes; this is what lets a run start each step from the last margin that passed."""
+    rng = np.random.default_rng(21)
+    pos = rng.random((800, 3))
+    ids = np.arange(800)
+    a = periodic_delaunay(pos, 1.0, ids=ids, margin=3.0)
+    b = periodic_delaunay(pos, 1.0, ids=ids, margin=6.0)
+    assert np.array_equal(a.tets, b.tets) and np.array_equal(a.shifts, b.shifts)
+    perm = rng.permutation(800)
+    c = periodic_delaunay(pos[perm], 1.0, ids=ids[perm], margin=3.0)
+    assert np.array_equal(perm[c.tets], a.tets) and np.array_equal(c.shifts, a.shifts)
+    # and the evaluation remembers the margin that passed
+    from dtfehydro.forces import HydroParams, tessellate
+    from dtfehydro.state import ParticleState
+    st = ParticleState(pos, 0.0, 1.0 / 800, 1.0, ids, np.ones(3))
+    t1 = tessellate(st, HydroParams(margin=1.0))        # too thin: retried and enlarged
+    assert st.margin_hint > 1.0 and t1.retries >= 1
+    t2 = tessellate(st, HydroParams(margin=1.0))        # starts from the hint: no retry
+    assert t2.retries == 0 and np.array_equal(t1.tets, t2.tets)
