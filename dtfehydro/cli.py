@@ -81,6 +81,11 @@ def _parser() -> argparse.ArgumentParser:
     cp.add_argument("--n-neighbours", type=int, default=None,
                     help="SPH neighbours (default: the snapshot's [hydro] n_neighbours, or 40)")
 
+    be = sub.add_parser("bench", help="median per-step cost split by part, DTFE and SPH, peak "
+                        "memory (docs/performance.md)")
+    from dtfehydro.bench import add_arguments as _bench_arguments
+    _bench_arguments(be)
+
     th = sub.add_parser("thermo", help="thermal equilibrium curve, stability and cooling "
                         "times of a cooling/heating model (docs/thermodynamics.md)")
     from dtfehydro.analysis.thermo import add_arguments as _thermo_arguments
@@ -260,6 +265,14 @@ COMMANDS = {"run": cmd_run, "restart": cmd_restart, "check": cmd_check, "init": 
 
 
 COMMANDS["compare"] = cmd_compare
+
+
+def cmd_bench(args) -> int:
+    from dtfehydro.bench import run
+    return run(args)
+
+
+COMMANDS["bench"] = cmd_bench
 
 
 def cmd_thermo(args) -> int:

@@ -163,3 +163,18 @@ def test_glass_wiring(tmp_path, monkeypatch, capsys):
     assert d["pos"].shape == (16, 3) and d["time"] == 0.0
     assert d["config"]["glass"]["seed"] == 5
     assert d["config"]["glass_stats"]["power_lowk"] == {"1": 0.1, "2": 0.2}
+
+
+def test_bench_prints_the_table_and_writes_json(tmp_path, capsys):
+    import json
+    from dtfehydro.cli import main as cli_main
+    out = tmp_path / "bench.json"
+    assert cli_main(["bench", "--n", "500", "--reps", "1", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "tessellation" in text and "DTFE/SPH step" in text and "peak RSS" in text
+    rows = json.loads(out.read_text())
+    r = rows[0]
+    for key in ("tessellation_s", "kernels_s", "viscosity_s", "cooling_s", "snapshot_io_s",
+                "step_s", "sph_step_s", "dtfe_over_sph", "peak_rss_mib"):
+        assert r[key] > 0, key
+    assert r["n_tets"] > 5 * r["N"]          # a 3D Delaunay has ~6.5 tetrahedra per point

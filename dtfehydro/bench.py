@@ -1,0 +1,175 @@
+"""Per-step cost of a DTFE step, split into tessellation, kernels, viscosity, cooling, I/O and
+integrator, with the SPH step on the same particles and the peak memory.
+
+    dtfehydro bench                            # N = 8k and 64k, 5 repetitions, medians
+    dtfehydro bench --n 8000 --reps 7 --json out.json
+    python benchmarks/bench.py ...             # the same
+
+Particles: a BCC lattice displaced by 0.2 spacings at random (a generic, non-degenerate set
+with glass-like tessellation statistics; a relaxed 64k glass costs minutes to make).
+Figures are medians over the repetitions after one warm-up (numba compilation); the machine
+is shared, so compare ratios measured in the same run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dtfehydro.density import star_volumes, tet_volumes  # noqa: E402
+from dtfehydro.forces import HydroParams, evaluate  # noqa: E402
+from dtfehydro.ics.lattice import bcc_lattice  # noqa: E402
+from dtfehydro.integrator import init_switch, kdk_step, timestep  # noqa: E402
+from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate  # noqa: E402,E501
+from dtfehydro.kernels.viscosity import tet_viscous_pressure, viscous_heating  # noqa: E402
+from dtfehydro.state import ParticleState  # noqa: E402
+from dtfehydro.tessellation import periodic_delaunay  # noqa: E402
+
+
+def make_state(n_target: int, seed: int = 0) -> ParticleState:
+    nc = max(2, int(round((n_target / 2) ** (1 / 3))))
+    pos = bcc_lattice((nc, nc, nc), 1.0)
+    n = pos.shape[0]
+    rng = np.random.default_rng(seed)
+    pos = np.mod(pos + 0.2 * (1.0 / n) ** (1 / 3) * rng.normal(size=pos.shape), 1.0)
+    vel = 0.01 * rng.normal(size=pos.shape)
+    return ParticleState(pos, vel, 1.0 / n, 0.9, np.arange(n), 1.0)
+
+
+def _time(f, reps):
+    out = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        f()
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out))
+
+
+def bench(n_target: int, reps: int) -> dict:
+    s = make_state(n_target)
+    p = HydroParams()
+    d = evaluate(s, p)
+    init_switch(s, d, p)
+    tess = d.tess
+    n, m = s.n, tess.n_tets
+    t_tess = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin), reps)
+
+    vel = s.vel
+    buf = {"vstar": np.empty(n), "nstar": np.empty(n, dtype=np.int64), "dvdt": np.empty(m),
+           "dvs": np.empty(n), "coef": np.empty(m), "f": np.empty((n, 3)), "q": np.empty(m),
+           "du": np.zeros(n)}
+
+    def kernels():
+        vol, grad = tet_volumes(tess, s.pos)
+        star_sum(tess.tets, vol, buf["vstar"])
+        star_count(tess.tets, buf["nstar"])
+        tet_rate(tess.tets, grad, vel, buf["dvdt"])
+        star_sum(tess.tets, buf["dvdt"], buf["dvs"])
+        tet_pressure_sum(tess.tets, d.P, buf["coef"])
+        dtfe_forces(tess.tets, grad, buf["coef"], buf["f"])
+
+    def viscosity():
+        tet_viscous_pressure(tess.tets, d.dvdt_tet, d.vstar, d.nstar.astype(np.float64), d.rho,
+                             d.cs, s.extra["alpha"], p.beta / p.alpha, buf["q"])
+        viscous_heating(tess.tets, buf["q"], d.dvdt_tet, s.mass, buf["du"])
+
+    kernels(); viscosity()                       # warm-up (numba compile)
+    t_kern = _time(kernels, reps)
+    t_visc = _time(viscosity, reps)
+    state = {"d": d}
+
+    def step():
+        dt, _ = timestep(s, state["d"], 0.3)
+        state["d"] = kdk_step(s, state["d"], p, dt)
+
+    step()
+    t_step = _time(step, reps)
+    t_int = max(t_step - t_tess - t_kern - t_visc, 0.0)
+
+    # SPH mode on the same particles: neighbour search, and a full step
+    from dtfehydro.sph import neighbours
+    ps = HydroParams(method="sph", viscosity="sph")
+    s2 = make_state(n_target)
+    t_ngb = _time(lambda: neighbours(s2.pos, s2.box, ps.n_neighbours), reps)
+    st2 = {"d": evaluate(s2, ps)}
+
+    def sph_step():
+        dt, _ = timestep(s2, st2["d"], 0.3)
+        st2["d"] = kdk_step(s2, st2["d"], ps, dt)
+
+    sph_step()
+    t_sph = _time(sph_step, reps)
+
+    # cooling: the implicit radiative update of every particle over one step (gi97 + pe_const,
+    # n_H = 0.3 cm^-3, T spread over 50 K - 2e4 K, dt = 0.1 Myr: the ISM problem's regime)
+    from dtfehydro.cooling import RadiativeModel
+    model = RadiativeModel("gi97")
+    rng = np.random.default_rng(1)
+    T = 10 ** rng.uniform(np.log10(50.0), np.log10(2e4), n)
+    u_c, rho_c = model.u_of_T(T), np.full(n, float(model.rho_of_nH(0.3)))
+    model.update_u(u_c[:8], rho_c[:8], 0.0, 3.15576e12)           # warm-up (compile)
+    t_cool = _time(lambda: model.update_u(u_c, rho_c, 0.0, 3.15576e12), reps)
+    # I/O: one snapshot of the state with the usual fields
+    from dtfehydro.io.snapshot import write_snapshot
+    with tempfile.TemporaryDirectory() as tmp:
+        fields = {"Density": d.rho, "StarVolume": d.vstar, "Pressure": d.P}
+        t_io = _time(lambda: write_snapshot(Path(tmp) / "s.h5", s, fields), reps)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # MiB (Linux: KiB)
+    return {"cooling_s": t_cool, "snapshot_io_s": t_io, "peak_rss_mib": peak,"N": n, "n_tets": m, "images": tess.n_images, "tessellation_s": t_tess,
+            "kernels_s": t_kern, "viscosity_s": t_visc, "integrator_other_s": t_int,
+            "step_s": t_step, "us_per_particle": 1e6 * t_step / n,
+            "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": t_step / t_sph}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="dtfehydro bench", description=__doc__.splitlines()[0])
+    add_arguments(ap)
+    return run(ap.parse_args(argv))
+
+
+def add_arguments(ap):
+    ap.add_argument("--n", type=int, nargs="*", default=[8000, 64000],
+                    help="particle numbers (default 8000 64000; 512000 needs ~10 GiB, minutes)")
+    ap.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (5)")
+    ap.add_argument("--json", type=Path, help="also write the rows as JSON")
+
+
+def run(a) -> int:
+    rows = [bench(n, a.reps) for n in a.n]
+    hdr = ("N", "tets", "tessellation", "kernels", "viscosity", "integrator+other", "step",
+           "us/particle")
+    print("median seconds per step (DTFE, tessellation viscosity, flip remap, regularise)")
+    print(" | ".join(f"{h:>16s}" for h in hdr))
+    for r in rows:
+        vals = (r["N"], r["n_tets"], r["tessellation_s"], r["kernels_s"], r["viscosity_s"],
+                r["integrator_other_s"], r["step_s"], r["us_per_particle"])
+        print(" | ".join(f"{v:>16d}" if isinstance(v, int) else f"{v:>16.4f}" for v in vals))
+    print()
+    print("SPH mode (40 neighbours, Monaghan viscosity + Balsara) on the same particles")
+    print(" | ".join(f"{h:>16s}" for h in ("N", "neighbour search", "SPH step", "DTFE/SPH step")))
+    for r in rows:
+        print(" | ".join([f"{r['N']:>16d}", f"{r['sph_neighbours_s']:>16.4f}",
+                          f"{r['sph_step_s']:>16.4f}", f"{r['dtfe_over_sph']:>16.2f}"]))
+    print()
+    print("other parts of a step and memory")
+    print(" | ".join(f"{h:>16s}" for h in ("N", "cooling (gi97)", "snapshot write",
+                                          "peak RSS (MiB)")))
+    for r in rows:
+        print(" | ".join([f"{r['N']:>16d}", f"{r['cooling_s']:>16.4f}",
+                          f"{r['snapshot_io_s']:>16.4f}", f"{r['peak_rss_mib']:>16.0f}"]))
+    if len(rows) >= 2:
+        a0, a1 = rows[0], rows[-1]
+        slope = np.log(a1["step_s"] / a0["step_s"]) / np.log(a1["N"] / a0["N"])
+        print(f"\nscaling of the DTFE step from N = {a0['N']} to {a1['N']}: N^{slope:.2f}")
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    main()
