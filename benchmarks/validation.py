@@ -406,6 +406,24 @@ def write_page(res: dict) -> None:
              "box volumes, exact uniform density on BCC, kernels equal to their NumPy twins) "
              "are unit tests: tests/unit/test_dtfe.py, tests/unit/test_kernels.py.\n"]
     parts += _summary(res)
+    parts += ["## What SPH numbers are sensible, and where that comes from\n",
+              "The SPH mode is the standard scheme (Hernquist & Katz 1989 symmetrised density, "
+              "M4 cubic spline with 40 neighbours, Monaghan 1992 viscosity with the Balsara 1995 "
+              "switch). What the literature leads one to expect of it, and what we measure: "
+              "(i) sound waves on a glass propagate at c_s to within a per cent at ~10 "
+              "particles per wavelength and more (the kernel's dispersion error is small; on "
+              "lattices the neighbour shells bias it, below): measured 0.996 c_s; (ii) the Sod "
+              "shock and contact are smeared over ~2-3 smoothing lengths with a blip at the "
+              "contact and first-order L1 convergence near discontinuities (Monaghan 1997; "
+              "Springel 2010, ARA&A 48, 391, section 4): the Sod rows converge at about first "
+              "order; (iii) the Sedov shock position converges to the exact one to ~1% at "
+              "these resolutions while the peak density is underestimated (smoothing over the "
+              "thin shell): measured -0.3% and +0.5% at n = 16 and 20; (iv) the Gresho vortex "
+              "is the known weak spot of cubic-spline SPH with ~40 neighbours: the E0 "
+              "(zeroth-order) force error and the viscosity in shear give L1(v_phi) errors that "
+              "converge slowly (Springel 2010; Dehnen & Aly 2012, MNRAS 425, 1068, who show "
+              "that more neighbours with Wendland kernels are needed): our SPH Gresho errors are "
+              "large on lattices and smaller on the glass.\n"]
     parts += ["## Known open problems\n",
               "- **Sedov shock radius in DTFE mode: within 2%, not yet converging.** With the "
               "per-tetrahedron viscosity (`tess`) the kinetic-energy-weighted shock radius is "

@@ -128,6 +128,18 @@ def edge_volume_sum(tet_edge, vol, out):
 
 
 @jit
+def _edge_geometry(pos, vel, box, shift, e, i, j):
+    """x_ij = x_i - x_j along edge e's periodic image, |x_ij| and v_ij . x_ij."""
+    dx = pos[i, 0] - pos[j, 0] - shift[e, 0] * box[0]
+    dy = pos[i, 1] - pos[j, 1] - shift[e, 1] * box[1]
+    dz = pos[i, 2] - pos[j, 2] - shift[e, 2] * box[2]
+    r = np.sqrt(dx * dx + dy * dy + dz * dz)
+    vdx = ((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy
+           + (vel[i, 2] - vel[j, 2]) * dz)
+    return dx, dy, dz, r, vdx
+
+
+@jit
 def edge_viscosity(pos, box, pi, pj, shift, svol, vel, rho, cs, alpha, beta_over_alpha, mass,
                    acc, dudt, q):
     """Pairwise viscosity on the Delaunay edges, added to acc and dudt; q[e] the viscous
@@ -147,12 +159,7 @@ def edge_viscosity(pos, box, pi, pj, shift, svol, vel, rho, cs, alpha, beta_over
     for e in range(pi.shape[0]):
         i = pi[e]
         j = pj[e]
-        dx = pos[i, 0] - pos[j, 0] - shift[e, 0] * box[0]
-        dy = pos[i, 1] - pos[j, 1] - shift[e, 1] * box[1]
-        dz = pos[i, 2] - pos[j, 2] - shift[e, 2] * box[2]
-        r = np.sqrt(dx * dx + dy * dy + dz * dz)
-        vdx = ((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy
-               + (vel[i, 2] - vel[j, 2]) * dz)
+        dx, dy, dz, r, vdx = _edge_geometry(pos, vel, box, shift, e, i, j)
         a = 0.5 * (alpha[i] + alpha[j])
         if vdx >= 0.0 or r == 0.0 or a <= 0.0 or svol[e] <= 0.0:
             q[e] = 0.0
@@ -185,12 +192,7 @@ def edge_signal_timestep(pos, box, pi, pj, shift, vel, spacing, cs, alpha, beta_
     for e in range(pi.shape[0]):
         i = pi[e]
         j = pj[e]
-        dx = pos[i, 0] - pos[j, 0] - shift[e, 0] * box[0]
-        dy = pos[i, 1] - pos[j, 1] - shift[e, 1] * box[1]
-        dz = pos[i, 2] - pos[j, 2] - shift[e, 2] * box[2]
-        r = np.sqrt(dx * dx + dy * dy + dz * dz)
-        vdx = ((vel[i, 0] - vel[j, 0]) * dx + (vel[i, 1] - vel[j, 1]) * dy
-               + (vel[i, 2] - vel[j, 2]) * dz)
+        dx, dy, dz, r, vdx = _edge_geometry(pos, vel, box, shift, e, i, j)
         mu = -vdx / r if (vdx < 0.0 and r > 0.0) else 0.0
         l = spacing[i] if spacing[i] < spacing[j] else spacing[j]
         c = cs[i] if cs[i] > cs[j] else cs[j]
