@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import shutil
 import sys
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 import matplotlib
@@ -37,13 +39,25 @@ def snapshots(run: Path) -> list[Path]:
     return sorted(run.glob("snapshot_*.h5"))
 
 
-def snapshot_at(run: Path, t: float):
-    best, dt = None, np.inf
+@functools.lru_cache(maxsize=None)
+def snapshot_times(run: Path) -> tuple:
+    """(time, path) of every snapshot of a run, read once from the headers."""
+    out = []
     for p in snapshots(run):
-        s = read_snapshot(p)
-        if abs(s["time"] - t) < dt:
-            best, dt = s, abs(s["time"] - t)
-    return best if dt < 1e-6 * max(1.0, t) else None
+        with h5py.File(p, "r") as f:
+            out.append((float(f["Header"].attrs["Time"]), p))
+    return tuple(out)
+
+
+def snapshot_path_at(run: Path, t: float):
+    """The snapshot written at time t (the last one, if a restart rewrote it), or None."""
+    hits = [p for tt, p in snapshot_times(run) if abs(tt - t) < 1e-6 * max(1.0, t)]
+    return hits[-1] if hits else None
+
+
+def snapshot_at(run: Path, t: float):
+    p = snapshot_path_at(run, t)
+    return read_snapshot(p) if p is not None else None
 
 
 def diagnostics(run: Path) -> dict:
@@ -196,10 +210,7 @@ def main(argv=None) -> int:
     comp = {}
     for t_c in args.t_compare:
         for lab, run in runs.items():
-            snap = None
-            for p in snapshots(run):
-                if abs(read_snapshot(p)["time"] - t_c) < 1e-6 * t_c:
-                    snap = p
+            snap = snapshot_path_at(run, t_c)
             if snap is None:
                 continue
             out = run / f"compare_{t_c:g}Myr"

@@ -343,36 +343,31 @@ def _coerce(value, type_, elem, dim, units: UnitSystem, raw_text: str | None):
     raise _Bad(f"unsupported type {type_!r}")  # pragma: no cover
 
 
-def _kelvin(value) -> float:
-    """A temperature in K: a number (K) or a string like "10 K" (or "1e4 K")."""
+def _number_in(value, unit: str, what: str, example: str) -> float:
+    """A number (already in ``unit``) or a string with units, converted to ``unit`` (temperature
+    equivalencies allowed); ``what``/``example`` name the expected quantity in errors."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
     if not isinstance(value, str):
-        raise _Bad(f"expected a temperature like '10 K', got {_fmt(value)}")
-    from dtfehydro.units import parse_quantity
+        raise _Bad(f"expected {what} like {example!r}, got {_fmt(value)}")
     import astropy.units as u
+    from dtfehydro.units import parse_quantity
     try:
-        return float(parse_quantity(value).to_value(u.K, equivalencies=u.temperature()))
+        return float(parse_quantity(value).to_value(unit, equivalencies=u.temperature()))
     except UnitError as exc:
         raise _Bad(str(exc)) from None
-    except Exception:
-        raise _Bad(f"expected a temperature like '10 K', got {value!r}") from None
+    except Exception:  # astropy UnitConversionError: the wrong kind of quantity
+        raise _Bad(f"expected {what} like {example!r}, got {value!r}") from None
+
+
+def _kelvin(value) -> float:
+    """A temperature in K: a number (K) or a string like "10 K"."""
+    return _number_in(value, "K", "a temperature", "10 K")
 
 
 def _wall_seconds(value) -> float:
     """A wall-clock duration in seconds: a number (seconds) or a string like "12 h"."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    if not isinstance(value, str):
-        raise _Bad(f"expected seconds or a string like '12 h', got {_fmt(value)}")
-    from dtfehydro.units import parse_quantity
-    try:
-        q = parse_quantity(value)
-        return float(q.to_value("s"))
-    except UnitError as exc:
-        raise _Bad(str(exc)) from None
-    except Exception:  # astropy UnitConversionError: not a time
-        raise _Bad(f"expected a wall-clock time like '12 h', got {value!r}") from None
+    return _number_in(value, "s", "a wall-clock time", "12 h")
 
 
 def _check_value(section, key, value, meta, ctx):

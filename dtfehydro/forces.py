@@ -21,7 +21,7 @@ from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_su
 from .kernels.viscosity import (edge_viscosity, edge_volume_sum, tet_conduction,
                                 tet_viscous_pressure, viscous_heating, viscous_heating_work)
 from .state import ParticleState
-from .tessellation import Tessellation, delaunay_edges, periodic_delaunay
+from .tessellation import Tessellation, delaunay_edges, mean_spacing, periodic_delaunay
 
 SWITCHED_MODELS = ("tess", "edge")   # viscosity models with a per-particle alpha (the switch)
 
@@ -84,7 +84,6 @@ def tessellate(state: ParticleState, params: HydroParams) -> Tessellation:
     time for this state (``state.margin_hint``, in spacings, not checkpointed), so that a
     clumpy set does not fail the margin check at every step; the canonical tetrahedron order
     makes the result independent of the margin used."""
-    from .tessellation import mean_spacing
     hint = max(params.margin, getattr(state, "margin_hint", 0.0))
     tess = periodic_delaunay(state.pos, state.box, ids=state.ids, margin=hint)
     state.margin_hint = tess.margin / mean_spacing(state.n, state.box)

@@ -57,6 +57,15 @@ def sph_density(pi, pj, r, h, mass, rho):
 
 
 @jit
+def _pair_gradient(dx, rr, h, vel, p, i, j):
+    """The symmetrised kernel gradient grad_i W_ij of pair p (x_ij = dx[p], |x_ij| = rr > 0)
+    and v_ij = v_i - v_j."""
+    f = 0.5 * (cubic_dw(rr, h[i]) + cubic_dw(rr, h[j])) / rr
+    return (f * dx[p, 0], f * dx[p, 1], f * dx[p, 2],
+            vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1], vel[i, 2] - vel[j, 2])
+
+
+@jit
 def sph_velocity_derivatives(pi, pj, dx, r, h, mass, rho, vel, div, curl):
     """SPH estimates div v_i = -(1/rho_i) sum_j m_j v_ij . grad_i W_ij and
     curl v_i = (1/rho_i) sum_j m_j v_ij x grad_i W_ij (v_ij = v_i - v_j); curl is (N, 3)."""
@@ -71,13 +80,7 @@ def sph_velocity_derivatives(pi, pj, dx, r, h, mass, rho, vel, div, curl):
         j = pj[p]
         if r[p] == 0.0:
             continue
-        f = 0.5 * (cubic_dw(r[p], h[i]) + cubic_dw(r[p], h[j])) / r[p]
-        gx = f * dx[p, 0]
-        gy = f * dx[p, 1]
-        gz = f * dx[p, 2]
-        vx = vel[i, 0] - vel[j, 0]
-        vy = vel[i, 1] - vel[j, 1]
-        vz = vel[i, 2] - vel[j, 2]
+        gx, gy, gz, vx, vy, vz = _pair_gradient(dx, r[p], h, vel, p, i, j)
         vg = vx * gx + vy * gy + vz * gz
         cx = vy * gz - vz * gy
         cy = vz * gx - vx * gz
@@ -127,13 +130,7 @@ def sph_forces(pi, pj, dx, r, h, mass, rho, P, cs, vel, fbal, alpha, beta, with_
         rr = r[p]
         if rr == 0.0:
             continue
-        f = 0.5 * (cubic_dw(rr, h[i]) + cubic_dw(rr, h[j])) / rr
-        gx = f * dx[p, 0]
-        gy = f * dx[p, 1]
-        gz = f * dx[p, 2]
-        vx = vel[i, 0] - vel[j, 0]
-        vy = vel[i, 1] - vel[j, 1]
-        vz = vel[i, 2] - vel[j, 2]
+        gx, gy, gz, vx, vy, vz = _pair_gradient(dx, rr, h, vel, p, i, j)
         vr = vx * dx[p, 0] + vy * dx[p, 1] + vz * dx[p, 2]
         vg = vx * gx + vy * gy + vz * gz
         w = min(0.0, vr / rr)

@@ -33,7 +33,8 @@ def _check(params):
     lattice = params.get("lattice", "bcc")
     if lattice not in LATTICES:
         raise ValueError(f"[problem] {NAME}: lattice must be one of {LATTICES}, got {lattice!r}")
-    positive_int(params, "glass_steps", NAME) if "glass_steps" in params else None
+    if "glass_steps" in params:
+        positive_int(params, "glass_steps", NAME)
     return n, n_z
 
 
