@@ -26,7 +26,7 @@ from dtfehydro.units import UnitError, UnitSystem
 HYDRO_METHODS = ("dtfe", "sph")
 VISCOSITY_MODELS = ("none", "tess", "edge", "sph")
 VISCOSITY_SWITCHES = ("none", "cd")
-TESSELLATION_BACKENDS = ("qhull",)
+TESSELLATION_BACKENDS = ("numba", "qhull")
 FLIP_REMAPS = ("pressure", "none")
 
 
@@ -141,7 +141,12 @@ class ViscosityConfig(_Section):
 class TessellationConfig(_Section):
     margin: float = _key(float, 3.0, "periodic image margin in mean interparticle spacings",
                          dim="dimensionless", check=(lambda v: v >= 1, "must be >= 1"))
-    backend: str = _key(str, "qhull", "Delaunay backend", choices=TESSELLATION_BACKENDS)
+    backend: str = _key(str, "numba", "Delaunay backend: 'numba' (the project's own "
+                        "Bowyer-Watson kernel) or 'qhull' (scipy, the reference); identical "
+                        "tessellations", choices=TESSELLATION_BACKENDS)
+    threads: int = _key(int, 0, "threads of the numba backend (parallel slabs; the result is "
+                        "identical for any number): 0 = every usable core",
+                        check=(lambda v: v >= 0, "must be >= 0"))
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,8 @@ class HydroParams:
     decay: float = 0.2           # alpha decays at the rate decay * c / l
     heating: str = "equal"       # tess viscosity heat split: "equal" | "work"
     margin: float = 3.0          # tessellation margin in mean spacings
+    backend: str = "numba"        # Delaunay backend: "numba" | "qhull" (tessellation.py)
+    threads: int = 0              # numba backend threads (0: every usable core)
     flip_remap: str = "pressure"  # "pressure" | "none": what a flip of the tessellation keeps
     remap_fraction: float = 1.0   # fraction f of the flip's pressure jump removed (u *= ratio^f)
     conduction: float = 0.0       # artificial conduction coefficient (0: off)
@@ -50,7 +52,8 @@ class HydroParams:
         v = cfg.viscosity
         return cls(gamma=cfg.hydro.gamma, viscosity=v.model, alpha=v.alpha, beta=v.beta,
                    switch=v.switch, alpha_min=v.alpha_min, decay=v.decay,
-                   margin=cfg.tessellation.margin,
+                   margin=cfg.tessellation.margin, backend=cfg.tessellation.backend,
+                   threads=cfg.tessellation.threads,
                    flip_remap=cfg.hydro.flip_remap,
                    remap_fraction=cfg.hydro.remap_fraction,
                    conduction=cfg.hydro.conduction,
@@ -85,7 +88,8 @@ def tessellate(state: ParticleState, params: HydroParams) -> Tessellation:
     clumpy set does not fail the margin check at every step; the canonical tetrahedron order
     makes the result independent of the margin used."""
     hint = max(params.margin, getattr(state, "margin_hint", 0.0))
-    tess = periodic_delaunay(state.pos, state.box, ids=state.ids, margin=hint)
+    tess = periodic_delaunay(state.pos, state.box, ids=state.ids, margin=hint,
+                             backend=params.backend, threads=params.threads)
     state.margin_hint = tess.margin / mean_spacing(state.n, state.box)
     return tess
 

@@ -232,7 +232,8 @@ def evaluate(state: ParticleState, params: HydroParams, vel: np.ndarray | None =
     div = div_sph
     q_edge = None
     if params.viscosity in ("tess", "edge"):
-        tess = periodic_delaunay(pos, state.box, ids=state.ids, margin=params.margin)
+        tess = periodic_delaunay(pos, state.box, ids=state.ids, margin=params.margin,
+                                 backend=params.backend, threads=params.threads)
         vol, grad = tet_volumes(tess, pos)
         vstar = star_volumes(tess, vol)
         nstar = np.empty(n, dtype=np.int64)

@@ -30,17 +30,28 @@ Method (docs/method.md, section 1):
 from __future__ import annotations
 
 import logging
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import Delaunay
 
+from .kernels.delaunay import delaunay as _numba_delaunay
+from .kernels.periodic import canonical_order, keep_periodic, periodic_volume
 from .state import as_box
 
 log = logging.getLogger("dtfehydro")
 
 JITTER = 1e-6          # relative to the mean spacing
 MAX_TRIES = 8
+BACKENDS = ("numba", "qhull")
+DEFAULT_BACKEND = "numba"
+PARALLEL_MIN = 16384   # fewer particles: one thread (the slabs' extra ghosts do not pay)
+
+
+_DUP_MSG = ("a tetrahedron joins a particle to its own image: the box is too small for the "
+            "particle number (need several particles per box side)")
 
 
 class TessellationError(RuntimeError):
@@ -188,13 +199,135 @@ def circumspheres(x: np.ndarray):
     return cen + x[:, 0], np.sqrt(np.einsum("ij,ij->i", cen, cen))
 
 
-def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
-                      keep_qhull: bool = False) -> Tessellation:  # noqa: C901
+def _qhull(pts: np.ndarray):
+    """Tetrahedra (M,4) of the (jittered) points by Qhull, and the Qhull object."""
+    try:
+        tri = Delaunay(pts)
+    except Exception as exc:   # Qhull errors
+        raise TessellationError(f"Qhull failed on {pts.shape[0]} points: {exc}") from exc
+    return tri.simplices.astype(np.int64), tri
+
+
+def _select_numpy(simp, orig, shf, ids, n, pts_j, lo, hi):
+    """The periodic tetrahedra of a padded tessellation, in NumPy (the reference; the numba
+    twins are kernels/periodic.keep_periodic and canonical_order).  lo, hi (3,): the region
+    the circumspheres must stay in.  Returns (vid (K,4), vsh (K,4,3), 0), or (None, None,
+    number of circumspheres leaving the region)."""
+    vid = orig[simp]                          # particle ids of vertices
+    vsh = shf[simp]                           # (M,4,3) shifts
+    # keep the copy whose smallest-id vertex is a primary point (shift 0)
+    kmin = np.argmin(ids[vid], axis=1)
+    rows = np.arange(simp.shape[0])
+    prim = simp[rows, kmin] < n
+    simp, vid, vsh, kmin = simp[prim], vid[prim], vsh[prim], kmin[prim]
+    # a periodic tetrahedron must have four distinct particles
+    sv = np.sort(vid, axis=1)
+    if np.any(sv[:, 1:] == sv[:, :-1]):
+        raise TessellationError(_DUP_MSG)
+    # canonical vertex order (ascending particle id; ids are distinct within a tet), so that
+    # the result does not depend on Qhull's input order or on the margin (more or fewer
+    # images): vertex 0 is then the smallest-id vertex, the primary copy (shift 0)
+    o = np.argsort(ids[vid], axis=1, kind="stable")
+    vid = np.take_along_axis(vid, o, axis=1)
+    vsh = np.take_along_axis(vsh, o[:, :, None], axis=1)
+    simp = np.take_along_axis(simp, o, axis=1)
+    xj = pts_j[simp]
+    cen, rad = circumspheres(xj)
+    ok = np.all((cen - rad[:, None] >= lo) & (cen + rad[:, None] <= hi), axis=1)
+    if not np.all(ok):
+        return None, None, int(np.count_nonzero(~ok))
+    # canonical tetrahedron order: by the sorted ids, ties (the same four particles through
+    # different images, in small boxes) by the shifts
+    sid = ids[vid]
+    code = np.zeros(vid.shape[0], dtype=np.int64)
+    for k in range(1, 4):
+        for a in range(3):
+            code = code * 16 + (vsh[:, k, a].astype(np.int64) + 8)
+    order = np.lexsort((code, sid[:, 3], sid[:, 2], sid[:, 1], sid[:, 0]))
+    vid, vsh, xj = vid[order], vsh[order], xj[order]
+    # orientation from the jittered (non-degenerate) coordinates
+    neg = _signed_volumes(xj) < 0
+    vid[neg, 2], vid[neg, 3] = vid[neg, 3].copy(), vid[neg, 2].copy()
+    vsh[neg, 2], vsh[neg, 3] = vsh[neg, 3].copy(), vsh[neg, 2].copy()
+    return vid, vsh, 0
+
+
+def usable_cores() -> int:
+    """The number of CPU cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:   # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
+    """The numba path: the Bowyer-Watson kernel on the padded set, or on ``threads`` slabs of
+    it in parallel threads (the kernels release the GIL), then the selection and the canonical
+    order.  A slab [a, b) along the longest box side holds every point with a - d <= x <= b + d;
+    it keeps the tetrahedra whose primary (smallest-id) vertex lies in [a, b) and whose
+    circumsphere stays inside its own padded region, so the slabs together keep every periodic
+    tetrahedron once, and the canonical order makes the result identical to the serial one."""
+    ax = int(np.argmax(box))
+    nslab = 1
+    if threads > 1 and n >= PARALLEL_MIN:
+        nslab = int(min(threads, box[ax] // (2.0 * d)))
+        nslab = max(nslab, 1)
+    edges = [box[ax] * k / nslab for k in range(nslab + 1)]
+
+    def work(k):
+        if nslab == 1:
+            idx, pk, own = None, pts_j, -1
+            lo_k, hi_k = lo, hi
+        else:
+            a, b = edges[k], edges[k + 1]
+            idx = np.nonzero((pts[:, ax] >= a - d) & (pts[:, ax] <= b + d))[0]
+            pk, own = pts_j[idx], ax
+            lo_k, hi_k = lo.copy(), hi.copy()
+            lo_k[ax], hi_k[ax] = lo[ax] + a, hi[ax] - (box[ax] - b)
+        simp, _ = _numba_delaunay(pk)
+        simp = simp.astype(np.int64) if idx is None else idx[simp]
+        sv = np.empty((simp.shape[0], 4), dtype=np.int64)
+        own_lo = -np.inf if k == 0 else edges[k]
+        own_hi = np.inf if k == nslab - 1 else edges[k + 1]
+        nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo_k, hi_k, own,
+                                      own_lo, own_hi, sv)
+        return sv[:nk], nbad, dup
+
+    if nslab == 1:
+        parts = [work(0)]
+    else:
+        with ThreadPoolExecutor(max_workers=nslab) as pool:
+            parts = list(pool.map(work, range(nslab)))
+    if any(p[2] for p in parts):
+        raise TessellationError(_DUP_MSG)
+    nbad = sum(p[1] for p in parts)
+    if nbad:
+        return None, None, int(nbad)
+    sv = parts[0][0] if nslab == 1 else np.concatenate([p[0] for p in parts])
+    rank = np.empty(n, dtype=np.int64)
+    rank[np.argsort(ids, kind="stable")] = np.arange(n)
+    vid = np.empty((sv.shape[0], 4), dtype=np.int64)
+    vsh = np.empty((sv.shape[0], 4, 3), dtype=np.int8)
+    canonical_order(sv, orig, shf, ids, rank, n, pts_j, vid, vsh)
+    return vid, vsh, 0
+
+
+def periodic_delaunay(pos, box, ids=None, margin: float = 3.0, keep_qhull: bool = False,
+                      backend: str = DEFAULT_BACKEND,
+                      threads: int | None = None) -> Tessellation:  # noqa: C901
     """Tessellate the periodic box.  ``margin`` is in mean interparticle spacings.
 
     ``ids`` (default: arange) seed the deterministic jitter; pass the particle ids so that the
-    tessellation of a reordered particle set is the same.
+    tessellation of a reordered particle set is the same.  ``backend``: "numba" (the project's
+    own Bowyer-Watson kernel, kernels/delaunay.py) or "qhull" (scipy, the reference); both give
+    the identical tessellation (the Delaunay tessellation of the jittered points is unique).
+    ``keep_qhull`` (for point location in dtfe_interpolate) implies the qhull backend.
+    ``threads`` (numba backend; default: the usable cores): parallel slabs, the same result.
     """
+    if keep_qhull:
+        backend = "qhull"
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown tessellation backend {backend!r} (use one of {BACKENDS})")
     box = as_box(box)
     pos = np.asarray(pos, dtype=np.float64)
     n = pos.shape[0]
@@ -202,59 +335,31 @@ def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
         raise TessellationError(f"need at least 5 particles for a 3D tessellation, got {n}")
     if ids is None:
         ids = np.arange(n)
+    ids = np.ascontiguousarray(ids, dtype=np.int64)
+    if threads is None or threads < 1:
+        threads = usable_cores()
     s = mean_spacing(n, box)
     jit = jitter(ids) * (JITTER * s)
     d = margin * s
     for attempt in range(MAX_TRIES):
         pts, orig, shf = periodic_images(pos, box, d)
         pts_j = pts + jit[orig]
-        try:
-            tri = Delaunay(pts_j)
-        except Exception as exc:   # Qhull errors
-            raise TessellationError(f"Qhull failed on {pts.shape[0]} points: {exc}") from exc
-        simp = tri.simplices.astype(np.int64)
-        vid = orig[simp]                          # particle ids of vertices
-        vsh = shf[simp]                           # (M,4,3) shifts
-        # keep the copy whose smallest-id vertex is a primary point (shift 0)
-        kmin = np.argmin(ids[vid], axis=1)
-        rows = np.arange(simp.shape[0])
-        prim = simp[rows, kmin] < n
-        simp, vid, vsh, kmin = simp[prim], vid[prim], vsh[prim], kmin[prim]
-        # a periodic tetrahedron must have four distinct particles
-        sv = np.sort(vid, axis=1)
-        if np.any(sv[:, 1:] == sv[:, :-1]):
-            raise TessellationError("a tetrahedron joins a particle to its own image: the box is "
-                                    "too small for the particle number (need several particles "
-                                    "per box side)")
-        # canonical vertex order (ascending particle id; ids are distinct within a tet), so that
-        # the result does not depend on Qhull's input order or on the margin (more or fewer
-        # images): vertex 0 is then the smallest-id vertex, the primary copy (shift 0)
-        o = np.argsort(ids[vid], axis=1, kind="stable")
-        vid = np.take_along_axis(vid, o, axis=1)
-        vsh = np.take_along_axis(vsh, o[:, :, None], axis=1)
-        simp = np.take_along_axis(simp, o, axis=1)
-        xj = pts_j[simp]
-        cen, rad = circumspheres(xj)
-        ok = np.all((cen - rad[:, None] >= -d) & (cen + rad[:, None] <= box + d), axis=1)
-        if not np.all(ok):
-            nbad = int(np.count_nonzero(~ok))
+        # the region where every point is present, less the jitter (a point that the jitter
+        # moves inside it may lie just outside it unjittered, and be missing)
+        lo = np.full(3, -d + JITTER * s)
+        hi = box + d - JITTER * s
+        if backend == "numba":
+            tri = None
+            vid, vsh, nbad = _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi,
+                                             threads)
+        else:
+            simp, tri = _qhull(pts_j)
+            vid, vsh, nbad = _select_numpy(simp, orig, shf, ids, n, pts_j, lo, hi)
+        if nbad:
             log.info("tessellation margin %.3g spacings too thin (%d circumspheres leave the "
                      "padded box); retrying with %.3g", d / s, nbad, 1.5 * d / s)
             d *= 1.5
             continue
-        # canonical tetrahedron order: by the sorted ids, ties (the same four particles through
-        # different images, in small boxes) by the shifts
-        sid = ids[vid]
-        code = np.zeros(vid.shape[0], dtype=np.int64)
-        for k in range(1, 4):
-            for a in range(3):
-                code = code * 16 + (vsh[:, k, a].astype(np.int64) + 8)
-        order = np.lexsort((code, sid[:, 3], sid[:, 2], sid[:, 1], sid[:, 0]))
-        vid, vsh, xj = vid[order], vsh[order], xj[order]
-        # orientation from the jittered (non-degenerate) coordinates
-        neg = _signed_volumes(xj) < 0
-        vid[neg, 2], vid[neg, 3] = vid[neg, 3].copy(), vid[neg, 2].copy()
-        vsh[neg, 2], vsh[neg, 3] = vsh[neg, 3].copy(), vsh[neg, 2].copy()
         # shifts relative to the primary copy of the smallest-id vertex (already shift 0)
         tess = Tessellation(np.ascontiguousarray(vid), np.ascontiguousarray(vsh, dtype=np.int8),
                             box, n, d, pts.shape[0] - n, attempt)
@@ -277,8 +382,7 @@ def periodic_delaunay(pos, box, ids=None, margin: float = 3.0,
 
 
 def _check_volume(tess: Tessellation, pos: np.ndarray) -> None:
-    x = pos[tess.tets] + tess.shifts * tess.box
-    vol = _signed_volumes(x).sum()
+    vol = periodic_volume(pos, np.asarray(tess.box, dtype=np.float64), tess.tets, tess.shifts)
     vbox = float(np.prod(tess.box))
     if abs(vol - vbox) > 1e-8 * vbox:
         raise TessellationError(f"periodic tetrahedra cover {vol:.15g} of a box of volume "

@@ -55,7 +55,7 @@ def test_deck_matches_params(name):
                "output": {"dir", "snapshot_dt", "snapshot_times"}, "ic": {"file"},
                "problem": {"type"} | set(REGISTRY[name].PARAMS), "hydro": {"method", "gamma"},
                "viscosity": {"model", "alpha", "beta", "switch", "alpha_min", "decay"},
-               "tessellation": {"margin", "backend"},
+               "tessellation": {"margin", "backend", "threads"},
                "checkpoint": {"every_wall"}, "units": {"length", "mass", "time"},
                "thermo": {"cooling", "heating", "G0", "T_floor"}}
     for sec, keys in deck.items():

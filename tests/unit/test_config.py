@@ -57,7 +57,7 @@ def test_defaults_filled(tmp_path):
     v = cfg.viscosity
     assert (v.model, v.alpha, v.beta, v.switch, v.alpha_min, v.decay) == \
         ("tess", 1.0, 2.0, "cd", 0.0, 0.2)
-    assert cfg.tessellation.margin == 3.0 and cfg.tessellation.backend == "qhull"
+    assert cfg.tessellation.margin == 3.0 and cfg.tessellation.backend == "numba"
     assert cfg.problem.type == "fake"
     assert cfg.problem.params == {"n": 16, "rho": 1.0, "width": 0.5, "box": [1.0, 1.0, 2.0],
                                   "mode": "x", "smooth": False}

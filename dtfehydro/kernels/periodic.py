@@ -1,0 +1,180 @@
+"""From a tessellation of primaries + periodic images to the periodic tetrahedra (numba).
+
+The NumPy twin is the selection in tessellation.py (``_select_numpy``), used with the qhull
+backend; tests/unit/test_delaunay.py compares the two.  ``keep_periodic`` does steps 1-3 (also
+for one slab of a parallel tessellation), ``canonical_order`` steps 4-5.  Steps, for every tetrahedron of the
+padded tessellation:
+
+1. keep it if its smallest-id vertex is a primary point (one copy of every periodic
+   tetrahedron); four distinct particles are required (else the box is too small);
+2. order its vertices by ascending particle id (canonical, independent of the input order);
+3. the margin check: its circumsphere (from the jittered coordinates) must lie inside the
+   padded box [-d, L + d]^3;
+4. canonical tetrahedron order: by the sorted ids, ties (the same four particles through
+   other images, in small boxes) by a code of the shifts of vertices 1-3;
+5. orientation from the jittered coordinates: a negative volume swaps vertices 2 and 3.
+"""
+import numpy as np
+
+from . import jit
+
+
+@jit
+def _before(sid, code, a, b):
+    """Is tetrahedron a before b in the canonical order (sorted ids, then shift code)?"""
+    for k in range(1, 4):
+        if sid[a, k] != sid[b, k]:
+            return sid[a, k] < sid[b, k]
+    return code[a] < code[b]
+
+
+@jit
+def keep_periodic(simp, orig, shf, ids, n, pts, lo, hi, own_axis, own_lo, own_hi, sv):  # noqa: C901
+    """Steps 1-3 of the module docstring.  simp (M,4) point indices of a tessellation of
+    (some of) the points; orig (P,) particle of every point; shf (P,3) its box shift; ids (n,)
+    particle ids; pts (P,3) the jittered points; lo, hi (3,) the region where every point is
+    present (the circumspheres must stay inside it); own_axis >= 0: keep only tetrahedra whose
+    primary vertex has pts[., own_axis] in [own_lo, own_hi) (a slab of a parallel
+    tessellation), -1: no condition.  sv (M,4) int64 receives the kept tetrahedra's point
+    indices, by ascending particle id.
+
+    Returns (number kept, number whose circumsphere leaves the region, 1 if a tetrahedron joins
+    a particle to its own image else 0)."""
+    m = simp.shape[0]
+    nk = 0
+    nbad = 0
+    dup = 0
+    srt = np.empty(4, dtype=np.int64)
+    for t in range(m):
+        # smallest-id vertex
+        kmin = 0
+        for k in range(1, 4):
+            if ids[orig[simp[t, k]]] < ids[orig[simp[t, kmin]]]:
+                kmin = k
+        v0 = simp[t, kmin]
+        if v0 >= n:
+            continue
+        if own_axis >= 0 and not (own_lo <= pts[v0, own_axis] < own_hi):
+            continue
+        # vertices by ascending id (insertion sort of four)
+        for k in range(4):
+            srt[k] = simp[t, k]
+        for k in range(1, 4):
+            v = srt[k]
+            j = k - 1
+            while j >= 0 and ids[orig[srt[j]]] > ids[orig[v]]:
+                srt[j + 1] = srt[j]
+                j -= 1
+            srt[j + 1] = v
+        for k in range(1, 4):
+            if orig[srt[k]] == orig[srt[k - 1]]:
+                dup = 1
+        # circumsphere of the jittered points
+        ax = pts[srt[0], 0]; ay = pts[srt[0], 1]; az = pts[srt[0], 2]
+        e1x = pts[srt[1], 0] - ax; e1y = pts[srt[1], 1] - ay; e1z = pts[srt[1], 2] - az
+        e2x = pts[srt[2], 0] - ax; e2y = pts[srt[2], 1] - ay; e2z = pts[srt[2], 2] - az
+        e3x = pts[srt[3], 0] - ax; e3y = pts[srt[3], 1] - ay; e3z = pts[srt[3], 2] - az
+        c23x = e2y * e3z - e2z * e3y; c23y = e2z * e3x - e2x * e3z; c23z = e2x * e3y - e2y * e3x
+        c31x = e3y * e1z - e3z * e1y; c31y = e3z * e1x - e3x * e1z; c31z = e3x * e1y - e3y * e1x
+        c12x = e1y * e2z - e1z * e2y; c12y = e1z * e2x - e1x * e2z; c12z = e1x * e2y - e1y * e2x
+        det = e1x * c23x + e1y * c23y + e1z * c23z
+        r1 = 0.5 * (e1x * e1x + e1y * e1y + e1z * e1z)
+        r2 = 0.5 * (e2x * e2x + e2y * e2y + e2z * e2z)
+        r3 = 0.5 * (e3x * e3x + e3y * e3y + e3z * e3z)
+        ok = det != 0.0
+        if ok:
+            cx = (r1 * c23x + r2 * c31x + r3 * c12x) / det
+            cy = (r1 * c23y + r2 * c31y + r3 * c12y) / det
+            cz = (r1 * c23z + r2 * c31z + r3 * c12z) / det
+            rad = np.sqrt(cx * cx + cy * cy + cz * cz)
+            cx += ax; cy += ay; cz += az
+            ok = (cx - rad >= lo[0] and cx + rad <= hi[0] and cy - rad >= lo[1]
+                  and cy + rad <= hi[1] and cz - rad >= lo[2] and cz + rad <= hi[2])
+        if not ok:
+            nbad += 1
+        for k in range(4):
+            sv[nk, k] = srt[k]
+        nk += 1
+    return nk, nbad, dup
+
+
+@jit
+def canonical_order(sv, orig, shf, ids, rank, n, pts, vid, vsh):
+    """Steps 4-5 of the module docstring on the kept tetrahedra sv (K,4) (point indices by
+    ascending particle id; rank (n,) the rank of every particle id): vid (K,4) int64 and vsh
+    (K,4,3) int8 receive the particles and shifts in canonical order and orientation."""
+    nk = sv.shape[0]
+    sid = np.empty((nk, 4), dtype=np.int64)
+    code = np.zeros(nk, dtype=np.int64)
+    for a in range(nk):
+        for k in range(4):
+            sid[a, k] = ids[orig[sv[a, k]]]
+        c = 0
+        for k in range(1, 4):
+            for ax3 in range(3):
+                c = c * 16 + (shf[sv[a, k], ax3] + 8)
+        code[a] = c
+    # bucket by the rank of the smallest id, then an insertion sort in every bucket
+    count = np.zeros(n + 1, dtype=np.int64)
+    for a in range(nk):
+        count[rank[orig[sv[a, 0]]] + 1] += 1
+    for i in range(n):
+        count[i + 1] += count[i]
+    order = np.empty(nk, dtype=np.int64)
+    fill = count[:n].copy()
+    for a in range(nk):
+        b = rank[orig[sv[a, 0]]]
+        order[fill[b]] = a
+        fill[b] += 1
+    for b in range(n):
+        lo = count[b]
+        hi = count[b + 1]
+        for k in range(lo + 1, hi):
+            v = order[k]
+            j = k - 1
+            while j >= lo and _before(sid, code, v, order[j]):
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = v
+    for o in range(nk):
+        a = order[o]
+        for k in range(4):
+            vid[o, k] = orig[sv[a, k]]
+            for ax3 in range(3):
+                vsh[o, k, ax3] = shf[sv[a, k], ax3]
+        # orientation from the jittered coordinates
+        p0 = sv[a, 0]; p1 = sv[a, 1]; p2 = sv[a, 2]; p3 = sv[a, 3]
+        e1x = pts[p1, 0] - pts[p0, 0]; e1y = pts[p1, 1] - pts[p0, 1]; e1z = pts[p1, 2] - pts[p0, 2]
+        e2x = pts[p2, 0] - pts[p0, 0]; e2y = pts[p2, 1] - pts[p0, 1]; e2z = pts[p2, 2] - pts[p0, 2]
+        e3x = pts[p3, 0] - pts[p0, 0]; e3y = pts[p3, 1] - pts[p0, 1]; e3z = pts[p3, 2] - pts[p0, 2]
+        vol = (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
+               + e1z * (e2x * e3y - e2y * e3x))
+        if vol < 0:
+            tmp = vid[o, 2]; vid[o, 2] = vid[o, 3]; vid[o, 3] = tmp
+            for ax3 in range(3):
+                t8 = vsh[o, 2, ax3]
+                vsh[o, 2, ax3] = vsh[o, 3, ax3]
+                vsh[o, 3, ax3] = t8
+
+
+@jit
+def periodic_volume(pos, box, tets, shifts):
+    """Sum of the signed volumes of the periodic tetrahedra (true positions), in order."""
+    tot = 0.0
+    for t in range(tets.shape[0]):
+        i0 = tets[t, 0]; i1 = tets[t, 1]; i2 = tets[t, 2]; i3 = tets[t, 3]
+        x0 = pos[i0, 0] + shifts[t, 0, 0] * box[0]
+        y0 = pos[i0, 1] + shifts[t, 0, 1] * box[1]
+        z0 = pos[i0, 2] + shifts[t, 0, 2] * box[2]
+        e1x = pos[i1, 0] + shifts[t, 1, 0] * box[0] - x0
+        e1y = pos[i1, 1] + shifts[t, 1, 1] * box[1] - y0
+        e1z = pos[i1, 2] + shifts[t, 1, 2] * box[2] - z0
+        e2x = pos[i2, 0] + shifts[t, 2, 0] * box[0] - x0
+        e2y = pos[i2, 1] + shifts[t, 2, 1] * box[1] - y0
+        e2z = pos[i2, 2] + shifts[t, 2, 2] * box[2] - z0
+        e3x = pos[i3, 0] + shifts[t, 3, 0] * box[0] - x0
+        e3y = pos[i3, 1] + shifts[t, 3, 1] * box[1] - y0
+        e3z = pos[i3, 2] + shifts[t, 3, 2] * box[2] - z0
+        tot += (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
+                + e1z * (e2x * e3y - e2y * e3x)) / 6.0
+    return tot
