@@ -28,7 +28,7 @@ from dtfehydro.integrator import init_switch, kdk_step, timestep  # noqa: E402
 from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate  # noqa: E402,E501
 from dtfehydro.kernels.viscosity import tet_viscous_pressure, viscous_heating  # noqa: E402
 from dtfehydro.state import ParticleState  # noqa: E402
-from dtfehydro.tessellation import periodic_delaunay  # noqa: E402
+from dtfehydro.tessellation import periodic_delaunay, usable_cores  # noqa: E402
 
 
 def make_state(n_target: int, seed: int = 0) -> ParticleState:
@@ -50,14 +50,22 @@ def _time(f, reps):
     return float(np.median(out))
 
 
-def bench(n_target: int, reps: int) -> dict:
+def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     s = make_state(n_target)
     p = HydroParams()
     d = evaluate(s, p)
     init_switch(s, d, p)
     tess = d.tess
     n, m = s.n, tess.n_tets
-    t_tess = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin), reps)
+    threads = usable_cores() if p.threads == 0 else p.threads
+    t_tess = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin,
+                                             threads=threads), reps)
+    t_tess1 = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin,
+                                              threads=1), reps)
+    # the reference backend (the tessellation before issue 5): fewer repetitions, it is slow
+    t_qhull = (_time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin,
+                                               backend="qhull"), max(1, min(reps, 3)))
+               if qhull else float("nan"))
 
     vel = s.vel
     buf = {"vstar": np.empty(n), "nstar": np.empty(n, dtype=np.int64), "dvdt": np.empty(m),
@@ -120,7 +128,9 @@ def bench(n_target: int, reps: int) -> dict:
         fields = {"Density": d.rho, "StarVolume": d.vstar, "Pressure": d.P}
         t_io = _time(lambda: write_snapshot(Path(tmp) / "s.h5", s, fields), reps)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # MiB (Linux: KiB)
-    return {"cooling_s": t_cool, "snapshot_io_s": t_io, "peak_rss_mib": peak,"N": n, "n_tets": m, "images": tess.n_images, "tessellation_s": t_tess,
+    return {"cooling_s": t_cool, "snapshot_io_s": t_io, "peak_rss_mib": peak, "N": n,
+            "n_tets": m, "images": tess.n_images, "tessellation_s": t_tess,
+            "threads": threads, "tessellation_1thread_s": t_tess1, "tessellation_qhull_s": t_qhull,
             "kernels_s": t_kern, "viscosity_s": t_visc, "integrator_other_s": t_int,
             "step_s": t_step, "us_per_particle": 1e6 * t_step / n,
             "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": t_step / t_sph}
@@ -137,18 +147,31 @@ def add_arguments(ap):
                     help="particle numbers (default 8000 64000; 512000 needs ~10 GiB, minutes)")
     ap.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (5)")
     ap.add_argument("--json", type=Path, help="also write the rows as JSON")
+    ap.add_argument("--no-qhull", action="store_true",
+                    help="skip the Qhull reference tessellation (slow at 512k)")
 
 
 def run(a) -> int:
-    rows = [bench(n, a.reps) for n in a.n]
+    rows = [bench(n, a.reps, qhull=not a.no_qhull) for n in a.n]
     hdr = ("N", "tets", "tessellation", "kernels", "viscosity", "integrator+other", "step",
            "us/particle")
-    print("median seconds per step (DTFE, tessellation viscosity, flip remap, regularise)")
+    print("median seconds per step (DTFE, tessellation viscosity, flip remap, regularise; "
+          "numba tessellation backend)")
     print(" | ".join(f"{h:>16s}" for h in hdr))
     for r in rows:
         vals = (r["N"], r["n_tets"], r["tessellation_s"], r["kernels_s"], r["viscosity_s"],
                 r["integrator_other_s"], r["step_s"], r["us_per_particle"])
         print(" | ".join(f"{v:>16d}" if isinstance(v, int) else f"{v:>16.4f}" for v in vals))
+    print()
+    print("tessellation alone: numba backend on all threads (the default) and on one, and the "
+          "Qhull reference (the backend before issue 5)")
+    print(" | ".join(f"{h:>16s}" for h in ("N", "images", "numba", "threads", "numba 1 thread",
+                                          "qhull", "qhull / numba")))
+    for r in rows:
+        print(" | ".join([f"{r['N']:>16d}", f"{r['images']:>16d}", f"{r['tessellation_s']:>16.4f}",
+                          f"{r['threads']:>16d}", f"{r['tessellation_1thread_s']:>16.4f}",
+                          f"{r['tessellation_qhull_s']:>16.4f}",
+                          f"{r['tessellation_qhull_s'] / r['tessellation_s']:>16.2f}"]))
     print()
     print("SPH mode (40 neighbours, Monaghan viscosity + Balsara) on the same particles")
     print(" | ".join(f"{h:>16s}" for h in ("N", "neighbour search", "SPH step", "DTFE/SPH step")))
