@@ -47,6 +47,12 @@ from . import eos
 from .density import _prepare, star_volumes, tet_volumes
 from .forces import Derivatives, HydroParams
 from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_rate
+from .kernels.neighbours import cell_sort as _cell_sort
+from .kernels.neighbours import grid_knn as _grid_knn
+from .kernels.neighbours import image_distances as _image_distances
+from .kernels.neighbours import pair_buckets as _pair_buckets
+from .kernels.neighbours import pair_compact as _pair_compact
+from .kernels.neighbours import pair_dx as _pair_dx
 from .kernels.sph import sph_density as _sph_density_kernel
 from .kernels.sph import sph_forces, sph_velocity_derivatives
 from .kernels.viscosity import tet_viscous_pressure, viscous_heating
@@ -55,6 +61,11 @@ from .tessellation import Tessellation, periodic_delaunay, periodic_images
 
 BALSARA_EPS = 1e-4
 MAX_TRIES = 12
+FAST_TOL = 1e-12      # bound on |tree distance - recomputed distance| / max(L) (rounding only)
+GRID_CELL = 1.1      # grid cell side / mean distance of the (k+1)-th neighbour
+GRID_RINGS = 1       # the grid search starts with the 3^3 cells around a particle's own
+GRID_CLUMP = 4.0     # use the tree where particles see GRID_CLUMP x the uniform cell occupancy
+WORKERS = -1         # cKDTree query threads (the result does not depend on them)
 
 
 @dataclass
@@ -71,6 +82,145 @@ class Neighbours:
 def neighbours(pos, box, n_neighbours: int = 40) -> Neighbours:
     """h_i (exactly ``n_neighbours`` other particles, periodic images included, inside 2 h_i)
     and the symmetric pair list.  ``pos`` must already lie in [0, L).
+
+    The fast path (:func:`_neighbours_fast`) is used where every distance that matters lies
+    safely below half of every box side; otherwise (thin boxes, a particle's own images among
+    its neighbours, very few particles) the periodic-image search
+    (:func:`_neighbours_reference`).  Both give bitwise the same h and pair list.
+    """
+    nb = _neighbours_fast(pos, box, n_neighbours)
+    return nb if nb is not None else _neighbours_reference(pos, box, n_neighbours)
+
+
+def _box3(box) -> np.ndarray:
+    return np.broadcast_to(np.asarray(box, dtype=np.float64), (3,)).copy()
+
+
+def _neighbours_fast(pos, box, n_neighbours: int = 40, grid: bool | None = None):
+    """The minimum-image search, or None where it does not apply (then the caller uses the
+    reference).  Every distance is computed the reference's way (kernels/neighbours.py), so
+    2 h_i and the pair list are bitwise the reference's.
+
+    1. A cell grid (kernels/neighbours.grid_knn, cells of ~GRID_CELL times the mean distance
+       of the (k+1)-th neighbour): the k + 1 nearest other particles of every particle, exact.
+       Skipped where the particles are clumped (the mean occupancy of a particle's own cell
+       above GRID_CLUMP times the uniform value), where the grid cannot serve a particle (the
+       rings would wrap) it leaves that particle to step 2.
+    2. scipy's periodic cKDTree (``boxsize``): the k + 3 nearest particles, self included, as
+       candidates, their distances recomputed (image_distances).  The tree's own distances
+       differ from those by rounding only (< TOL); a row is accepted where its (k+1)-th
+       smallest recomputed distance lies TOL below the tree's largest (no particle outside the
+       candidates can come closer); rows that fail (ties on a lattice) are queried again with
+       twice as many candidates.
+    Both steps require the (k+1)-th distance (and the tree's largest) to lie TOL below half the
+    smallest box side (then every neighbour is its own minimum image, and no other image of
+    any particle can come closer); otherwise None.  So does a particle with k + 1 others at
+    distance 0 (the reference decides).  ``grid``: None = as above, True = step 1 whatever the
+    clumping, False = step 2 only (the tests run both).
+    """
+    k = int(n_neighbours)
+    if k < 1:
+        raise ValueError(f"n_neighbours must be >= 1, got {n_neighbours}")
+    n = pos.shape[0]
+    box = _box3(box)
+    if n < k + 3 or np.any(pos < 0) or np.any(pos >= box):
+        return None
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    tol = FAST_TOL * float(np.max(box))
+    half = 0.5 * float(np.min(box))
+    support = np.empty(n)
+    edges_a, edges_b = [], []
+    rows = np.arange(n, dtype=np.int64)
+
+    def accept(rws, e, idx, lo, hi):
+        sup = 0.5 * (lo + hi)
+        support[rws] = sup
+        inside = e < sup[:, None]
+        edges_a.append(np.repeat(rws, inside.sum(axis=1)))
+        edges_b.append(idx[inside])
+
+    r_est = (3.0 * (k + 1) * float(np.prod(box)) / (4.0 * np.pi * n)) ** (1.0 / 3.0)
+    nc = np.maximum(np.floor(box / (GRID_CELL * r_est)), 1).astype(np.int64)
+    r_max = int(np.min((nc - 1) // 2))           # rings that do not wrap onto themselves
+    if grid is not False and r_max >= GRID_RINGS and np.prod(nc) <= 4 * n:
+        cell_of = np.empty(n, dtype=np.int64)
+        cell_start = np.empty(int(np.prod(nc)) + 1, dtype=np.int64)
+        order = np.empty(n, dtype=np.int64)
+        _cell_sort(pos, box, nc, cell_of, cell_start, order)
+        occ = np.diff(cell_start).astype(np.float64)
+        lam = n / occ.size
+        if grid or np.dot(occ, occ) / n <= GRID_CLUMP * (lam + 1.0):
+            best_d = np.empty((n, k + 1))
+            best_i = np.empty((n, k + 1), dtype=np.int64)
+            status = np.ones(n, dtype=np.int64)
+            for R in range(GRID_RINGS, r_max + 1):
+                todo = status == 1
+                if not np.any(todo):
+                    break
+                _grid_knn(pos, box, nc, cell_start, order, R, todo, tol, r_est, best_d, best_i,
+                          status)
+            if np.any(status == 2):
+                return None
+            done = status == 0
+            lo, hi = best_d[done, k - 1], best_d[done, k]
+            if np.any(hi == 0.0):
+                return None
+            accept(rows[done], best_d[done], best_i[done], lo, hi)
+            rows = rows[~done]
+    if rows.size:
+        tree = cKDTree(pos, boxsize=box)
+        kq = k + 3              # self, the k + 1 that define h, one more to bound the rest
+    while rows.size:
+        if kq > n:
+            return None
+        tdist, idx = tree.query(pos[rows], k=kq, workers=WORKERS)
+        t_last = tdist[:, -1]
+        if not np.all(t_last < half - tol):
+            return None
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        e = np.empty(idx.shape)
+        _image_distances(pos, box, rows, idx, e)
+        self_ = idx == rows[:, None]
+        if not np.all(self_.sum(axis=1) == 1):
+            return None                      # coincident particles: the reference decides
+        e[self_] = np.inf
+        part = np.partition(e, (k - 1, k), axis=1)
+        lo, hi = part[:, k - 1], part[:, k]
+        if np.any(hi == 0.0):
+            return None
+        ok = hi <= t_last - tol
+        accept(rows[ok], e[ok], idx[ok], lo[ok], hi[ok])
+        rows = rows[~ok]
+        kq *= 2
+    a = np.concatenate(edges_a)
+    b = np.concatenate(edges_b)
+    pi, pj = pair_union(np.minimum(a, b), np.maximum(a, b), n)
+    dx = np.empty((pi.size, 3))
+    _pair_dx(pos, box, pi, pj, dx)
+    r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+    return Neighbours(0.5 * support, pi, pj, dx, r)
+
+
+def pair_union(lo, hi, n: int):
+    """The distinct pairs among (lo[p], hi[p]) (lo < hi, particle indices below n), ordered by
+    (pi, pj): the numba counterpart of ``np.unique(lo * n + hi)``."""
+    lo = np.ascontiguousarray(lo, dtype=np.int64)
+    hi = np.ascontiguousarray(hi, dtype=np.int64)
+    offsets = np.empty(n + 1, dtype=np.int64)
+    buf = np.empty(lo.size, dtype=np.int64)
+    ucount = np.empty(n, dtype=np.int64)
+    _pair_buckets(lo, hi, offsets, buf, ucount)
+    m = int(ucount.sum())
+    pi = np.empty(m, dtype=np.int64)
+    pj = np.empty(m, dtype=np.int64)
+    _pair_compact(offsets, buf, ucount, pi, pj)
+    return pi, pj
+
+
+def _neighbours_reference(pos, box, n_neighbours: int = 40) -> Neighbours:
+    """The reference search (NumPy/scipy; the fast path of :func:`neighbours` gives bitwise
+    the same result, tests/unit/test_sph.py) and the general one, used where 2h may reach half
+    the box.  ``pos`` must already lie in [0, L).
 
     Periodic images of every particle within a reach R of the box are searched with a k-d tree
     (so 2h may exceed half the box, as in thin tubes: a particle's own images are neighbours

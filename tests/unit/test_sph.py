@@ -245,3 +245,124 @@ def test_sod_runs_in_sph_mode_via_cli(tmp_path, visc):
     assert len(rows) == 6
     e_err = float(rows[-1].split(",")[11])
     assert abs(e_err) < 1e-4
+
+
+# -- the fast neighbour search against the reference (bitwise) --------------------------------
+
+def _same_neighbours(a, b):
+    for f in ("h", "pi", "pj", "dx", "r"):
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y), f
+
+
+def _perturbed_bcc(nc, amp, seed):
+    pos = bcc_lattice((nc, nc, nc), 1.0)
+    rng = np.random.default_rng(seed)
+    spacing = (1.0 / pos.shape[0]) ** (1 / 3)
+    return np.mod(pos + amp * spacing * rng.normal(size=pos.shape), 1.0), np.ones(3)
+
+
+def _case(name):
+    rng = np.random.default_rng(21)
+    if name == "random cube":
+        return rng.random((2000, 3)), np.ones(3), 40
+    if name == "random box k=8":
+        box = np.array([1.0, 0.6, 1.4])
+        return rng.random((1500, 3)) * box, box, 8
+    if name == "perturbed bcc":
+        return (*_perturbed_bcc(12, 0.2, 3), 40)
+    if name == "thin tube":                  # 2h > L_y / 2 and L_z / 2: images are neighbours
+        box = np.array([2.0, 0.15, 0.15])
+        return rng.random((200, 3)) * box, box, 40
+    if name == "bcc ties":                   # exact lattice: shells tie at the 40th/41st place
+        return bcc_lattice((8, 8, 8), 1.0), np.ones(3), 40
+    if name == "bcc ties k=32":
+        return bcc_lattice((6, 6, 6), 1.0), np.ones(3), 32
+    if name == "clumps":
+        c = rng.random((4, 3))
+        return np.mod(c[rng.integers(0, 4, 3000)] + 0.02 * rng.normal(size=(3000, 3)), 1.0), \
+            np.ones(3), 40
+    if name == "duplicates":
+        pos = rng.random((1000, 3))
+        pos[:30] = pos[30:60]
+        return pos, np.ones(3), 20
+    raise KeyError(name)
+
+
+@pytest.mark.parametrize("name", ["random cube", "random box k=8", "perturbed bcc", "thin tube",
+                                  "bcc ties", "bcc ties k=32", "clumps", "duplicates"])
+def test_fast_neighbours_bitwise_equal_to_reference(name):
+    from dtfehydro.sph import _neighbours_fast, _neighbours_reference
+    pos, box, k = _case(name)
+    ref = _neighbours_reference(pos, box, k)
+    _same_neighbours(neighbours(pos, box, k), ref)
+    paths = {g: _neighbours_fast(pos, box, k, grid=g) for g in (None, True, False)}
+    if name == "thin tube":
+        assert np.sum(2 * ref.h > 0.5 * box[1]) > 0.5 * pos.shape[0]      # 2h > L_y/2 = L_z/2
+        assert all(nb is None for nb in paths.values())                 # the reference path
+        return
+    for g, nb in paths.items():
+        assert nb is not None, g
+        _same_neighbours(nb, ref)
+    if name.startswith("bcc ties"):                # the k-th and (k+1)-th distances tie
+        from scipy.spatial import cKDTree
+        d = cKDTree(pos, boxsize=box).query(pos, k + 2)[0]
+        assert np.allclose(d[:, k], d[:, k + 1], rtol=1e-12)
+        assert np.allclose(2 * ref.h, d[:, k], rtol=1e-12)
+
+
+def test_fast_neighbours_sph_density_and_forces_identical(random_state):
+    """Same pair list, hence bitwise the same SPH evaluation as with the reference search."""
+    import dtfehydro.sph as S
+    s = random_state
+    p = HydroParams(method="sph", viscosity="sph")
+    d_fast = evaluate(s, p)
+    fast = S._neighbours_fast
+    try:
+        S._neighbours_fast = lambda *a, **kw: None
+        d_ref = evaluate(s, p)
+    finally:
+        S._neighbours_fast = fast
+    for f in ("rho", "acc", "dudt", "h", "vsig"):
+        assert np.array_equal(getattr(d_fast, f), getattr(d_ref, f)), f
+
+
+def test_neighbour_kernels_match_twins():
+    from dtfehydro.kernels import neighbours as KN
+    from dtfehydro.sph import pair_union
+    rng = np.random.default_rng(4)
+    box = np.array([1.0, 0.8, 1.2])
+    n, m = 700, 21
+    pos = rng.random((n, 3)) * box
+    rows = rng.permutation(n)[:50]
+    idx = rng.integers(0, n, (50, 30))
+    out = np.empty(idx.shape)
+    KN.image_distances(pos, box, rows, idx, out)
+    assert np.array_equal(out, twins.image_distances(pos, box, rows, idx))
+    lo = rng.integers(0, n - 1, 5000)
+    hi = lo + rng.integers(1, 50, lo.size)
+    keep = hi < n
+    lo, hi = lo[keep], hi[keep]
+    for a, b in zip(pair_union(lo, hi, n), twins.pair_union(lo, hi, n)):
+        assert np.array_equal(a, b)
+    pi, pj = twins.pair_union(lo, hi, n)
+    dx = np.empty((pi.size, 3))
+    KN.pair_dx(pos, box, pi, pj, dx)
+    assert np.array_equal(dx, twins.pair_dx(pos, box, pi, pj))
+    nc = np.array([5, 6, 5])
+    cell_of, start, order = np.empty(n, np.int64), np.empty(nc.prod() + 1, np.int64), \
+        np.empty(n, np.int64)
+    KN.cell_sort(pos, box, nc, cell_of, start, order)
+    for a, b in zip((cell_of, start, order), twins.cell_sort(pos, box, nc)):
+        assert np.array_equal(a, b)
+    best_d, best_i = np.empty((n, m)), np.empty((n, m), np.int64)
+    status = np.ones(n, np.int64)
+    for R in (1, 2):
+        KN.grid_knn(pos, box, nc, start, order, R, status == 1, 1e-12, 0.1, best_d, best_i,
+                    status)
+    done = status == 0
+    assert done.mean() > 0.9
+    want = twins.knn_brute(pos, box, m)
+    assert np.array_equal(best_d[done], want[done])
+    got = twins.image_distances(pos, box, np.arange(n)[done], best_i[done])
+    assert np.array_equal(got, best_d[done])

@@ -331,3 +331,42 @@ def edge_signal_timestep(pos, box, pi, pj, shift, vel, spacing, cs, alpha, beta_
     c = np.maximum(cs[pi], cs[pj])
     a = np.maximum(alpha[pi], alpha[pj])
     return float(np.min(l / (c * (1 + a) + (2 + beta_over_alpha * a) * mu)))
+
+
+# -- SPH neighbour search (dtfehydro/kernels/neighbours.py) ------------------------------------
+
+def _min_image_shift(d, box):
+    return np.where(d > 0.5 * box, 1.0, np.where(d < -0.5 * box, -1.0, 0.0))
+
+
+def image_distances(pos, box, rows, idx):
+    xi = pos[rows][:, None, :]
+    xj = pos[idx]
+    s = _min_image_shift(xi - xj, box)
+    d = xi - (xj + s * box)
+    return np.sqrt((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2])
+
+
+def pair_union(lo, hi, n):
+    key = np.unique(lo.astype(np.int64) * n + hi)
+    return key // n, key % n
+
+
+def cell_sort(pos, box, nc):
+    c = np.minimum((pos * (nc / box)).astype(np.int64), nc - 1)
+    cell_of = (c[:, 0] * nc[1] + c[:, 1]) * nc[2] + c[:, 2]
+    start = np.concatenate([[0], np.cumsum(np.bincount(cell_of, minlength=int(np.prod(nc))))])
+    return cell_of, start, np.argsort(cell_of, kind="stable")
+
+
+def knn_brute(pos, box, m):
+    """The m smallest minimum-image distances to other particles, ascending (all pairs)."""
+    n = pos.shape[0]
+    r = image_distances(pos, box, np.arange(n), np.broadcast_to(np.arange(n), (n, n)))
+    r[np.arange(n), np.arange(n)] = np.inf
+    return np.sort(r, axis=1)[:, :m]
+
+
+def pair_dx(pos, box, pi, pj):
+    s = _min_image_shift(pos[pi] - pos[pj], box)
+    return pos[pi] - (pos[pj] + s * box)
