@@ -1,7 +1,10 @@
 """SPH comparison mode (METHOD.md sections 5, 6a): density, forces and SPH-kernel viscosity.
 
-* Neighbours: scipy's periodic cKDTree (``boxsize`` = the box, cubic or rectangular) on the
-  positions wrapped into the box.  2 h_i is set halfway between the distances to the
+* Neighbours (:func:`neighbours`): a minimum-image search on the positions wrapped into the
+  box (a numba cell grid, or scipy's periodic cKDTree for clumped sets; :func:`_neighbours_fast`)
+  wherever every distance that matters lies below half of every box side, otherwise the
+  periodic-image search (:func:`_neighbours_reference`); both give bitwise the same h and
+  pairs (distances computed the same way).  2 h_i is set halfway between the distances to the
   n-th and (n+1)-th nearest *other* particle (n = ``n_neighbours``, default 40; the particle
   itself is not counted), so exactly n other particles lie strictly inside the kernel support
   2 h_i.  Where the n-th and (n+1)-th distances tie (lattices) 2 h_i is that distance: the
