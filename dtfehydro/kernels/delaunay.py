@@ -221,25 +221,15 @@ def morton_keys(x):
 
 # ---------------------------------------------------------------------------- the tessellation
 @njit(cache=True, nogil=True)
-def _grow2(a, n):
-    b = np.full((n, a.shape[1]), -1, dtype=a.dtype)
-    b[:a.shape[0]] = a
-    return b
-
-
-@njit(cache=True, nogil=True)
-def _grow1(a, n):
-    b = np.zeros(n, dtype=a.dtype)
-    b[:a.shape[0]] = a
-    return b
-
-
-@njit(cache=True, nogil=True)
-def delaunay_tets(x, order):  # noqa: C901
-    """Delaunay tetrahedra of the points x (N,3), inserted in ``order`` (a permutation).
+def delaunay_tets(x, order, cap, nbuf):  # noqa: C901
+    """Delaunay tetrahedra of the points x (N,3), inserted in ``order`` (a permutation), with
+    room for ``cap`` tetrahedra and cavities of up to ``nbuf`` tetrahedra or boundary faces.
 
     Returns (vertices (M,4) int32, nexact (2,) int64: exact orientation / in-sphere
-    evaluations).  Tetrahedra with a super vertex are dropped (see the module docstring)."""
+    evaluations, status: 0 done, 1 out of tetrahedron room, 2 a cavity outgrew the buffers;
+    the caller retries with more).  Tetrahedra with a super vertex are dropped (see the module
+    docstring).  Every array is allocated once here and never rebound: numba would otherwise
+    reference-count the rebindable arrays at every loop iteration (measured: 40% of the time)."""
     n = x.shape[0]
     p = np.empty((n + 4, 3))
     p[:n] = x
@@ -263,7 +253,6 @@ def delaunay_tets(x, order):  # noqa: C901
     p[n + 3, 0] = c0 - s; p[n + 3, 1] = c1 - s; p[n + 3, 2] = c2 + s
 
     nexact = np.zeros(2, dtype=np.int64)
-    cap = 8 * n + 64
     tv = np.full((cap, 4), -1, dtype=np.int32)
     tn = np.full((cap, 4), -1, dtype=np.int32)
     alive = np.zeros(cap, dtype=np.uint8)
@@ -277,13 +266,16 @@ def delaunay_tets(x, order):  # noqa: C901
         tv[0, 2] = n + 3; tv[0, 3] = n + 2
     alive[0] = 1
 
-    stack = np.empty(256, dtype=np.int32)
-    cav = np.empty(256, dtype=np.int32)
-    bf_v = np.empty((256, 4), dtype=np.int32)   # boundary faces: vertices of the new tet
-    bf_k = np.empty(256, dtype=np.int32)        # slot of the new point
-    bf_nb = np.empty(256, dtype=np.int32)       # outside neighbour
-    bf_j = np.empty(256, dtype=np.int32)        # slot of the cavity tet in the neighbour
-    hsize = 1024
+    fail = np.empty((0, 4), dtype=np.int32)
+    stack = np.empty(nbuf, dtype=np.int32)
+    cav = np.empty(nbuf, dtype=np.int32)
+    bf_v = np.empty((nbuf, 4), dtype=np.int32)   # boundary faces: vertices of the new tet
+    bf_k = np.empty(nbuf, dtype=np.int32)        # slot of the new point
+    bf_nb = np.empty(nbuf, dtype=np.int32)       # outside neighbour
+    bf_j = np.empty(nbuf, dtype=np.int32)        # slot of the cavity tet in the neighbour
+    hsize = 16
+    while hsize < 4 * nbuf:
+        hsize *= 2
     h_a = np.empty(hsize, dtype=np.int32)
     h_b = np.empty(hsize, dtype=np.int32)
     h_t = np.empty(hsize, dtype=np.int32)
@@ -341,8 +333,8 @@ def delaunay_tets(x, order):  # noqa: C901
         while nst > 0:
             nst -= 1
             c = stack[nst]
-            if ncav >= cav.shape[0]:
-                cav = _grow1(cav, 2 * cav.shape[0])
+            if ncav >= nbuf:
+                return fail, nexact, 2
             cav[ncav] = c
             ncav += 1
             for k in range(4):
@@ -354,19 +346,15 @@ def delaunay_tets(x, order):  # noqa: C901
                         if insphere(p, tv[nb, 0], tv[nb, 1], tv[nb, 2], tv[nb, 3], q,
                                     nexact) > 0:
                             incav[nb] = stamp
-                            if nst >= stack.shape[0]:
-                                stack = _grow1(stack, 2 * stack.shape[0])
+                            if nst >= nbuf:
+                                return fail, nexact, 2
                             stack[nst] = nb
                             nst += 1
                             continue
                         outcav[nb] = stamp
                 # boundary face of the cavity
-                if nbf >= bf_k.shape[0]:
-                    m2 = 2 * bf_k.shape[0]
-                    bf_v = _grow2(bf_v, m2)
-                    bf_k = _grow1(bf_k, m2)
-                    bf_nb = _grow1(bf_nb, m2)
-                    bf_j = _grow1(bf_j, m2)
+                if nbf >= nbuf:
+                    return fail, nexact, 2
                 for a in range(4):
                     bf_v[nbf, a] = tv[c, a]
                 bf_v[nbf, k] = q
@@ -383,26 +371,11 @@ def delaunay_tets(x, order):  # noqa: C901
         for a in range(ncav):
             c = cav[a]
             alive[c] = 0
-            if nfree >= free.shape[0]:
-                free = _grow1(free, 2 * free.shape[0])
             free[nfree] = c
             nfree += 1
         # ---- capacity
-        if nfree + tv.shape[0] - ntet < nbf:
-            m2 = 2 * tv.shape[0] + nbf
-            tv = _grow2(tv, m2)
-            tn = _grow2(tn, m2)
-            alive = _grow1(alive, m2)
-            incav = _grow1(incav, m2)
-            outcav = _grow1(outcav, m2)
-        if 4 * nbf > hsize:
-            while 4 * nbf > hsize:
-                hsize *= 2
-            h_a = np.empty(hsize, dtype=np.int32)
-            h_b = np.empty(hsize, dtype=np.int32)
-            h_t = np.empty(hsize, dtype=np.int32)
-            h_s = np.empty(hsize, dtype=np.int32)
-            h_stamp = np.zeros(hsize, dtype=np.int32)
+        if nfree + cap - ntet < nbf:
+            return fail, nexact, 1
         # ---- new tetrahedra: the point joined to every boundary face
         for b in range(nbf):
             if nfree > 0:
@@ -464,7 +437,7 @@ def delaunay_tets(x, order):  # noqa: C901
             for a in range(4):
                 out[m, a] = tv[t, a]
             m += 1
-    return out, nexact
+    return out, nexact, 0
 
 
 def insertion_order(x, seed=20031, min_round=1024):
@@ -487,4 +460,13 @@ def delaunay(x):
     """Delaunay tetrahedra (M,4) int32 of points x (N,3) (see the module docstring), and the
     number of exact predicate evaluations (orientation, in-sphere)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
-    return delaunay_tets(x, insertion_order(x))
+    order = insertion_order(x)
+    cap, nbuf = 8 * x.shape[0] + 64, 1024
+    while True:
+        tets, nexact, status = delaunay_tets(x, order, cap, nbuf)
+        if status == 0:
+            return tets, nexact
+        if status == 1:
+            cap *= 2
+        else:
+            nbuf *= 4
