@@ -7,6 +7,8 @@ centre, uniformly per unit mass, so the total thermal energy is exactly
 E + (background thermal energy).  With the default r_inj_cells = 1.5 that is the
 centre particle and its first three shells (1 + 8 + 6 + 12 = 27 particles).
 Shock radius R(t) = xi0 (E t^2 / rho0)^(1/5), xi0(5/3) = 1.15167; R = 0.35 at t ~ 0.051.
+lattice = "glass": a DTFE-relaxed glass of the same N = 2 n^3 instead of the BCC lattice
+(no lattice rows for the blast to run along; docs/sedov.md), the same injection rule.
 """
 from __future__ import annotations
 
@@ -22,7 +24,10 @@ PARAMS = {
     "E": 1.0,               # explosion energy
     "r_inj_cells": 1.5,     # injection radius in cell sizes
     "p_background": 1e-6,   # background pressure (rho0 = 1)
+    "lattice": "bcc",       # "bcc" | "glass" (a DTFE-relaxed glass of the same N = 2 n^3)
+    "glass_steps": 200,     # relaxation steps of the glass generator (seed 1)
 }
+LATTICES = ("bcc", "glass")
 
 RHO0 = 1.0
 BOX = np.array([1.0, 1.0, 1.0])
@@ -37,6 +42,11 @@ def _check(params):
     if r_cells >= 0.5 * n:
         raise ValueError(f"[problem] {NAME}: r_inj_cells = {r_cells} reaches the box edge "
                          f"(must be < n/2 = {0.5 * n})")
+    lattice = params.get("lattice", "bcc")
+    if lattice not in LATTICES:
+        raise ValueError(f"[problem] {NAME}: lattice must be one of {LATTICES}, got {lattice!r}")
+    if "glass_steps" in params:
+        positive_int(params, "glass_steps", NAME)
     return n, E, r_cells, p_bg
 
 
@@ -44,7 +54,12 @@ def make_ic(params: dict, gamma: float):
     g = check_gamma(gamma)
     n, E, r_cells, p_bg = _check(params)
     a = BOX[0] / n
-    pos = bcc_lattice((n, n, n), BOX, offset=0.0)
+    if params.get("lattice", "bcc") == "glass":
+        from dtfehydro.ics.glass import make_glass  # lazy: the relaxation is costly
+        glass, _ = make_glass(2 * n ** 3, BOX, seed=1, steps=int(params.get("glass_steps", 200)))
+        pos = np.asarray(glass.pos, dtype=np.float64)
+    else:
+        pos = bcc_lattice((n, n, n), BOX, offset=0.0)
     npart = pos.shape[0]
     mass = np.full(npart, RHO0 * np.prod(BOX) / npart)
     r = np.linalg.norm(pos - CENTRE, axis=1)

@@ -175,6 +175,21 @@ def test_sedov_energy_and_exact():
         mod.make_ic(params("sedov", r_inj_cells=9.0), G)
 
 
+def test_sedov_glass():
+    pytest.importorskip("dtfehydro.ics.glass")
+    mod = REGISTRY["sedov"]
+    p = params("sedov", lattice="glass", n=4, glass_steps=20, r_inj_cells=1.9)
+    st = mod.make_ic(p, G)
+    assert st.n == 128 and np.sum(st.mass) == pytest.approx(1.0)
+    e_bg = p["p_background"] / (G - 1)
+    assert st.thermal_energy() == pytest.approx(p["E"] + e_bg, rel=1e-12)
+    hot = st.u > 2 * st.u.min()
+    r = np.linalg.norm(st.pos - 0.5, axis=1)
+    assert hot.sum() >= 1 and np.array_equal(hot, r <= 1.9 / 4 * (1 + 1e-9))
+    with pytest.raises(ValueError, match="lattice"):
+        mod.make_ic(params("sedov", lattice="fcc"), G)
+
+
 def test_gresho_ic_matches_exact():
     mod = REGISTRY["gresho"]
     p = params("gresho")
