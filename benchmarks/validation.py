@@ -438,9 +438,12 @@ def write_page(res: dict) -> None:
               "particles; too much of the blast energy is kinetic (0.31 with edge, 0.37 with "
               "tess; exact 0.283). Not the flip remap, the regularisation, the switch or the "
               "viscous heat split (each < 1%); SPH-kernel viscosity on DTFE forces has it too. "
-              "Untested suspects: the DTFE pressure force in the hot, nearly empty centre "
-              "(particles there move inwards at v_r ~ -1.5) and the formation of the front on "
-              "the lattice; runs at n >= 32 are needed to see whether it levels off.",
+              "docs/sedov.md follows it up: the diagnostic and its exact value are right "
+              "(0.3%); started from the exact solution the scheme sits at a flat -3% over "
+              "R/a = 4.5-6.7, and the growth is the memory of the injection (the top-hat "
+              "injection's hot bubble is 21-24% too large and pushes the shell out; lattice "
+              "rows add ~1%); at R/a = 4.2 the injection alone moves R_KE from -4.7% to "
+              "+4.9%. Runs at n >= 32 are needed to see where it levels off.",
               "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov "
               "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
               "(neighbours 27 to 50) straddles the SPH kernel's edge when 2h is set by exactly "
