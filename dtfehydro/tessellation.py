@@ -38,7 +38,7 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from .kernels.delaunay import delaunay as _numba_delaunay
-from .kernels.periodic import canonical_order, keep_periodic, periodic_volume
+from .kernels.periodic import canonical_order, image_points, keep_periodic, periodic_volume
 from .state import as_box
 
 log = logging.getLogger("dtfehydro")
@@ -164,7 +164,29 @@ def mean_spacing(n: int, box) -> float:
 def periodic_images(pos, box, reach):
     """Every periodic image x_j + s L (s integer, (3,)) within ``reach`` of the box [0, L)^3,
     the primaries (s = 0) first, in order.  Returns (points (M,3), orig (M,), shifts (M,3)).
-    Several shifts per axis when reach > L.  Shared by the tessellation and the SPH search."""
+    Several shifts per axis when reach > L.  Shared by the tessellation and the SPH search.
+    A numba kernel (kernels/periodic.image_points); :func:`_periodic_images_numpy` is its twin."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    kmax = np.ceil(reach / box).astype(np.int64)
+    reach = float(reach)
+    # the count of images of a slab of width `reach` on each face, edges and corners, plus
+    # slack; a second pass with the exact count if that is too few
+    n = pos.shape[0]
+    guess = int(n * np.prod(1.0 + 2.0 * reach / box) * 1.1) + 64
+    for _ in range(2):
+        pts = np.empty((guess, 3))
+        orig = np.empty(guess, dtype=np.int64)
+        shf = np.empty((guess, 3), dtype=np.int64)
+        m = image_points(pos, box, reach, kmax, pts, orig, shf)
+        if m <= guess:
+            return pts[:m], orig[:m], shf[:m]
+        guess = m
+    raise AssertionError("image count changed between passes")
+
+
+def _periodic_images_numpy(pos, box, reach):
+    """NumPy twin of :func:`periodic_images`."""
     box = np.asarray(box, dtype=np.float64)
     kmax = np.ceil(reach / box).astype(np.int64)
     pts, orig, shifts = [pos], [np.arange(pos.shape[0])], [np.zeros((pos.shape[0], 3), np.int64)]
@@ -286,12 +308,14 @@ def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
             lo_k[ax], hi_k[ax] = lo[ax] + a, hi[ax] - (box[ax] - b)
         simp, _ = _numba_delaunay(pk)
         simp = simp.astype(np.int64) if idx is None else idx[simp]
-        sv = np.empty((simp.shape[0], 4), dtype=np.int64)
+        m = simp.shape[0]
+        sv, sid = np.empty((m, 4), dtype=np.int64), np.empty((m, 4), dtype=np.int64)
+        code, neg = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.uint8)
         own_lo = -np.inf if k == 0 else edges[k]
         own_hi = np.inf if k == nslab - 1 else edges[k + 1]
         nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo_k, hi_k, own,
-                                      own_lo, own_hi, sv)
-        return sv[:nk], nbad, dup
+                                      own_lo, own_hi, sv, sid, code, neg)
+        return (sv[:nk], sid[:nk], code[:nk], neg[:nk]), nbad, dup
 
     if nslab == 1:
         parts = [work(0)]
@@ -303,12 +327,13 @@ def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
     nbad = sum(p[1] for p in parts)
     if nbad:
         return None, None, int(nbad)
-    sv = parts[0][0] if nslab == 1 else np.concatenate([p[0] for p in parts])
+    kept = [np.concatenate([p[0][i] for p in parts]) if nslab > 1 else parts[0][0][i]
+            for i in range(4)]
     rank = np.empty(n, dtype=np.int64)
     rank[np.argsort(ids, kind="stable")] = np.arange(n)
-    vid = np.empty((sv.shape[0], 4), dtype=np.int64)
-    vsh = np.empty((sv.shape[0], 4, 3), dtype=np.int8)
-    canonical_order(sv, orig, shf, ids, rank, n, pts_j, vid, vsh)
+    vid = np.empty((kept[0].shape[0], 4), dtype=np.int64)
+    vsh = np.empty((kept[0].shape[0], 4, 3), dtype=np.int8)
+    canonical_order(*kept, orig, shf, rank, n, vid, vsh)
     return vid, vsh, 0
 
 

@@ -29,14 +29,19 @@ def _before(sid, code, a, b):
 
 
 @jit
-def keep_periodic(simp, orig, shf, ids, n, pts, lo, hi, own_axis, own_lo, own_hi, sv):  # noqa: C901
+def keep_periodic(simp, orig, shf, ids, n, pts, lo, hi, own_axis, own_lo, own_hi,  # noqa: C901
+                  sv, sid, code, neg):
     """Steps 1-3 of the module docstring.  simp (M,4) point indices of a tessellation of
     (some of) the points; orig (P,) particle of every point; shf (P,3) its box shift; ids (n,)
     particle ids; pts (P,3) the jittered points; lo, hi (3,) the region where every point is
     present (the circumspheres must stay inside it); own_axis >= 0: keep only tetrahedra whose
     primary vertex has pts[., own_axis] in [own_lo, own_hi) (a slab of a parallel
     tessellation), -1: no condition.  sv (M,4) int64 receives the kept tetrahedra's point
-    indices, by ascending particle id.
+    indices, by ascending particle id; sid (M,4) int64 their particle ids, code (M,) int64 the
+    shift code of vertices 1-3 (the tie-break of the canonical order), neg (M,) uint8 1 where
+    the jittered orientation is negative (vertices 2 and 3 are then swapped).  Everything per
+    tetrahedron is done here, so that the parallel slabs share the work; ``canonical_order``
+    only sorts.
 
     Returns (number kept, number whose circumsphere leaves the region, 1 if a tetrahedron joins
     a particle to its own image else 0)."""
@@ -94,26 +99,24 @@ def keep_periodic(simp, orig, shf, ids, n, pts, lo, hi, own_axis, own_lo, own_hi
             nbad += 1
         for k in range(4):
             sv[nk, k] = srt[k]
+            sid[nk, k] = ids[orig[srt[k]]]
+        c = 0
+        for k in range(1, 4):
+            for a3 in range(3):
+                c = c * 16 + (shf[srt[k], a3] + 8)
+        code[nk] = c
+        neg[nk] = 1 if det < 0.0 else 0
         nk += 1
     return nk, nbad, dup
 
 
 @jit
-def canonical_order(sv, orig, shf, ids, rank, n, pts, vid, vsh):
-    """Steps 4-5 of the module docstring on the kept tetrahedra sv (K,4) (point indices by
-    ascending particle id; rank (n,) the rank of every particle id): vid (K,4) int64 and vsh
-    (K,4,3) int8 receive the particles and shifts in canonical order and orientation."""
+def canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh):
+    """Steps 4-5 of the module docstring on the kept tetrahedra (the outputs of
+    ``keep_periodic``, possibly of several slabs concatenated; rank (n,) the rank of every
+    particle's id): vid (K,4) int64 and vsh (K,4,3) int8 receive the particles and shifts in
+    canonical order and orientation."""
     nk = sv.shape[0]
-    sid = np.empty((nk, 4), dtype=np.int64)
-    code = np.zeros(nk, dtype=np.int64)
-    for a in range(nk):
-        for k in range(4):
-            sid[a, k] = ids[orig[sv[a, k]]]
-        c = 0
-        for k in range(1, 4):
-            for ax3 in range(3):
-                c = c * 16 + (shf[sv[a, k], ax3] + 8)
-        code[a] = c
     # bucket by the rank of the smallest id, then an insertion sort in every bucket
     count = np.zeros(n + 1, dtype=np.int64)
     for a in range(nk):
@@ -139,22 +142,12 @@ def canonical_order(sv, orig, shf, ids, rank, n, pts, vid, vsh):
     for o in range(nk):
         a = order[o]
         for k in range(4):
-            vid[o, k] = orig[sv[a, k]]
+            kk = k
+            if neg[a] == 1 and k >= 2:
+                kk = 5 - k          # 2 <-> 3
+            vid[o, kk] = orig[sv[a, k]]
             for ax3 in range(3):
-                vsh[o, k, ax3] = shf[sv[a, k], ax3]
-        # orientation from the jittered coordinates
-        p0 = sv[a, 0]; p1 = sv[a, 1]; p2 = sv[a, 2]; p3 = sv[a, 3]
-        e1x = pts[p1, 0] - pts[p0, 0]; e1y = pts[p1, 1] - pts[p0, 1]; e1z = pts[p1, 2] - pts[p0, 2]
-        e2x = pts[p2, 0] - pts[p0, 0]; e2y = pts[p2, 1] - pts[p0, 1]; e2z = pts[p2, 2] - pts[p0, 2]
-        e3x = pts[p3, 0] - pts[p0, 0]; e3y = pts[p3, 1] - pts[p0, 1]; e3z = pts[p3, 2] - pts[p0, 2]
-        vol = (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
-               + e1z * (e2x * e3y - e2y * e3x))
-        if vol < 0:
-            tmp = vid[o, 2]; vid[o, 2] = vid[o, 3]; vid[o, 3] = tmp
-            for ax3 in range(3):
-                t8 = vsh[o, 2, ax3]
-                vsh[o, 2, ax3] = vsh[o, 3, ax3]
-                vsh[o, 3, ax3] = t8
+                vsh[o, kk, ax3] = shf[sv[a, k], ax3]
 
 
 @jit
@@ -178,3 +171,45 @@ def periodic_volume(pos, box, tets, shifts):
         tot += (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
                 + e1z * (e2x * e3y - e2y * e3x)) / 6.0
     return tot
+
+
+@jit
+def image_points(pos, box, reach, kmax, pts, orig, shf):
+    """Every periodic image x_j + s L within ``reach`` of the box [0, L)^3, the primaries
+    first, then shift by shift (s_x, s_y, s_z nested loops over [-kmax, kmax], s = 0 skipped),
+    particles in order within a shift.  pts (P,3), orig (P,), shf (P,3) must have room for every
+    image (pass P = 0 to count them).  Returns the number of points."""
+    n = pos.shape[0]
+    cnt = 0
+    for i in range(n):
+        if cnt < pts.shape[0]:
+            for a in range(3):
+                pts[cnt, a] = pos[i, a]
+                shf[cnt, a] = 0
+            orig[cnt] = i
+        cnt += 1
+    for sx in range(-kmax[0], kmax[0] + 1):
+        for sy in range(-kmax[1], kmax[1] + 1):
+            for sz in range(-kmax[2], kmax[2] + 1):
+                if sx == 0 and sy == 0 and sz == 0:
+                    continue
+                for i in range(n):
+                    x = pos[i, 0] + sx * box[0]
+                    if x < -reach or x >= box[0] + reach:
+                        continue
+                    y = pos[i, 1] + sy * box[1]
+                    if y < -reach or y >= box[1] + reach:
+                        continue
+                    z = pos[i, 2] + sz * box[2]
+                    if z < -reach or z >= box[2] + reach:
+                        continue
+                    if cnt < pts.shape[0]:
+                        pts[cnt, 0] = x
+                        pts[cnt, 1] = y
+                        pts[cnt, 2] = z
+                        orig[cnt] = i
+                        shf[cnt, 0] = sx
+                        shf[cnt, 1] = sy
+                        shf[cnt, 2] = sz
+                    cnt += 1
+    return cnt

@@ -153,19 +153,23 @@ def test_numba_selection_equals_its_numpy_twin():
     simp = Delaunay(pts_j).simplices.astype(np.int64)
     vid_ref, vsh_ref, nbad = T._select_numpy(simp, orig, shf, ids, n, pts_j, lo, hi)
     assert nbad == 0
-    sv = np.empty((simp.shape[0], 4), dtype=np.int64)
-    nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo, hi, -1, 0.0, 0.0, sv)
+    m = simp.shape[0]
+    sv, sid = np.empty((m, 4), dtype=np.int64), np.empty((m, 4), dtype=np.int64)
+    code, neg = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.uint8)
+    nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo, hi, -1, 0.0, 0.0,
+                                  sv, sid, code, neg)
     assert nbad == 0 and dup == 0 and nk == vid_ref.shape[0]
     rank = np.empty(n, dtype=np.int64)
     rank[np.argsort(ids)] = np.arange(n)
     vid = np.empty((nk, 4), dtype=np.int64)
     vsh = np.empty((nk, 4, 3), dtype=np.int8)
-    canonical_order(sv[:nk], orig, shf, ids, rank, n, pts_j, vid, vsh)
+    canonical_order(sv[:nk], sid[:nk], code[:nk], neg[:nk], orig, shf, rank, n, vid, vsh)
     assert np.array_equal(vid, vid_ref) and np.array_equal(vsh, vsh_ref.astype(np.int8))
     # a thin region: both count the same circumspheres leaving it
     lo2, hi2 = lo + 0.5 * d, hi - 0.5 * d
     _, _, nbad_ref = T._select_numpy(simp, orig, shf, ids, n, pts_j, lo2, hi2)
-    nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo2, hi2, -1, 0.0, 0.0, sv)
+    nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo2, hi2, -1, 0.0, 0.0,
+                                  sv, sid, code, neg)
     assert nbad == nbad_ref > 0
 
 
@@ -215,3 +219,16 @@ def test_parallel_slabs_give_the_serial_result(monkeypatch):
 def test_unknown_backend_is_an_error():
     with pytest.raises(ValueError, match="backend"):
         periodic_delaunay(np.random.default_rng(0).random((50, 3)), 1.0, backend="cgal")
+
+
+@pytest.mark.parametrize("box,reach", [([1.0, 1.0, 1.0], 0.15), ([4.0, 0.5, 0.5], 0.7),
+                                       ([1.0, 1.3, 0.7], 2.5)])
+def test_periodic_images_kernel_equals_its_numpy_twin(box, reach):
+    """Bitwise the same points, particles and shifts, in the same order (also with several
+    shifts per axis, reach > L)."""
+    rng = np.random.default_rng(2)
+    pos = rng.random((300, 3)) * box
+    a = periodic_images(pos, np.array(box), reach)
+    b = T._periodic_images_numpy(pos, np.array(box), reach)
+    for x, y in zip(a, b):
+        assert x.dtype == y.dtype and np.array_equal(x, y)
