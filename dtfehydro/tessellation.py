@@ -47,7 +47,7 @@ JITTER = 1e-6          # relative to the mean spacing
 MAX_TRIES = 8
 BACKENDS = ("numba", "qhull")
 DEFAULT_BACKEND = "numba"
-PARALLEL_MIN = 16384   # fewer particles: one thread (the slabs' extra ghosts do not pay)
+PARALLEL_MIN = 4096    # fewer particles: one thread (the slabs' extra ghosts do not pay)
 
 
 _DUP_MSG = ("a tetrahedron joins a particle to its own image: the box is too small for the "
@@ -317,23 +317,20 @@ def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
                                       own_lo, own_hi, sv, sid, code, neg)
         return (sv[:nk], sid[:nk], code[:nk], neg[:nk]), nbad, dup
 
-    if nslab == 1:
-        parts = [work(0)]
-    else:
-        with ThreadPoolExecutor(max_workers=nslab) as pool:
-            parts = list(pool.map(work, range(nslab)))
-    if any(p[2] for p in parts):
-        raise TessellationError(_DUP_MSG)
-    nbad = sum(p[1] for p in parts)
-    if nbad:
-        return None, None, int(nbad)
-    kept = [np.concatenate([p[0][i] for p in parts]) if nslab > 1 else parts[0][0][i]
-            for i in range(4)]
-    rank = np.empty(n, dtype=np.int64)
-    rank[np.argsort(ids, kind="stable")] = np.arange(n)
-    vid = np.empty((kept[0].shape[0], 4), dtype=np.int64)
-    vsh = np.empty((kept[0].shape[0], 4, 3), dtype=np.int8)
-    canonical_order(*kept, orig, shf, rank, n, vid, vsh)
+    with ThreadPoolExecutor(max_workers=max(nslab, 1)) as pool:
+        parts = [work(0)] if nslab == 1 else list(pool.map(work, range(nslab)))
+        if any(p[2] for p in parts):
+            raise TessellationError(_DUP_MSG)
+        nbad = sum(p[1] for p in parts)
+        if nbad:
+            return None, None, int(nbad)
+        kept = [np.concatenate([p[0][i] for p in parts]) if nslab > 1 else parts[0][0][i]
+                for i in range(4)]
+        rank = np.empty(n, dtype=np.int64)
+        rank[np.argsort(ids, kind="stable")] = np.arange(n)
+        vid = np.empty((kept[0].shape[0], 4), dtype=np.int64)
+        vsh = np.empty((kept[0].shape[0], 4, 3), dtype=np.int8)
+        canonical_order(*kept, orig, shf, rank, n, vid, vsh, threads=nslab, pool=pool)
     return vid, vsh, 0
 
 

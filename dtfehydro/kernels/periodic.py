@@ -111,25 +111,31 @@ def keep_periodic(simp, orig, shf, ids, n, pts, lo, hi, own_axis, own_lo, own_hi
 
 
 @jit
-def canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh):
-    """Steps 4-5 of the module docstring on the kept tetrahedra (the outputs of
-    ``keep_periodic``, possibly of several slabs concatenated; rank (n,) the rank of every
-    particle's id): vid (K,4) int64 and vsh (K,4,3) int8 receive the particles and shifts in
-    canonical order and orientation."""
+def bucket_order(sv, orig, rank, n, count, order):
+    """Step 4, first half: a counting sort of the kept tetrahedra by the rank of their smallest
+    particle id.  count (n+1,) receives the bucket offsets, order (K,) the rows by bucket (in
+    row order within a bucket)."""
     nk = sv.shape[0]
-    # bucket by the rank of the smallest id, then an insertion sort in every bucket
-    count = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n + 1):
+        count[i] = 0
     for a in range(nk):
         count[rank[orig[sv[a, 0]]] + 1] += 1
     for i in range(n):
         count[i + 1] += count[i]
-    order = np.empty(nk, dtype=np.int64)
     fill = count[:n].copy()
     for a in range(nk):
         b = rank[orig[sv[a, 0]]]
         order[fill[b]] = a
         fill[b] += 1
-    for b in range(n):
+
+
+@jit
+def canonical_rows(sv, sid, code, neg, orig, shf, count, order, b_lo, b_hi, vid, vsh):
+    """Step 4, second half, and step 5, for the buckets b_lo <= b < b_hi (output rows
+    count[b_lo] to count[b_hi]; independent ranges can run in parallel threads): an insertion
+    sort inside every bucket by (ids of vertices 1-3, shift code), then the rows are written to
+    vid (K,4) int64 and vsh (K,4,3) int8 with vertices 2 and 3 swapped where ``neg``."""
+    for b in range(b_lo, b_hi):
         lo = count[b]
         hi = count[b + 1]
         for k in range(lo + 1, hi):
@@ -139,7 +145,7 @@ def canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh):
                 order[j + 1] = order[j]
                 j -= 1
             order[j + 1] = v
-    for o in range(nk):
+    for o in range(count[b_lo], count[b_hi]):
         a = order[o]
         for k in range(4):
             kk = k
@@ -148,6 +154,23 @@ def canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh):
             vid[o, kk] = orig[sv[a, k]]
             for ax3 in range(3):
                 vsh[o, kk, ax3] = shf[sv[a, k], ax3]
+
+
+def canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh, threads=1, pool=None):
+    """Steps 4-5 of the module docstring on the kept tetrahedra (the outputs of
+    ``keep_periodic``, possibly of several slabs concatenated; rank (n,) the rank of every
+    particle's id): vid (K,4) int64 and vsh (K,4,3) int8 receive the particles and shifts in
+    canonical order and orientation.  With ``threads`` > 1 and a thread ``pool`` the buckets
+    are split into that many ranges sorted in parallel (the same result)."""
+    count = np.empty(n + 1, dtype=np.int64)
+    order = np.empty(sv.shape[0], dtype=np.int64)
+    bucket_order(sv, orig, rank, n, count, order)
+    if threads <= 1 or pool is None:
+        canonical_rows(sv, sid, code, neg, orig, shf, count, order, 0, n, vid, vsh)
+        return
+    cuts = [n * k // threads for k in range(threads + 1)]
+    list(pool.map(lambda k: canonical_rows(sv, sid, code, neg, orig, shf, count, order,
+                                           cuts[k], cuts[k + 1], vid, vsh), range(threads)))
 
 
 @jit
