@@ -96,8 +96,6 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
         state["d"] = kdk_step(s, state["d"], p, dt)
 
     step()
-    t_step = _time(step, reps)
-    t_int = max(t_step - t_tess - t_kern - t_visc, 0.0)
 
     # SPH mode on the same particles: neighbour search, and a full step
     from dtfehydro.sph import neighbours
@@ -111,7 +109,15 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
         st2["d"] = kdk_step(s2, st2["d"], ps, dt)
 
     sph_step()
-    t_sph = _time(sph_step, reps)
+    # the DTFE and SPH steps alternate, so that a drift of this shared machine's speed does not
+    # bias their ratio; the ratio is the median of the per-pair ratios
+    t_d, t_s = [], []
+    for _ in range(reps):
+        t_d.append(_time(step, 1))
+        t_s.append(_time(sph_step, 1))
+    t_step, t_sph = float(np.median(t_d)), float(np.median(t_s))
+    t_int = max(t_step - t_tess - t_kern - t_visc, 0.0)
+    ratio = float(np.median(np.array(t_d) / np.array(t_s)))
 
     # cooling: the implicit radiative update of every particle over one step (gi97 + pe_const,
     # n_H = 0.3 cm^-3, T spread over 50 K - 2e4 K, dt = 0.1 Myr: the ISM problem's regime)
@@ -133,7 +139,7 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
             "threads": threads, "tessellation_1thread_s": t_tess1, "tessellation_qhull_s": t_qhull,
             "kernels_s": t_kern, "viscosity_s": t_visc, "integrator_other_s": t_int,
             "step_s": t_step, "us_per_particle": 1e6 * t_step / n,
-            "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": t_step / t_sph}
+            "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": ratio}
 
 
 def main(argv=None):
