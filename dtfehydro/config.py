@@ -20,13 +20,15 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from .tessellation import BACKENDS as TESSELLATION_BACKENDS
+from .tessellation import DEFAULT_BACKEND
+
 from dtfehydro.registry import RegistryError, lookup
 from dtfehydro.units import UnitError, UnitSystem
 
 HYDRO_METHODS = ("dtfe", "sph")
 VISCOSITY_MODELS = ("none", "tess", "edge", "sph")
 VISCOSITY_SWITCHES = ("none", "cd")
-TESSELLATION_BACKENDS = ("numba", "qhull")
 FLIP_REMAPS = ("pressure", "none")
 
 
@@ -141,7 +143,7 @@ class ViscosityConfig(_Section):
 class TessellationConfig(_Section):
     margin: float = _key(float, 3.0, "periodic image margin in mean interparticle spacings",
                          dim="dimensionless", check=(lambda v: v >= 1, "must be >= 1"))
-    backend: str = _key(str, "numba", "Delaunay backend: 'numba' (the project's own "
+    backend: str = _key(str, DEFAULT_BACKEND, "Delaunay backend: 'numba' (the project's own "
                         "Bowyer-Watson kernel) or 'qhull' (scipy, the reference); identical "
                         "tessellations", choices=TESSELLATION_BACKENDS)
     threads: int = _key(int, 0, "threads of the numba backend (parallel slabs; the result is "

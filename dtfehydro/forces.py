@@ -21,7 +21,8 @@ from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_su
 from .kernels.viscosity import (edge_viscosity, edge_volume_sum, tet_conduction,
                                 tet_viscous_pressure, viscous_heating, viscous_heating_work)
 from .state import ParticleState
-from .tessellation import Tessellation, delaunay_edges, mean_spacing, periodic_delaunay
+from .tessellation import (DEFAULT_BACKEND, Tessellation, delaunay_edges, mean_spacing,
+                           periodic_delaunay)
 
 SWITCHED_MODELS = ("tess", "edge")   # viscosity models with a per-particle alpha (the switch)
 
@@ -37,7 +38,7 @@ class HydroParams:
     decay: float = 0.2           # alpha decays at the rate decay * c / l
     heating: str = "equal"       # tess viscosity heat split: "equal" | "work"
     margin: float = 3.0          # tessellation margin in mean spacings
-    backend: str = "numba"        # Delaunay backend: "numba" | "qhull" (tessellation.py)
+    backend: str = DEFAULT_BACKEND  # Delaunay backend: "numba" | "qhull" (tessellation.py)
     threads: int = 0              # numba backend threads (0: every usable core)
     flip_remap: str = "pressure"  # "pressure" | "none": what a flip of the tessellation keeps
     remap_fraction: float = 1.0   # fraction f of the flip's pressure jump removed (u *= ratio^f)

@@ -46,7 +46,9 @@ log = logging.getLogger("dtfehydro")
 JITTER = 1e-6          # relative to the mean spacing
 MAX_TRIES = 8
 BACKENDS = ("numba", "qhull")
-DEFAULT_BACKEND = "numba"
+# the default backend; the environment variable lets the whole test suite run on another one
+# (DTFEHYDRO_TESSELLATION_BACKEND=qhull python -m pytest)
+DEFAULT_BACKEND = os.environ.get("DTFEHYDRO_TESSELLATION_BACKEND", "numba")
 PARALLEL_MIN = 4096    # fewer particles: one thread (the slabs' extra ghosts do not pay)
 
 

@@ -263,3 +263,17 @@ def test_restart_with_cooling_is_bitwise(method, tmp_path):
                                       ).state.extra
     assert restart(tmp_path / "run", "run.max_steps=1000") == 0
     assert_same_run(tmp_path / "ref", tmp_path / "run")
+
+
+@pytest.mark.parametrize("settings", [["tessellation.backend=qhull"],
+                                      ["tessellation.threads=3"]])
+def test_every_tessellation_backend_gives_bitwise_the_same_run(settings, tmp_path, reference,
+                                                               monkeypatch):
+    """The Qhull reference and the numba backend on parallel slabs (forced on this small tube:
+    3 slabs along it) give bitwise the same run as the default (numba)."""
+    import dtfehydro.tessellation as T
+    monkeypatch.setattr(T, "PARALLEL_MIN", 10)
+    ref = reference("tess")
+    out = tmp_path / "run"
+    assert run(out, *settings) == 0
+    assert_same_run(ref, out)
