@@ -1,5 +1,6 @@
 """Config decks: every error names file, section and key; overrides; units; round trips."""
 import math
+import os
 import tomllib
 import types
 
@@ -57,7 +58,8 @@ def test_defaults_filled(tmp_path):
     v = cfg.viscosity
     assert (v.model, v.alpha, v.beta, v.switch, v.alpha_min, v.decay) == \
         ("tess", 1.0, 2.0, "cd", 0.0, 0.2)
-    assert cfg.tessellation.margin == 3.0 and cfg.tessellation.backend == "numba"
+    assert cfg.tessellation.margin == 3.0
+    assert cfg.tessellation.backend == os.environ.get("DTFEHYDRO_TESSELLATION_BACKEND", "numba")
     assert cfg.problem.type == "fake"
     assert cfg.problem.params == {"n": 16, "rho": 1.0, "width": 0.5, "box": [1.0, 1.0, 2.0],
                                   "mode": "x", "smooth": False}

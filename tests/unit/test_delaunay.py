@@ -232,3 +232,27 @@ def test_periodic_images_kernel_equals_its_numpy_twin(box, reach):
     b = T._periodic_images_numpy(pos, np.array(box), reach)
     for x, y in zip(a, b):
         assert x.dtype == y.dtype and np.array_equal(x, y)
+
+
+def test_too_small_buffers_are_reported_and_the_wrapper_retries(monkeypatch):
+    """Out of tetrahedron room (status 1) or cavity buffers (status 2): nothing half-built is
+    returned, and delaunay() retries with more room to the same result."""
+    rng = np.random.default_rng(6)
+    x = rng.random((500, 3))
+    order = D.insertion_order(x)
+    ref, _ = D.delaunay(x)
+    t, _, status = D.delaunay_tets(x, order, 100, 1024)
+    assert status == 1 and t.shape[0] == 0
+    t, _, status = D.delaunay_tets(x, order, 8 * 500 + 64, 4)
+    assert status == 2 and t.shape[0] == 0
+    t, _, status = D.delaunay_tets(x, order, 8 * 500 + 64, 1024)
+    assert status == 0 and np.array_equal(t, ref)
+    calls = []
+    real = D.delaunay_tets
+
+    def small_first(xx, oo, cap, nbuf):
+        calls.append((cap, nbuf))
+        return real(xx, oo, 100 if len(calls) == 1 else cap, 4 if len(calls) == 2 else nbuf)
+    monkeypatch.setattr(D, "delaunay_tets", small_first)
+    t, _ = D.delaunay(x)
+    assert len(calls) == 3 and np.array_equal(t, ref)
