@@ -136,7 +136,7 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # MiB (Linux: KiB)
     return {"cooling_s": t_cool, "snapshot_io_s": t_io, "peak_rss_mib": peak, "N": n,
             "n_tets": m, "images": tess.n_images, "tessellation_s": t_tess,
-            "threads": threads, "tessellation_1thread_s": t_tess1, "tessellation_qhull_s": t_qhull,
+            "threads": threads, "backend": p.backend, "tessellation_1thread_s": t_tess1, "tessellation_qhull_s": t_qhull,
             "kernels_s": t_kern, "viscosity_s": t_visc, "integrator_other_s": t_int,
             "step_s": t_step, "us_per_particle": 1e6 * t_step / n,
             "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": ratio}
@@ -162,17 +162,18 @@ def run(a) -> int:
     hdr = ("N", "tets", "tessellation", "kernels", "viscosity", "integrator+other", "step",
            "us/particle")
     print("median seconds per step (DTFE, tessellation viscosity, flip remap, regularise; "
-          "numba tessellation backend)")
+          f"{rows[0]['backend']} tessellation backend)")
     print(" | ".join(f"{h:>16s}" for h in hdr))
     for r in rows:
         vals = (r["N"], r["n_tets"], r["tessellation_s"], r["kernels_s"], r["viscosity_s"],
                 r["integrator_other_s"], r["step_s"], r["us_per_particle"])
         print(" | ".join(f"{v:>16d}" if isinstance(v, int) else f"{v:>16.4f}" for v in vals))
     print()
-    print("tessellation alone: numba backend on all threads (the default) and on one, and the "
+    b = rows[0]["backend"]
+    print(f"tessellation alone: the {b} backend on all threads (numba: slabs) and on one, and the "
           "Qhull reference (the backend before issue 5)")
-    print(" | ".join(f"{h:>16s}" for h in ("N", "images", "numba", "threads", "numba 1 thread",
-                                          "qhull", "qhull / numba")))
+    print(" | ".join(f"{h:>16s}" for h in ("N", "images", b, "threads", f"{b} 1 thread",
+                                          "qhull", f"qhull / {b}")))
     for r in rows:
         print(" | ".join([f"{r['N']:>16d}", f"{r['images']:>16d}", f"{r['tessellation_s']:>16.4f}",
                           f"{r['threads']:>16d}", f"{r['tessellation_1thread_s']:>16.4f}",
