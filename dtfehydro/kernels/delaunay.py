@@ -51,6 +51,9 @@ EPS = 2.0 ** -53
 O3D_ERR = (7.0 + 56.0 * EPS) * EPS
 ISP_ERR = (16.0 + 224.0 * EPS) * EPS
 SUPER_SCALE = 50.0
+# _EDGE[k, j]: the two vertex slots other than k and j (the edge of a face through the new point)
+_EDGE = np.array([[[a for a in range(4) if a not in (k, j)] if j != k else [0, 0]
+                   for j in range(4)] for k in range(4)], dtype=np.int64)
 WALK_LIMIT = 1 << 22
 
 
@@ -397,14 +400,8 @@ def delaunay_tets(x, order, cap, nbuf):  # noqa: C901
             for j in range(4):
                 if j == kq:
                     continue
-                ea = -1
-                eb = -1
-                for a in range(4):
-                    if a != j and a != kq:
-                        if ea < 0:
-                            ea = tv[nt, a]
-                        else:
-                            eb = tv[nt, a]
+                ea = tv[nt, _EDGE[kq, j, 0]]
+                eb = tv[nt, _EDGE[kq, j, 1]]
                 if ea > eb:
                     ea, eb = eb, ea
                 hsh = ((ea * 73856093) ^ (eb * 19349663)) & (hsize - 1)
