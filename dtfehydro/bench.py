@@ -28,7 +28,7 @@ from dtfehydro.integrator import init_switch, kdk_step, timestep  # noqa: E402
 from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate  # noqa: E402,E501
 from dtfehydro.kernels.viscosity import tet_viscous_pressure, viscous_heating  # noqa: E402
 from dtfehydro.state import ParticleState  # noqa: E402
-from dtfehydro.tessellation import periodic_delaunay, usable_cores  # noqa: E402
+from dtfehydro.tessellation import changed_tets, periodic_delaunay, tet_keys, usable_cores  # noqa: E402,E501
 
 
 def make_state(n_target: int, seed: int = 0) -> ParticleState:
@@ -89,11 +89,15 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     kernels(); viscosity()                       # warm-up (numba compile)
     t_kern = _time(kernels, reps)
     t_visc = _time(viscosity, reps)
-    state = {"d": d}
+    state = {"d": d, "keys": tet_keys(d.tess)}
 
     def step():
+        """A step as Simulation.step does it: the KDK step and the flip count."""
         dt, _ = timestep(s, state["d"], 0.3)
         state["d"] = kdk_step(s, state["d"], p, dt)
+        keys = tet_keys(state["d"].tess)
+        changed_tets(state["keys"], keys)
+        state["keys"] = keys
 
     step()
 

@@ -38,7 +38,8 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from .kernels.delaunay import delaunay as _numba_delaunay
-from .kernels.periodic import canonical_order, image_points, keep_periodic, periodic_volume
+from .kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
+                               periodic_volume, rows_sorted, sorted_rows4)
 from .state import as_box
 
 log = logging.getLogger("dtfehydro")
@@ -414,15 +415,30 @@ def _check_volume(tess: Tessellation, pos: np.ndarray) -> None:
 
 
 def tet_keys(tess: Tessellation) -> np.ndarray:
-    """One hashable key per tetrahedron (sorted vertex ids), for counting changes."""
-    sv = np.sort(tess.tets, axis=1)
-    n = np.int64(tess.n_particles)
-    k = np.empty((sv.shape[0], 2), dtype=np.int64)
-    k[:, 0] = sv[:, 0] * n + sv[:, 1]
-    k[:, 1] = sv[:, 2] * n + sv[:, 3]
-    return k.view([("a", np.int64), ("b", np.int64)]).reshape(-1)
+    """The vertex sets of the tetrahedra, (M,4) int64: every row sorted, rows in lexicographic
+    order (for counting changes with :func:`changed_tets`).  The canonical tetrahedron order
+    already sorts the rows when particle ids increase with the index (the usual case); otherwise
+    they are sorted here."""
+    sv = np.empty(tess.tets.shape, dtype=np.int64)
+    sorted_rows4(tess.tets, sv)
+    if not rows_sorted(sv):
+        sv = sv[np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))]
+    return np.ascontiguousarray(sv)
 
 
 def changed_tets(old_keys: np.ndarray, new_keys: np.ndarray) -> int:
-    """Number of tetrahedra in the new tessellation that were not in the old one."""
-    return int(new_keys.size - np.intersect1d(old_keys, new_keys, assume_unique=False).size)
+    """Number of tetrahedra in the new tessellation that were not in the old one (keys from
+    :func:`tet_keys`; a merge of the two sorted lists, each old tetrahedron matching one new)."""
+    return int(count_unmatched(old_keys, new_keys))
+
+
+def _changed_tets_numpy(old_tess: Tessellation, new_tess: Tessellation) -> int:
+    """NumPy twin of changed_tets(tet_keys(old), tet_keys(new)) (the multiset difference)."""
+    def rows(t):
+        sv = np.sort(t.tets, axis=1)
+        return sv.view([("a", np.int64), ("b", np.int64), ("c", np.int64), ("d", np.int64)])[:, 0]
+    old, new = rows(old_tess), rows(new_tess)
+    vo, co = np.unique(old, return_counts=True)
+    vn, cn = np.unique(new, return_counts=True)
+    common, io, jn = np.intersect1d(vo, vn, assume_unique=True, return_indices=True)
+    return int(new.size - np.minimum(co[io], cn[jn]).sum())

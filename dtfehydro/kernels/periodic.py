@@ -236,3 +236,52 @@ def image_points(pos, box, reach, kmax, pts, orig, shf):
                         shf[cnt, 2] = sz
                     cnt += 1
     return cnt
+
+
+@jit
+def _row_less(a, i, b, j):
+    for k in range(4):
+        if a[i, k] != b[j, k]:
+            return a[i, k] < b[j, k]
+    return False
+
+
+@jit
+def rows_sorted(a):
+    """Are the rows of a (M,4) in (non-strict) lexicographic order?"""
+    for i in range(1, a.shape[0]):
+        if _row_less(a, i, a, i - 1):
+            return False
+    return True
+
+
+@jit
+def count_unmatched(old, new):
+    """Rows of ``new`` without a partner in ``old`` (both (M,4), rows lexicographically
+    sorted): a merge, each old row matching at most one new row."""
+    i = 0
+    j = 0
+    miss = 0
+    while j < new.shape[0]:
+        if i >= old.shape[0] or _row_less(new, j, old, i):
+            miss += 1
+            j += 1
+        elif _row_less(old, i, new, j):
+            i += 1
+        else:
+            i += 1
+            j += 1
+    return miss
+
+
+@jit
+def sorted_rows4(a, out):
+    """out[i] = a[i] sorted ascending (rows of four; an insertion sort)."""
+    for i in range(a.shape[0]):
+        for k in range(4):
+            v = a[i, k]
+            j = k - 1
+            while j >= 0 and out[i, j] > v:
+                out[i, j + 1] = out[i, j]
+                j -= 1
+            out[i, j + 1] = v

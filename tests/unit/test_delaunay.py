@@ -256,3 +256,21 @@ def test_too_small_buffers_are_reported_and_the_wrapper_retries(monkeypatch):
     monkeypatch.setattr(D, "delaunay_tets", small_first)
     t, _ = D.delaunay(x)
     assert len(calls) == 3 and np.array_equal(t, ref)
+
+
+def test_changed_tets_by_merge_equals_its_numpy_twin():
+    """The per-step flip count: a merge of the canonical (sorted) vertex sets, against the NumPy
+    multiset difference; also with particle ids that do not increase with the index."""
+    rng = np.random.default_rng(12)
+    pos = rng.random((1500, 3))
+    a = periodic_delaunay(pos, 1.0)
+    b = periodic_delaunay((pos + 0.01 * rng.normal(size=pos.shape)) % 1.0, 1.0)
+    n_changed = T.changed_tets(T.tet_keys(a), T.tet_keys(b))
+    assert 0 < n_changed < b.n_tets
+    assert n_changed == T._changed_tets_numpy(a, b)
+    assert T.changed_tets(T.tet_keys(a), T.tet_keys(a)) == 0
+    ids = rng.permutation(1500)
+    c = periodic_delaunay(pos, 1.0, ids=ids)
+    d = periodic_delaunay((pos + 0.01 * rng.normal(size=pos.shape)) % 1.0, 1.0, ids=ids)
+    assert not T.rows_sorted(np.sort(c.tets, axis=1))      # the slow path is taken
+    assert T.changed_tets(T.tet_keys(c), T.tet_keys(d)) == T._changed_tets_numpy(c, d)
