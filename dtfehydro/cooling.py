@@ -35,6 +35,7 @@ ki02 -> ki02, none -> none.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import astropy.constants as _c
@@ -42,6 +43,9 @@ import numpy as np
 
 from dtfehydro.kernels import cooling as K
 from dtfehydro.registry import lookup
+from dtfehydro.tessellation import usable_cores
+
+PARALLEL_MIN = 2048   # particles per thread below which the update runs in one thread
 
 K_B = float(_c.k_B.cgs.value)                   # erg / K (exact, SI 2019)
 M_H = float((1.008 * _c.u).cgs.value)           # g: standard atomic weight of H, 1.008 u
@@ -222,10 +226,23 @@ class RadiativeModel:
             raise ValueError(f"update_u: dt must be >= 0, got {dt_s!r}")
         out = np.empty_like(uf)
         evals = np.empty(uf.size, dtype=np.int64)
-        bad = K.update_u(uf, rf, hf, dt, self.icool, self.iheat, float(self.gi97_exponent),
-                         float(self.G0), float(self.x_e), self.nH_per_rho, self.T_per_u,
-                         float(self.u_floor), float(self.dl_max), float(self.dl_min),
-                         float(self.eta), int(self.max_evals), out, evals)
+        args = (dt, self.icool, self.iheat, float(self.gi97_exponent), float(self.G0),
+                float(self.x_e), self.nH_per_rho, self.T_per_u, float(self.u_floor),
+                float(self.dl_max), float(self.dl_min), float(self.eta), int(self.max_evals))
+
+        def chunk(ab):
+            a, b = ab
+            return K.update_u(uf[a:b], rf[a:b], hf[a:b], *args, out[a:b], evals[a:b])
+        # particles are independent: contiguous chunks in threads (the kernel releases the
+        # GIL) give bitwise the serial result
+        threads = min(usable_cores(), max(1, uf.size // PARALLEL_MIN))
+        cuts = [uf.size * k // threads for k in range(threads + 1)]
+        ranges = list(zip(cuts[:-1], cuts[1:]))
+        if threads == 1:
+            bad = chunk(ranges[0])
+        else:
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                bad = sum(pool.map(chunk, ranges))
         if bad:
             i = int(np.argmax(evals < 0))
             raise RadiativeError(

@@ -345,3 +345,20 @@ def test_thermo_cli(tmp_path, capsys):
     assert "T_eq = 451.47 K" in out and "UNSTABLE" in out
     assert cli.main(["thermo", "--cooling", "gi79"]) == 2
     assert cli.main(["thermo", "--n-min", "10", "--n-max", "1"]) == 2
+
+
+def test_threaded_update_is_bitwise_the_serial_one(monkeypatch):
+    """The radiative update runs in contiguous chunks on threads above PARALLEL_MIN particles
+    per thread; particles are independent, so the result is bitwise the one-thread result."""
+    import dtfehydro.cooling as C
+    model = C.RadiativeModel("gi97")
+    rng = np.random.default_rng(3)
+    T = 10 ** rng.uniform(np.log10(50.0), np.log10(2e4), 5001)
+    u, rho = model.u_of_T(T), np.full(T.size, float(model.rho_of_nH(0.3)))
+    monkeypatch.setattr(C, "PARALLEL_MIN", 10 ** 9)
+    ref = model.update_u(u, rho, 0.0, 3e12, return_evals=True)
+    monkeypatch.setattr(C, "PARALLEL_MIN", 100)
+    monkeypatch.setattr(C, "usable_cores", lambda: 3)
+    par = model.update_u(u, rho, 0.0, 3e12, return_evals=True)
+    for a, b in zip(ref, par):
+        assert np.array_equal(a, b)
