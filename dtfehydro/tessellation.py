@@ -39,7 +39,7 @@ from scipy.spatial import Delaunay
 
 from .kernels.delaunay import delaunay as _numba_delaunay
 from .kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
-                               periodic_volume, rows_sorted, sorted_rows4)
+                               periodic_volume, rows_sorted, sorted_rows4, unique_edges)
 from .state import as_box
 
 log = logging.getLogger("dtfehydro")
@@ -114,9 +114,23 @@ TET_EDGES = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
 def delaunay_edges(tess: Tessellation) -> Edges:
     """Unique periodic Delaunay edges (cached on the tessellation).  Two tetrahedra share an
     edge when they join the same two particles with the same relative box shift; an edge and
-    its reverse (pj -> pi, -shift) are the same edge."""
+    its reverse (pj -> pi, -shift) are the same edge.  Edges sorted by (pi, pj, shift); a
+    numba kernel (kernels/periodic.unique_edges), :func:`_delaunay_edges_numpy` its twin."""
     if tess._edges is not None:
         return tess._edges
+    m = tess.n_tets
+    pi, pj = np.empty(6 * m, dtype=np.int64), np.empty(6 * m, dtype=np.int64)
+    sh = np.empty((6 * m, 3), dtype=np.int64)
+    tet_edge = np.empty((m, 6), dtype=np.int64)
+    ne = unique_edges(tess.tets, tess.shifts, tess.n_particles, pi, pj, sh, tet_edge)
+    if ne < 0:
+        raise ValueError("delaunay_edges: box shift out of range")
+    tess._edges = Edges(pi[:ne].copy(), pj[:ne].copy(), sh[:ne].copy(), tet_edge)
+    return tess._edges
+
+
+def _delaunay_edges_numpy(tess: Tessellation) -> Edges:
+    """NumPy twin of :func:`delaunay_edges` (not cached)."""
     n = tess.n_particles
     if n >= 1 << 21:
         raise ValueError("delaunay_edges: more than 2^21 particles are not supported")
@@ -133,10 +147,9 @@ def delaunay_edges(tess: Tessellation) -> Edges:
     code = ((s[:, 0] + 64) << 14) | ((s[:, 1] + 64) << 7) | (s[:, 2] + 64)
     key = ((i * n + j) << 21) | code
     uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
-    tess._edges = Edges(np.ascontiguousarray(i[first]), np.ascontiguousarray(j[first]),
-                        np.ascontiguousarray(s[first]),
-                        np.ascontiguousarray(inv.reshape(-1, 6).astype(np.int64)))
-    return tess._edges
+    return Edges(np.ascontiguousarray(i[first]), np.ascontiguousarray(j[first]),
+                 np.ascontiguousarray(s[first]),
+                 np.ascontiguousarray(inv.reshape(-1, 6).astype(np.int64)))
 
 
 def _splitmix64(x: np.ndarray) -> np.ndarray:

@@ -285,3 +285,83 @@ def sorted_rows4(a, out):
                 out[i, j + 1] = out[i, j]
                 j -= 1
             out[i, j + 1] = v
+
+
+@jit
+def unique_edges(tets, shifts, n, pi, pj, sh, tet_edge):  # noqa: C901
+    """The unique periodic edges of the tetrahedra (tets (M,4), shifts (M,4,3)), sorted by
+    (pi, pj, shift), as ``np.unique`` on the key (pi, pj, shift code) orders them (the NumPy
+    twin is tessellation._delaunay_edges_numpy).  pi, pj (6M,), sh (6M,3) receive the edges
+    (the first E rows), tet_edge (M,6) the edge of each of the six tetrahedron edges in the
+    order (0,1) (0,2) (0,3) (1,2) (1,3) (2,3).  Returns E, or -1 if a shift exceeds 60."""
+    m = tets.shape[0]
+    ne = 6 * m
+    ei = np.empty(ne, dtype=np.int64)
+    ej = np.empty(ne, dtype=np.int64)
+    ec = np.empty(ne, dtype=np.int64)
+    es = np.empty((ne, 3), dtype=np.int64)
+    ea = (0, 0, 0, 1, 1, 2)
+    eb = (1, 2, 3, 2, 3, 3)
+    for t in range(m):
+        for e in range(6):
+            k = 6 * t + e
+            a = ea[e]
+            b = eb[e]
+            i = tets[t, a]
+            j = tets[t, b]
+            s0 = shifts[t, b, 0] - shifts[t, a, 0]
+            s1 = shifts[t, b, 1] - shifts[t, a, 1]
+            s2 = shifts[t, b, 2] - shifts[t, a, 2]
+            if i > j:
+                i, j = j, i
+                s0 = -s0; s1 = -s1; s2 = -s2
+            if abs(s0) > 60 or abs(s1) > 60 or abs(s2) > 60:
+                return -1
+            ei[k] = i; ej[k] = j
+            es[k, 0] = s0; es[k, 1] = s1; es[k, 2] = s2
+            ec[k] = ((s0 + 64) << 14) | ((s1 + 64) << 7) | (s2 + 64)
+    # two stable counting sorts (by pj, then by pi) give the (pi, pj) order; runs of equal
+    # (pi, pj) (the tetrahedra around one edge, ~5) are then sorted by the shift code
+    count = np.zeros(n + 1, dtype=np.int64)
+    tmp = np.empty(ne, dtype=np.int64)
+    for k in range(ne):
+        count[ej[k] + 1] += 1
+    for i in range(n):
+        count[i + 1] += count[i]
+    for k in range(ne):
+        tmp[count[ej[k]]] = k
+        count[ej[k]] += 1
+    count[:] = 0
+    for k in range(ne):
+        count[ei[k] + 1] += 1
+    for i in range(n):
+        count[i + 1] += count[i]
+    order = np.empty(ne, dtype=np.int64)
+    for q in range(ne):
+        k = tmp[q]
+        order[count[ei[k]]] = k
+        count[ei[k]] += 1
+    lo = 0
+    while lo < ne:
+        hi = lo + 1
+        while hi < ne and ei[order[hi]] == ei[order[lo]] and ej[order[hi]] == ej[order[lo]]:
+            hi += 1
+        for q in range(lo + 1, hi):
+            v = order[q]
+            r = q - 1
+            while r >= lo and ec[order[r]] > ec[v]:
+                order[r + 1] = order[r]
+                r -= 1
+            order[r + 1] = v
+        lo = hi
+    nu = 0
+    for q in range(ne):
+        k = order[q]
+        if q == 0 or ei[k] != ei[order[q - 1]] or ej[k] != ej[order[q - 1]] \
+                or ec[k] != ec[order[q - 1]]:
+            pi[nu] = ei[k]
+            pj[nu] = ej[k]
+            sh[nu, 0] = es[k, 0]; sh[nu, 1] = es[k, 1]; sh[nu, 2] = es[k, 2]
+            nu += 1
+        tet_edge[k // 6, k % 6] = nu - 1
+    return nu

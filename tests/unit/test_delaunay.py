@@ -274,3 +274,14 @@ def test_changed_tets_by_merge_equals_its_numpy_twin():
     d = periodic_delaunay((pos + 0.01 * rng.normal(size=pos.shape)) % 1.0, 1.0, ids=ids)
     assert not T.rows_sorted(np.sort(c.tets, axis=1))      # the slow path is taken
     assert T.changed_tets(T.tet_keys(c), T.tet_keys(d)) == T._changed_tets_numpy(c, d)
+
+
+@pytest.mark.parametrize("case", ["random", "tiny-box", "tube"])
+def test_edge_kernel_equals_its_numpy_twin(case):
+    """Unique periodic edges: bitwise the same arrays, in the same order, as np.unique."""
+    pos, box = CASES[case](np.random.default_rng(5))
+    t = periodic_delaunay(pos, box)
+    a = T.delaunay_edges(t)
+    b = T._delaunay_edges_numpy(t)
+    for f in ("pi", "pj", "shift", "tet_edge"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
