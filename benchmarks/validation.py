@@ -589,7 +589,7 @@ def main(argv=None):
                           "64, plain (no remap, no regularise)"),
                       sod(32, SPH), sod(64, SPH)]
     if "sedov" in which:
-        new["sedov"] = [sedov(12), sedov(16), sedov(20),
+        new["sedov"] = [sedov(12), sedov(16), sedov(20), sedov(28), sedov(32),
                         sedov(16, ["viscosity.model=tess"], "16, tess viscosity"),
                         sedov(20, ["viscosity.model=tess"], "20, tess viscosity"),
                         sedov(16, ["hydro.regularise=0", "hydro.flip_remap=none"],

@@ -17,6 +17,19 @@ GUESS = 1.05   # grid_knn: next threshold / the previous particle's m-th distanc
 
 
 @jit
+def _min_image(xi, xj, L):
+    """x_i - (x_j + s L), s the minimum-image shift of j seen from i (the reference search's
+    arithmetic, so that distances are bitwise its own)."""
+    diff = xi - xj
+    s = 0.0
+    if diff > 0.5 * L:
+        s = 1.0
+    elif diff < -0.5 * L:
+        s = -1.0
+    return xi - (xj + s * L)
+
+
+@jit
 def image_distances(pos, box, rows, idx, dist):
     """dist[r, c] = |x_i - (x_j + s L)| for i = rows[r], j = idx[r, c], s the minimum-image
     shift of j seen from i."""
@@ -26,14 +39,7 @@ def image_distances(pos, box, rows, idx, dist):
             j = idx[r, c]
             acc = 0.0
             for d in range(3):
-                L = box[d]
-                diff = pos[i, d] - pos[j, d]
-                s = 0.0
-                if diff > 0.5 * L:
-                    s = 1.0
-                elif diff < -0.5 * L:
-                    s = -1.0
-                e = pos[i, d] - (pos[j, d] + s * L)
+                e = _min_image(pos[i, d], pos[j, d], box[d])
                 acc += e * e
             dist[r, c] = math.sqrt(acc)
 
@@ -258,11 +264,4 @@ def pair_dx(pos, box, pi, pj, dx):
         i = pi[p]
         j = pj[p]
         for d in range(3):
-            L = box[d]
-            diff = pos[i, d] - pos[j, d]
-            s = 0.0
-            if diff > 0.5 * L:
-                s = 1.0
-            elif diff < -0.5 * L:
-                s = -1.0
-            dx[p, d] = pos[i, d] - (pos[j, d] + s * L)
+            dx[p, d] = _min_image(pos[i, d], pos[j, d], box[d])
