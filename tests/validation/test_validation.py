@@ -31,9 +31,10 @@ def test_sod_l1_decreases_with_resolution():
 
 
 def test_sedov_shock_radius_and_energy():
-    """The deck's edge viscosity: the kinetic-energy-weighted shock radius within 2% at two
-    resolutions (the error still grows with R/l: docs/validation.md, Known open problems)."""
-    for n in (16, 20):
+    """The deck's edge viscosity: the kinetic-energy-weighted shock radius within 2% at three
+    resolutions, up to n = 32 where R/a = 11 (the error levels off at +1.3-1.4% from R/a = 11
+    to 14: docs/sedov.md section 7)."""
+    for n in (16, 20, 32):
         r = V.sedov(n)
         assert abs(r["ke_radius_error"]) < 0.02, (n, r["ke_radius_error"])
         assert abs(r["energy_drift"]) < 1e-3, (n, r["energy_drift"])
