@@ -1,20 +1,35 @@
 """DTFE densities: rho_i = 4 m_i / V_i and the linear DTFE field (seed eqs. 5.3-5.5)."""
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .kernels.geometry import star_sum, tet_geometry
 from .state import as_box
-from .tessellation import Tessellation, periodic_delaunay
+from .tessellation import Tessellation, periodic_delaunay, usable_cores
 
 DIM_FACTOR = 4.0   # D + 1 for D = 3
+PARALLEL_MIN_TETS = 100_000   # tetrahedra per thread below which tet_volumes uses one thread
 
 
 def tet_volumes(tess: Tessellation, pos: np.ndarray):
     """Signed volumes (M,) and volume gradients (M,4,3) of the tessellation at ``pos``."""
-    vol = np.empty(tess.n_tets)
-    grad = np.empty((tess.n_tets, 4, 3))
-    tet_geometry(pos, tess.box, tess.tets, tess.shifts, vol, grad)
+    m = tess.n_tets
+    vol = np.empty(m)
+    grad = np.empty((m, 4, 3))
+    threads = min(usable_cores(), max(1, m // PARALLEL_MIN_TETS))
+    if threads == 1:
+        tet_geometry(pos, tess.box, tess.tets, tess.shifts, vol, grad)
+        return vol, grad
+    # every tetrahedron on its own: contiguous chunks on threads are bitwise the serial result
+    cuts = [m * k // threads for k in range(threads + 1)]
+
+    def chunk(k):
+        a, b = cuts[k], cuts[k + 1]
+        tet_geometry(pos, tess.box, tess.tets[a:b], tess.shifts[a:b], vol[a:b], grad[a:b])
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        list(pool.map(chunk, range(threads)))
     return vol, grad
 
 

@@ -285,3 +285,16 @@ def test_edge_kernel_equals_its_numpy_twin(case):
     b = T._delaunay_edges_numpy(t)
     for f in ("pi", "pj", "shift", "tet_edge"):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
+def test_threaded_tet_volumes_are_bitwise_the_serial_ones(monkeypatch):
+    import dtfehydro.density as DN
+    rng = np.random.default_rng(9)
+    pos = rng.random((2000, 3))
+    t = periodic_delaunay(pos, 1.0)
+    monkeypatch.setattr(DN, "PARALLEL_MIN_TETS", 10 ** 9)
+    v1, g1 = DN.tet_volumes(t, pos)
+    monkeypatch.setattr(DN, "PARALLEL_MIN_TETS", 100)
+    monkeypatch.setattr(DN, "usable_cores", lambda: 3)
+    v2, g2 = DN.tet_volumes(t, pos)
+    assert np.array_equal(v1, v2) and np.array_equal(g1, g2)
