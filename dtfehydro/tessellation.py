@@ -322,7 +322,10 @@ def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
             pk, own = pts_j[idx], ax
             lo_k, hi_k = lo.copy(), hi.copy()
             lo_k[ax], hi_k[ax] = lo[ax] + a, hi[ax] - (box[ax] - b)
-        simp, _ = _numba_delaunay(pk)
+        try:
+            simp, _ = _numba_delaunay(pk)
+        except RuntimeError as exc:     # the kernel's safety net (a walk that does not end)
+            raise TessellationError(f"numba Delaunay kernel: {exc}") from exc
         simp = simp.astype(np.int64) if idx is None else idx[simp]
         m = simp.shape[0]
         sv, sid = np.empty((m, 4), dtype=np.int64), np.empty((m, 4), dtype=np.int64)
@@ -371,6 +374,9 @@ def periodic_delaunay(pos, box, ids=None, margin: float = 3.0, keep_qhull: bool 
     n = pos.shape[0]
     if n < 5:
         raise TessellationError(f"need at least 5 particles for a 3D tessellation, got {n}")
+    if not np.all(np.isfinite(pos)):
+        bad = int(np.argmax(~np.all(np.isfinite(pos), axis=1)))
+        raise TessellationError(f"particle {bad} has a non-finite position {pos[bad].tolist()}")
     if ids is None:
         ids = np.arange(n)
     ids = np.ascontiguousarray(ids, dtype=np.int64)

@@ -298,3 +298,11 @@ def test_threaded_tet_volumes_are_bitwise_the_serial_ones(monkeypatch):
     monkeypatch.setattr(DN, "usable_cores", lambda: 3)
     v2, g2 = DN.tet_volumes(t, pos)
     assert np.array_equal(v1, v2) and np.array_equal(g1, g2)
+
+
+@pytest.mark.parametrize("backend", ["numba", "qhull"])
+def test_non_finite_positions_are_a_clear_error(backend):
+    pos = np.random.default_rng(0).random((50, 3))
+    pos[17, 1] = np.nan
+    with pytest.raises(T.TessellationError, match="particle 17 has a non-finite position"):
+        periodic_delaunay(pos, 1.0, backend=backend)
