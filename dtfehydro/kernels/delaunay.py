@@ -1,14 +1,16 @@
 """Incremental 3D Delaunay tessellation in numba (Bowyer-Watson), with robust predicates.
 
-The project's own Delaunay kernel (issue 5): a permissive, dependency-free alternative to Qhull
-that builds the tessellation of ~1e5 points several times faster.  Plain functions over arrays.
+The project's own Delaunay kernel (issue 5): a dependency-free alternative to Qhull that builds
+the tessellation of ~1e5 points 5-14x faster (docs/performance.md).  Plain functions over arrays.
 
 Method
 ------
-* Points are inserted one at a time in the order of a Morton (Z-order) key on a 2^16 grid, so
-  that consecutive points are close and the point location walk from the last created
-  tetrahedron is short.  The first tetrahedron is a big "super" tetrahedron (4 extra vertices at
-  ~50 bounding-box sizes) that contains every point; tetrahedra with a super vertex are dropped
+* Insertion order (:func:`insertion_order`): biased randomised rounds (BRIO, Amenta, Choi &
+  Rote 2003), Morton (Z-order) order on a 2^16 grid inside each round, so that consecutive
+  points are close and the point location walk from the last created tetrahedron is short,
+  while the cavities stay as small as for a random order.  The first tetrahedron is a big
+  "super" tetrahedron (4 extra vertices at ~150 bounding-box sizes) that contains every point;
+  tetrahedra with a super vertex are dropped
   at the end.  Near the outer hull the result then differs from the Delaunay tessellation of the
   points alone, but every returned tetrahedron has an empty circumsphere (so it *is* a Delaunay
   tetrahedron of the points), and every Delaunay tetrahedron whose circumsphere stays away from
@@ -24,6 +26,10 @@ Method
   the new tetrahedra are linked to each other through a small hash table of their edges on the
   cavity boundary.  Points on a circumsphere (exact ties) leave the tetrahedron in place; the
   result is then one valid Delaunay tessellation, chosen by the insertion order.
+* Memory: every array is allocated once per call (room for 8 N tetrahedra and cavities of
+  1024); on overflow the kernel returns a status and :func:`delaunay` calls it again with
+  more room (rebinding arrays inside the loop made numba reference-count them at every
+  iteration, 40% of the time).
 * Predicates: orientation (6 x signed volume) and in-sphere determinants in double precision,
   with Shewchuk's (1997) static error bounds for the first stage: if |det| exceeds
   (7 + 56 eps) eps x permanent (orientation) or (16 + 224 eps) eps x permanent (in-sphere),
