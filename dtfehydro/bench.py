@@ -72,10 +72,17 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
            "dvs": np.empty(n), "coef": np.empty(m), "f": np.empty((n, 3)), "q": np.empty(m),
            "du": np.zeros(n)}
 
-    def kernels():
-        vol, grad = tet_volumes(tess, s.pos)
-        star_sum(tess.tets, vol, buf["vstar"])
+    geo = {}
+
+    def density():
+        """Volumes and gradients, star volumes and counts: the DTFE density."""
+        geo["vol"], geo["grad"] = tet_volumes(tess, s.pos)
+        star_sum(tess.tets, geo["vol"], buf["vstar"])
         star_count(tess.tets, buf["nstar"])
+
+    def forces():
+        """dV/dt of tetrahedra and stars, tetrahedron pressures, the force scatter."""
+        grad = geo["grad"]
         tet_rate(tess.tets, grad, vel, buf["dvdt"])
         star_sum(tess.tets, buf["dvdt"], buf["dvs"])
         tet_pressure_sum(tess.tets, d.P, buf["coef"])
@@ -86,8 +93,10 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
                              d.cs, s.extra["alpha"], p.beta / p.alpha, buf["q"])
         viscous_heating(tess.tets, buf["q"], d.dvdt_tet, s.mass, buf["du"])
 
-    kernels(); viscosity()                       # warm-up (numba compile)
-    t_kern = _time(kernels, reps)
+    density(); forces(); viscosity()             # warm-up (numba compile)
+    t_dens = _time(density, reps)
+    t_forc = _time(forces, reps)
+    t_kern = t_dens + t_forc
     t_visc = _time(viscosity, reps)
     state = {"d": d, "keys": tet_keys(d.tess)}
 
@@ -141,7 +150,8 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     return {"cooling_s": t_cool, "snapshot_io_s": t_io, "peak_rss_mib": peak, "N": n,
             "n_tets": m, "images": tess.n_images, "tessellation_s": t_tess,
             "threads": threads, "backend": p.backend, "tessellation_1thread_s": t_tess1, "tessellation_qhull_s": t_qhull,
-            "kernels_s": t_kern, "viscosity_s": t_visc, "integrator_other_s": t_int,
+            "kernels_s": t_kern, "density_s": t_dens, "forces_s": t_forc,
+            "viscosity_s": t_visc, "integrator_other_s": t_int,
             "step_s": t_step, "us_per_particle": 1e6 * t_step / n,
             "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": ratio}
 
@@ -163,14 +173,14 @@ def add_arguments(ap):
 
 def run(a) -> int:
     rows = [bench(n, a.reps, qhull=not a.no_qhull) for n in a.n]
-    hdr = ("N", "tets", "tessellation", "kernels", "viscosity", "integrator+other", "step",
-           "us/particle")
+    hdr = ("N", "tets", "tessellation", "density", "forces", "viscosity", "integrator+other",
+           "step", "us/particle")
     print("median seconds per step (DTFE, tessellation viscosity, flip remap, regularise; "
           f"{rows[0]['backend']} tessellation backend)")
     print(" | ".join(f"{h:>16s}" for h in hdr))
     for r in rows:
-        vals = (r["N"], r["n_tets"], r["tessellation_s"], r["kernels_s"], r["viscosity_s"],
-                r["integrator_other_s"], r["step_s"], r["us_per_particle"])
+        vals = (r["N"], r["n_tets"], r["tessellation_s"], r["density_s"], r["forces_s"],
+                r["viscosity_s"], r["integrator_other_s"], r["step_s"], r["us_per_particle"])
         print(" | ".join(f"{v:>16d}" if isinstance(v, int) else f"{v:>16.4f}" for v in vals))
     print()
     b = rows[0]["backend"]
@@ -185,9 +195,11 @@ def run(a) -> int:
                           f"{r['tessellation_qhull_s'] / r['tessellation_s']:>16.2f}"]))
     print()
     print("SPH mode (40 neighbours, Monaghan viscosity + Balsara) on the same particles")
-    print(" | ".join(f"{h:>16s}" for h in ("N", "neighbour search", "SPH step", "DTFE/SPH step")))
+    print(" | ".join(f"{h:>16s}" for h in ("N", "neighbour search", "density+forces+visc",
+                                          "SPH step", "DTFE/SPH step")))
     for r in rows:
         print(" | ".join([f"{r['N']:>16d}", f"{r['sph_neighbours_s']:>16.4f}",
+                          f"{max(r['sph_step_s'] - r['sph_neighbours_s'], 0.0):>16.4f}",
                           f"{r['sph_step_s']:>16.4f}", f"{r['dtfe_over_sph']:>16.2f}"]))
     print()
     print("other parts of a step and memory")

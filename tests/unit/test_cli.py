@@ -174,7 +174,8 @@ def test_bench_prints_the_table_and_writes_json(tmp_path, capsys):
     assert "tessellation" in text and "DTFE/SPH step" in text and "peak RSS" in text
     rows = json.loads(out.read_text())
     r = rows[0]
-    for key in ("tessellation_s", "kernels_s", "viscosity_s", "cooling_s", "snapshot_io_s",
+    for key in ("tessellation_s", "kernels_s", "density_s", "forces_s", "viscosity_s",
+                "cooling_s", "snapshot_io_s",
                 "step_s", "sph_step_s", "dtfe_over_sph", "peak_rss_mib",
                 "tessellation_1thread_s", "tessellation_qhull_s"):
         assert r[key] > 0, key
