@@ -95,12 +95,25 @@ def exact_insphere(a, b, c, d, e):
     return float((det > 0) - (det < 0))
 
 
-def _exact_orient_s(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
-    return exact_orient((ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz))
+def _exact_py(kind, rows):
+    """The exact fallback, called from numba object mode: rows (5,3) the points (i, j, k, l,
+    q); kind 0: orientation of the first four, 1: in-sphere of q."""
+    return exact_orient(*rows[:4]) if kind == 0 else exact_insphere(*rows)
 
 
-def _exact_insphere_s(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz, ex, ey, ez):
-    return exact_insphere((ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz), (ex, ey, ez))
+@njit(cache=True, nogil=True)
+def _exact(kind, p, i, j, k, l, q, nexact):
+    """Exact sign of a predicate whose filter did not decide (counted in nexact[kind])."""
+    nexact[kind] += 1
+    idx = np.empty(5, dtype=np.int64)
+    idx[0] = i; idx[1] = j; idx[2] = k; idx[3] = l; idx[4] = q
+    rows = np.empty((5, 3))
+    for r in range(5):
+        for a in range(3):
+            rows[r, a] = p[idx[r], a]
+    with objmode(s="float64"):
+        s = _exact_py(kind, rows)
+    return s
 
 
 # ---------------------------------------------------------------------------- filtered predicates
@@ -121,14 +134,7 @@ def orient(p, i, j, k, l, nexact):
         return 1.0
     if -det > err:
         return -1.0
-    nexact[0] += 1
-    a0 = p[i, 0]; a1 = p[i, 1]; a2 = p[i, 2]
-    b0 = p[j, 0]; b1 = p[j, 1]; b2 = p[j, 2]
-    c0 = p[k, 0]; c1 = p[k, 1]; c2 = p[k, 2]
-    d0 = p[l, 0]; d1 = p[l, 1]; d2 = p[l, 2]
-    with objmode(s="float64"):
-        s = _exact_orient_s(a0, a1, a2, b0, b1, b2, c0, c1, c2, d0, d1, d2)
-    return s
+    return _exact(0, p, i, j, k, l, i, nexact)
 
 
 @njit(cache=True, nogil=True)
@@ -177,15 +183,7 @@ def insphere(p, i, j, k, l, q, nexact):
         return 1.0
     if det > err:
         return -1.0
-    nexact[1] += 1
-    a0 = p[i, 0]; a1 = p[i, 1]; a2 = p[i, 2]
-    b0 = p[j, 0]; b1 = p[j, 1]; b2 = p[j, 2]
-    c0 = p[k, 0]; c1 = p[k, 1]; c2 = p[k, 2]
-    d0 = p[l, 0]; d1 = p[l, 1]; d2 = p[l, 2]
-    e0 = p[q, 0]; e1 = p[q, 1]; e2 = p[q, 2]
-    with objmode(s="float64"):
-        s = _exact_insphere_s(a0, a1, a2, b0, b1, b2, c0, c1, c2, d0, d1, d2, e0, e1, e2)
-    return s
+    return _exact(1, p, i, j, k, l, q, nexact)
 
 
 # ---------------------------------------------------------------------------- insertion order
