@@ -1,10 +1,13 @@
 """dtfehydro: self-consistent DTFE particle hydrodynamics.
 
-Public functions: dtfe_density, dtfe_interpolate, sph_density, read_snapshot.
+Public API: Tessellation (build once from positions, masses, box; density, volumes, gradients,
+interpolation, neighbours), dtfe_density, dtfe_interpolate, interpolate_values, sph_density,
+read_snapshot.
 """
 __version__ = "0.1.0"
 
-from .density import dtfe_density, dtfe_interpolate  # noqa: E402,F401
+from .density import dtfe_density, dtfe_interpolate, interpolate_values  # noqa: E402,F401
+from .mesh import Tessellation  # noqa: E402,F401
 from .sph import sph_density  # noqa: E402,F401
 
 

@@ -64,20 +64,29 @@ def dtfe_interpolate(pos, mass, box, points, margin: float = 3.0) -> np.ndarray:
 
     points (K,3) are wrapped into the box.  The field is continuous and equals rho_i at the
     particles; a linear density field sampled by the particles is reproduced exactly.
+    One call builds a :class:`dtfehydro.Tessellation`; build that once yourself to query
+    many times (``Tessellation(pos, mass, box).interpolate(None, points)``).
     """
+    from .mesh import Tessellation as _Mesh
+    return _Mesh(pos, mass, box, margin=margin).interpolate(None, points)
+
+
+def interpolate_values(pos, box, values, points, margin: float = 3.0) -> np.ndarray:
+    """Linear (barycentric) interpolation of per-particle ``values`` ((N,) or (N,k)) on the
+    periodic Delaunay tessellation of ``pos``, at ``points``.  Exact for values linear in
+    position.  (``Tessellation(pos, 1.0, box).interpolate(values, points)`` once built.)"""
+    from .mesh import Tessellation as _Mesh
+    return _Mesh(pos, 1.0, box, margin=margin).interpolate(values, points)
+
+
+def _dtfe_interpolate_qhull(pos, mass, box, points, margin: float = 3.0) -> np.ndarray:
+    """The former dtfe_interpolate (Qhull point location), kept as the reference of the
+    numba point location in dtfehydro.mesh (tests)."""
     pos, mass, box = _prepare(pos, mass, box)
     tess = periodic_delaunay(pos, box, margin=margin, keep_qhull=True)
     vol, _ = tet_volumes(tess, pos)
     rho = DIM_FACTOR * mass / star_volumes(tess, vol)
     return _interpolate(tess, pos, rho, points)
-
-
-def interpolate_values(pos, box, values, points, margin: float = 3.0) -> np.ndarray:
-    """Linear (barycentric) interpolation of per-particle ``values`` on the periodic Delaunay
-    tessellation of ``pos``, at ``points``.  Exact for values linear in position."""
-    pos, _, box = _prepare(pos, 1.0, box)
-    tess = periodic_delaunay(pos, box, margin=margin, keep_qhull=True)
-    return _interpolate(tess, pos, np.asarray(values, dtype=np.float64), points)
 
 
 def _interpolate(tess: Tessellation, pos, values, points):
