@@ -34,6 +34,7 @@ def _parser() -> argparse.ArgumentParser:
                                 description="DTFE particle hydrodynamics.")
     p.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
     p.add_argument("-v", "--verbose", action="store_true", help="debug messages")
+    p.add_argument("--version", action="version", version=f"dtfehydro {_version()}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     r = sub.add_parser("run", help="run a deck")
@@ -42,6 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="SECTION.KEY=VALUE", help="override a deck value (repeatable)")
     r.add_argument("--output", metavar="DIR", help="run directory (sets output.dir)")
+    _problem_argument(r)
 
     rs = sub.add_parser("restart", help="continue a run from its newest valid checkpoint")
     rs.add_argument("run_dir", metavar="RUN_DIR", help="run directory (with checkpoints/)")
@@ -49,14 +51,17 @@ def _parser() -> argparse.ArgumentParser:
                     metavar="SECTION.KEY=VALUE", help="change a config value (logged; "
                     "repeatable)")
     rs.add_argument("--checkpoint", metavar="FILE", help="this checkpoint, not the newest")
+    _problem_argument(rs)
 
     c = sub.add_parser("check", help="validate a deck and print the resolved config")
     c.add_argument("deck")
     c.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="SECTION.KEY=VALUE")
+    _problem_argument(c)
 
     i = sub.add_parser("init", help="print a commented default deck for a problem")
-    i.add_argument("problem")
+    i.add_argument("problem", nargs="?", help="problem name (default: the --problem module's)")
+    _problem_argument(i)
 
     n = sub.add_parser("info", help="summarise a snapshot or a checkpoint")
     n.add_argument("snapshot")
@@ -90,7 +95,47 @@ def _parser() -> argparse.ArgumentParser:
                         "times of a cooling/heating model (docs/thermodynamics.md)")
     from dtfehydro.analysis.thermo import add_arguments as _thermo_arguments
     _thermo_arguments(th)
+
+    pl = sub.add_parser("plot", help="quick-look figures: slices/projections of a snapshot, "
+                        "profiles against the exact solution, a run's diagnostics "
+                        "(docs/plotting.md)")
+    from dtfehydro.analysis.plot import add_arguments as _plot_arguments
+    _plot_arguments(pl)
     return p
+
+
+def _version() -> str:
+    from dtfehydro import __version__
+    return __version__
+
+
+def _problem_argument(p) -> None:
+    p.add_argument("--problem", dest="problem_files", action="append", default=[],
+                   metavar="MODULE.py", help="load a problem module from a file (PARAMS, "
+                   "make_ic; docs/howto-own-problem.md); repeatable")
+
+
+def _load_problems(args) -> list[str]:
+    """Register the --problem modules; returns their problem names."""
+    from dtfehydro.problems.plugins import load_problem_file
+    return [load_problem_file(f) for f in getattr(args, "problem_files", [])]
+
+
+def _deck_overrides(args) -> list[str]:
+    """``args.overrides`` plus ``problem.type=NAME`` when one --problem module is given and the
+    deck has no [problem] section (nor an [ic] file)."""
+    names = _load_problems(args)
+    overrides = list(args.overrides)
+    if len(names) == 1 and os.path.isfile(args.deck):
+        import tomllib
+        try:
+            raw = tomllib.loads(Path(args.deck).read_text(encoding="utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+            return overrides      # load_config reports it
+        if "problem" not in raw and not any(o.split("=", 1)[0].strip().startswith("problem.")
+                                            for o in overrides):
+            overrides.append(f"problem.type={names[0]}")
+    return overrides
 
 
 def _initial_state(cfg):
@@ -107,7 +152,7 @@ def _initial_state(cfg):
 
 
 def cmd_run(args) -> int:
-    overrides = list(args.overrides)
+    overrides = _deck_overrides(args)
     if args.ic:
         overrides.append(f"ic.file={os.path.abspath(args.ic)!s}")
     if args.output:
@@ -129,20 +174,37 @@ def cmd_restart(args) -> int:
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: no such run directory")
+    _load_problems(args)
     ckpt = read_checkpoint(args.checkpoint) if args.checkpoint else \
         latest_checkpoint(run_dir / "checkpoints")
     if (run_dir / "stop").exists():
         (run_dir / "stop").unlink()
         log.info("removed the stop file left in %s", run_dir)
     sim = Simulation.from_checkpoint(ckpt, run_dir, args.overrides)
+    if _finished(sim, run_dir):
+        return 0
     log.info("restart %r from %s (t = %g, step %d)", sim.cfg.run.name, ckpt.path,
              ckpt.state.t, ckpt.state.step)
     sim.run()
     return sim.exit_code
 
 
+def _finished(sim, run_dir) -> bool:
+    """A run at its end (t_end or max_steps): say so and how to extend it."""
+    s, run = sim.state, sim.cfg.run
+    if s.t < run.t_end and s.step < run.max_steps:
+        return False
+    if s.step >= run.max_steps and s.t < run.t_end:
+        what, how = f"max_steps = {run.max_steps}", f"--set run.max_steps={2 * run.max_steps}"
+    else:
+        what, how = f"t_end = {run.t_end:g}", f"--set run.t_end={2 * run.t_end:g}"
+    print(f"dtfehydro: run {run.name!r} in {run_dir} is finished (t = {s.t:g}, step {s.step}, "
+          f"{what}); to go on, extend it: dtfehydro restart {run_dir} {how}")
+    return True
+
+
 def cmd_check(args) -> int:
-    cfg, warnings = check_config(args.deck, args.overrides)
+    cfg, warnings = check_config(args.deck, _deck_overrides(args))
     sys.stdout.write(config_to_toml(cfg))
     for w in warnings:
         print(f"dtfehydro: warning: {w}", file=sys.stderr)
@@ -150,6 +212,11 @@ def cmd_check(args) -> int:
 
 
 def cmd_init(args) -> int:
+    names = _load_problems(args)
+    if args.problem is None:
+        if len(names) != 1:
+            raise ConfigError("init: name a problem, or give one --problem MODULE.py")
+        args.problem = names[0]
     sys.stdout.write(default_deck(args.problem))
     return 0
 
@@ -284,6 +351,14 @@ def cmd_thermo(args) -> int:
 
 
 COMMANDS["thermo"] = cmd_thermo
+
+
+def cmd_plot(args) -> int:
+    from dtfehydro.analysis.plot import run_command
+    return run_command(args)
+
+
+COMMANDS["plot"] = cmd_plot
 
 
 def main(argv=None) -> int:

@@ -32,6 +32,9 @@ VISCOSITY_SWITCHES = ("none", "cd")
 FLIP_REMAPS = ("pressure", "none")
 
 
+IC_FILE_PROBLEM = "file"   # [problem] type of an IC-only deck ([ic] file, no [problem])
+
+
 class ConfigError(Exception):
     """Invalid deck or override; the message names file, section and key."""
 
@@ -499,9 +502,14 @@ def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str) -> Co
     units = _build_units(raw.get("units", {}), ctx)
     built = {name: _build_section(name, cls, raw.get(name, {}), ctx, units)
              for name, cls in _SECTIONS.items()}
-    if "problem" not in raw:
-        raise ConfigError(f"{ctx.source}: missing section [problem] (with its 'type')")
-    problem = _build_problem(raw["problem"], ctx, units)
+    if "problem" not in raw or raw["problem"] == {"type": IC_FILE_PROBLEM}:
+        # an IC-only deck: the initial conditions come from [ic] file alone
+        if not built["ic"].file:
+            raise ConfigError(f"{ctx.source}: missing section [problem] (with its 'type'), "
+                              f"or an [ic] file with the initial conditions")
+        problem = ProblemConfig(type=IC_FILE_PROBLEM)
+    else:
+        problem = _build_problem(raw["problem"], ctx, units)
 
     run = built["run"]
     if not run.name:

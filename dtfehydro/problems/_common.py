@@ -39,3 +39,26 @@ def make_state(pos, vel, mass, u, box) -> ParticleState:
                           box=as_box(box))
     state.wrap()
     return state
+
+
+def inline_param_docs(path) -> dict:
+    """{key: comment} from the ``# comment`` after every entry of the module's PARAMS dict
+    literal (the parameter docs of ``dtfehydro init``, written once, next to the defaults)."""
+    import ast
+    import io
+    import tokenize
+    src = open(path, encoding="utf-8").read()
+    tree = ast.parse(src)
+    lines = {}
+    for node in tree.body:
+        if (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "PARAMS"
+                                                 for t in node.targets)
+                and isinstance(node.value, ast.Dict)):
+            for k in node.value.keys:
+                if isinstance(k, ast.Constant) and isinstance(k.value, str):
+                    lines[k.lineno] = k.value
+    comments = {}
+    for tok in tokenize.generate_tokens(io.StringIO(src).readline):
+        if tok.type == tokenize.COMMENT and tok.start[0] in lines:
+            comments[lines[tok.start[0]]] = tok.string.lstrip("#").strip()
+    return comments

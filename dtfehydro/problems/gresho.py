@@ -16,6 +16,8 @@ from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.problems._common import check_gamma, make_state, positive_int
 
 NAME = "gresho"
+T_END = 1.0      # ~0.8 turns at r = 0.2 (problems/gresho.toml)
+OUTPUT = {"snapshot_dt": 0.1}
 PARAMS = {
     "n": 32,            # BCC cells across x and y (N = 2 n^2 n_z)
     "n_z": 2,           # BCC cells in the thin z direction

@@ -24,6 +24,7 @@ NAME = "ism"
 T_END = "15 Myr"
 UNITS = {"length": "1 pc", "mass": "1 Msun", "time": "1 Myr"}   # for `dtfehydro init ism`
 THERMO = {"cooling": "gi97"}
+OUTPUT = {"snapshot_dt": "0.5 Myr"}
 PARAMS = {
     "n": 8000,              # particles (a glass of exactly n); the reference run: 64000
     "glass_seed": 1,        # glass generator seed

@@ -19,6 +19,8 @@ from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.problems._common import check_gamma, make_state, positive_int
 
 NAME = "noise"
+T_END = 5.0      # one sound crossing of the box takes t = 1 (problems/noise.toml)
+OUTPUT = {"snapshot_dt": 0.5}
 PARAMS = {
     "n": 12,             # cells per side: N = 2 n^3 particles (also for the glass)
     "lattice": "glass",  # "bcc" | "glass"

@@ -19,6 +19,9 @@ from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.problems._common import check_gamma, make_state, positive_float, positive_int
 
 NAME = "sedov"
+T_END = 0.05     # R = 0.347 (problems/sedov.toml)
+OUTPUT = {"snapshot_dt": 0.005}
+VISCOSITY = {"model": "edge"}
 PARAMS = {
     "n": 16,                # BCC cells per side (N = 2 n^3)
     "E": 1.0,               # explosion energy

@@ -16,13 +16,15 @@ from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.problems._common import check_gamma, make_state, positive_float, positive_int
 
 NAME = "sod"
+T_END = 0.2      # the exact solution holds until t ~ 0.3 (problems/sod.toml)
+OUTPUT = {"snapshot_dt": 0.02}
 PARAMS = {
     "n_x": 64,        # left-state BCC cells per unit length along x (even)
     "n_yz": 2,        # right-state BCC cells across (y, z); left has 2 n_yz
-    "rho_left": 1.0,
-    "p_left": 1.0,
-    "rho_right": 0.125,
-    "p_right": 0.1,
+    "rho_left": 1.0,   # left-state density (x in [0, 1)); rho_left/rho_right must be 8
+    "p_left": 1.0,     # left-state pressure
+    "rho_right": 0.125,  # right-state density (x in [1, 2))
+    "p_right": 0.1,    # right-state pressure
 }
 
 

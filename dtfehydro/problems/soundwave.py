@@ -15,6 +15,8 @@ from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.problems._common import check_gamma, make_state, positive_int
 
 NAME = "soundwave"
+T_END = 2.0      # two wave periods (problems/soundwave.toml)
+OUTPUT = {"snapshot_dt": 0.1}
 PARAMS = {
     "n_x": 32,           # BCC cells along x (2 particles per cell)
     "n_yz": 4,           # BCC cells across (y and z)
