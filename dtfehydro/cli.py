@@ -197,7 +197,8 @@ def _finished(sim, run_dir) -> bool:
     if s.step >= run.max_steps and s.t < run.t_end:
         what, how = f"max_steps = {run.max_steps}", f"--set run.max_steps={2 * run.max_steps}"
     else:
-        what, how = f"t_end = {run.t_end:g}", f"--set run.t_end={2 * run.t_end:g}"
+        what = f"t_end = {run.t_end:g}"
+        how = f"--set run.t_end={max(2 * run.t_end, s.t + run.t_end):g}"
     print(f"dtfehydro: run {run.name!r} in {run_dir} is finished (t = {s.t:g}, step {s.step}, "
           f"{what}); to go on, extend it: dtfehydro restart {run_dir} {how}")
     return True

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -55,12 +56,58 @@ def _cache_path(n, box, seed, steps) -> Path:
     return root / f"glass_n{n}_box{b}_seed{seed}_steps{steps}.npz"
 
 
+def _partial_path(path: Path) -> Path:
+    """The relaxation's own checkpoint next to the cached glass (deleted when it is done)."""
+    return path.with_name(path.stem + ".partial.npz")
+
+
+def _save_npz(path: Path, **arrays) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+class _Progress:
+    """Progress lines with an ETA (the mean wall time per step so far)."""
+
+    def __init__(self, start: int, steps: int, every_s: float):
+        self.start, self.steps, self.every_s = start, steps, every_s
+        self.t0 = self.last = time.perf_counter()
+
+    def line(self, it: int, scatter: float, force: bool = False) -> None:
+        now = time.perf_counter()
+        done = it + 1 - self.start
+        if not (force or it % 10 == 0 or now - self.last >= self.every_s):
+            return
+        self.last = now
+        per = (now - self.t0) / max(done, 1)
+        eta = per * (self.steps - it - 1)
+        log.info("glass relaxation %d/%d: DTFE density scatter %.4f, %.2f s/step, ETA %s",
+                 it + 1, self.steps, scatter, per, _duration(eta))
+
+
+def _duration(s: float) -> str:
+    s = max(0.0, float(s))
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
+
+
 def make_glass(n: int, box, seed: int = 0, steps: int | None = None, cache: bool = True,
-               damping: float = 0.8):
+               damping: float = 0.8, checkpoint_s: float = 30.0, progress_s: float = 15.0):
     """A relaxed periodic glass of n particles: returns (ParticleState, stats).
 
     Unit total mass spread over equal masses, u = 1 (gamma 5/3), velocities zero.
     ``steps`` relaxation steps (default 200); ``damping`` the fraction of velocity kept per step.
+
+    With ``cache`` the relaxation keeps its own checkpoint (``<cache name>.partial.npz``:
+    positions, velocities and the step, every ``checkpoint_s`` wall seconds and on Ctrl-C) and
+    a later call with the same recipe resumes from it; the result is bitwise the one of an
+    uninterrupted relaxation (the loop's whole state is positions, velocities and the step).
+    Progress lines with an ETA every 10 steps and at least every ``progress_s`` seconds.
     """
     box = as_box(box)
     n = int(n)
@@ -76,23 +123,50 @@ def make_glass(n: int, box, seed: int = 0, steps: int | None = None, cache: bool
     state = ParticleState(rng.random((n, 3)) * box, 0.0, 1.0 / n, 1.0, np.arange(n), box)
     params = HydroParams(viscosity="none")
     u0 = 1.0
-    for it in range(steps):
-        d = evaluate(state, params)
-        dt = 0.3 * float(np.min(d.spacing / d.cs))
-        state.vel = damping * state.vel + dt * d.acc
-        # limit a step's displacement to a fraction of the spacing
-        disp = dt * state.vel
-        dmax = 0.2 * d.spacing[:, None]
-        state.pos += np.clip(disp, -dmax, dmax)
-        state.wrap()
-        state.u[:] = u0
-        if it % 10 == 0 or it == steps - 1:
-            log.info("glass relaxation %d/%d: DTFE density scatter %.4f", it + 1, steps,
-                     float(np.std(d.rho) / np.mean(d.rho)))
+    start = 0
+    partial = _partial_path(path)
+    recipe = np.array([n, seed, steps, damping, *box], dtype=np.float64)
+    if cache and partial.exists():
+        try:
+            data = np.load(partial)
+            if np.array_equal(data["recipe"], recipe):
+                state.pos[:], state.vel[:] = data["pos"], data["vel"]
+                start = int(data["step"])
+                log.info("glass relaxation: resuming from its checkpoint %s at step %d/%d",
+                         partial, start, steps)
+        except (OSError, KeyError, ValueError) as exc:
+            log.warning("glass relaxation: ignoring the unreadable checkpoint %s (%s)", partial,
+                        exc)
+            start = 0
+    progress = _Progress(start, steps, progress_s)
+    last_save = time.perf_counter()
+    it = start
+    good = (start, state.pos.copy(), state.vel.copy())   # the state at the top of a step
+    try:
+        for it in range(start, steps):
+            if cache and time.perf_counter() - last_save >= checkpoint_s and it > start:
+                _save_npz(partial, pos=state.pos, vel=state.vel, step=it, recipe=recipe)
+                last_save = time.perf_counter()
+            good = (it, state.pos.copy(), state.vel.copy()) if cache else good
+            d = evaluate(state, params)
+            dt = 0.3 * float(np.min(d.spacing / d.cs))
+            state.vel = damping * state.vel + dt * d.acc
+            # limit a step's displacement to a fraction of the spacing
+            disp = dt * state.vel
+            dmax = 0.2 * d.spacing[:, None]
+            state.pos += np.clip(disp, -dmax, dmax)
+            state.wrap()
+            state.u[:] = u0
+            progress.line(it, float(np.std(d.rho) / np.mean(d.rho)), force=it == steps - 1)
+    except KeyboardInterrupt:
+        if cache and good[0] > start:
+            _save_npz(partial, pos=good[1], vel=good[2], step=good[0], recipe=recipe)
+            log.warning("glass relaxation interrupted at step %d/%d; the same command resumes "
+                        "from %s", good[0], steps, partial)
+        raise
     state.vel[:] = 0.0
     if cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, pos=state.pos)
-        os.replace(tmp, path)
+        _save_npz(path, pos=state.pos)
+        if partial.exists():
+            partial.unlink()
     return state, glass_stats(state)
