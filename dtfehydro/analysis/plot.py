@@ -190,9 +190,9 @@ def maps(snap: dict, config: dict, axis="z", at=None, project=False, grid=256,
     box = np.asarray(snap["box"], dtype=np.float64)
     pos, mass = snap["pos"], snap["mass"]
     tess = Tessellation(pos, mass, box, ids=snap.get("ids"))
+    if "rho" not in snap:           # e.g. a glass or an IC file: the DTFE density
+        snap = dict(snap, rho=tess.density)
     values = _snapshot_fields(snap, config, fields)
-    if "density" in fields and "density" not in values:
-        values["density"] = tess.density
     ax, uax, vax, nu, nv = _plane(box, axis, grid)
     u = (np.arange(nu) + 0.5) * box[uax] / nu
     v = (np.arange(nv) + 0.5) * box[vax] / nv
