@@ -293,6 +293,7 @@ def _draw_maps(imgs, extent, snap, config, units, axis, at, project, nl, out, dp
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
     names = [f for f in FIELDS if f in imgs]
     uax, vax = [a for a in "xyz" if a != axis]
     lu, lv = extent[1], extent[3]
@@ -321,15 +322,26 @@ def _draw_maps(imgs, extent, snap, config, units, axis, at, project, nl, out, dp
         ax = fig.add_axes([x0 / fig_w, y0 / fig_h, w / fig_w, h / fig_h])
         factor, label = units.field(name, projected=project and name == "density")
         img = imgs[name] * factor
+        norm = _norm(img, name)
+        top_v = float(np.nanmax(np.abs(img))) if np.any(np.isfinite(img)) else 0.0
+        if not isinstance(norm, LogNorm):
+            if top_v >= 1e4 or 0 < top_v < 1e-2:      # no offset text over the colour bar
+                k = int(math.floor(math.log10(top_v)))
+                img = img / 10.0 ** k
+                norm = _norm(img, name)
+                label = label.replace(" [", rf" [$10^{{{k}}}$ ", 1) if " [" in label else \
+                    f"{label} / $10^{{{k}}}$"
         im = ax.imshow(img, origin="lower", extent=extent, aspect="equal",
-                       cmap=CMAPS[name], norm=_norm(img, name), interpolation="nearest")
+                       cmap=CMAPS[name], norm=norm, interpolation="nearest")
+        title = NAMES[name]
+        if project:
+            title = "column density" if name == "density" else f"{title} (mass-weighted)"
         if not strip or i == len(names) - 1:
             ax.set_xlabel(f"{uax} [{L}]" if not units.code else f"{uax} ({L})")
         else:
             ax.tick_params(axis="x", labelbottom=False)
         ax.set_ylabel(vax if strip else (f"{vax} [{L}]" if not units.code else f"{vax} ({L})"))
-        ax.set_title(f"{NAMES[name]}: {label}" if strip else NAMES[name], fontsize=10,
-                     loc="left")
+        ax.set_title(f"{title}: {label}" if strip else title, fontsize=10, loc="left")
         cb_h = max(h, min(1.1, cell_h - 0.2))
         cax = fig.add_axes([(x0 + w + cb_gap) / fig_w, (y0 + 0.5 * h - 0.5 * cb_h) / fig_h,
                             cb_w / fig_w, cb_h / fig_h])
