@@ -29,14 +29,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from concurrent.futures import ThreadPoolExecutor
+
 from .kernels import locate as _k
-from .tessellation import DEFAULT_BACKEND, delaunay_edges, mean_spacing, periodic_delaunay
+from .tessellation import (DEFAULT_BACKEND, delaunay_edges, mean_spacing, periodic_delaunay,
+                           usable_cores)
 
 __all__ = ["Tessellation"]
 
 DIM_FACTOR = 4.0
 GRID_CELL = 1.0          # grid cell side in mean interparticle spacings
 MAX_CELLS = 1 << 24
+PARALLEL_MIN_POINTS = 16384   # query points per thread below which locate uses one thread
 
 
 def _as_box(box) -> np.ndarray:
@@ -216,8 +220,18 @@ class Tessellation:
         ncell, start, entries = self._build_grid()
         t = np.empty(q.shape[0], dtype=np.int64)
         w = np.empty((q.shape[0], 4))
-        bad = _k.locate(self.pos, self.box, self.tets, self.shifts, ncell, start, entries,
-                        q, t, w)
+        threads = min(usable_cores(), max(1, q.shape[0] // PARALLEL_MIN_POINTS))
+        cuts = [q.shape[0] * k // threads for k in range(threads + 1)]
+
+        def chunk(k):      # every point on its own: the chunks give the serial result
+            a, b = cuts[k], cuts[k + 1]
+            return _k.locate(self.pos, self.box, self.tets, self.shifts, ncell, start,
+                             entries, q[a:b], t[a:b], w[a:b])
+        if threads == 1:
+            bad = chunk(0)
+        else:
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                bad = sum(pool.map(chunk, range(threads)))
         if bad:
             i = int(np.argmax(t < 0))
             raise RuntimeError(f"point location failed for {bad} point(s), first "

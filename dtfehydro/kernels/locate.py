@@ -71,14 +71,13 @@ def grid_fill(pos, box, tets, shifts, ncell, start, fill, entries):
 
 
 @jit
-def _weights(pos, box, tets, shifts, t, q, s0, s1, s2, w):
+def _weights(pos, box, tets, shifts, t, q, s0, s1, s2, w, x, d):
     """Barycentric weights w (4,) of q + (s0, s1, s2) * box in tetrahedron t, q taken as its
-    periodic image nearest the centroid first; returns min(w), or -inf for a flat one."""
-    x = np.empty((4, 3))
+    periodic image nearest the centroid first; returns min(w), or -inf for a flat one.
+    x (4,3), d (3,): scratch."""
     for k in range(4):
         for a in range(3):
             x[k, a] = pos[tets[t, k], a] + shifts[t, k, a] * box[a]
-    d = np.empty(3)
     for a in range(3):
         c = 0.25 * (x[0, a] + x[1, a] + x[2, a] + x[3, a])
         qa = q[a] - box[a] * np.rint((q[a] - c) / box[a])
@@ -119,6 +118,8 @@ def locate(pos, box, tets, shifts, ncell, start, entries, q, out_t, out_w):
     even that is worse than -1e-6.  Returns the number of such failures."""
     cs = box / ncell
     w = np.empty(4)
+    x = np.empty((4, 3))
+    d = np.empty(3)
     bad = 0
     for p in range(q.shape[0]):
         ci = min(max(int(q[p, 0] / cs[0]), 0), ncell[0] - 1)
@@ -129,7 +130,7 @@ def locate(pos, box, tets, shifts, ncell, start, entries, q, out_t, out_w):
         found = -1
         for e in range(start[c], start[c + 1]):
             t = entries[e]
-            m = _weights(pos, box, tets, shifts, t, q[p], 0, 0, 0, w)
+            m = _weights(pos, box, tets, shifts, t, q[p], 0, 0, 0, w, x, d)
             if m > best:
                 best = m
                 found = t
@@ -145,7 +146,7 @@ def locate(pos, box, tets, shifts, ncell, start, entries, q, out_t, out_w):
                         for s2 in range(-1, 2):
                             if s0 == 0 and s1 == 0 and s2 == 0:
                                 continue
-                            m = _weights(pos, box, tets, shifts, t, q[p], s0, s1, s2, w)
+                            m = _weights(pos, box, tets, shifts, t, q[p], s0, s1, s2, w, x, d)
                             if m > best:
                                 best = m
                                 found = t

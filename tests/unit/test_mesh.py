@@ -158,3 +158,16 @@ def test_bad_query_clear_messages(rand):
     with pytest.raises(ValueError, match="particle index"):
         t.neighbours(t.n)
     assert t.interpolate(None, [0.1, 0.2, 0.3]).shape == (1,)
+
+
+def test_threaded_location_is_the_serial_one(rand, monkeypatch):
+    import dtfehydro.mesh as M
+    _, _, t = rand
+    q = np.random.default_rng(11).random((3000, 3)) * BOX
+    monkeypatch.setattr(M, "PARALLEL_MIN_POINTS", 10 ** 9)
+    t1, w1 = t.locate(q)
+    monkeypatch.setattr(M, "PARALLEL_MIN_POINTS", 500)
+    monkeypatch.setattr(M, "usable_cores", lambda: 3)
+    t2, w2 = t.locate(q)
+    np.testing.assert_array_equal(t1, t2)
+    np.testing.assert_array_equal(w1, w2)
