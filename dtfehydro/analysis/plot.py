@@ -548,6 +548,6 @@ def plot_diagnostics(run_dir, out=None, dpi=110) -> Path:
     else:
         Path(out).mkdir(parents=True, exist_ok=True)
         path = Path(out) / f"{run_dir.resolve().name}_diagnostics.png"
-    fig.savefig(path, dpi=dpi)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return path
