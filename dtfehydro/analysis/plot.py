@@ -439,12 +439,13 @@ def _draw_profile(snap, config, units, out, dpi) -> Path | None:
             ulab = ulab.replace("|v|", lab)
         elif units.code:
             ulab = f"{lab} (code units)"
-        axp.plot(coord, y * factor, ".", ms=1.5, color="C0", alpha=0.3, rasterized=True,
-                 label="particles")
+        big = len(coord) > 20000
+        axp.plot(coord, y * factor, ".", ms=1.5 if big else 2.5, color="C0",
+                 alpha=0.25 if big else 0.5, rasterized=True, label="particles")
         med = np.array([np.median(y[ok][which[ok] == b]) if np.any(which[ok] == b) else np.nan
                         for b in range(nb)])
         mid = 0.5 * (edges[1:] + edges[:-1])
-        axp.plot(mid, med * factor, "-", color="C1", lw=1.5, label="particles (median)")
+        axp.plot(mid, med * factor, ".-", color="C1", lw=1.5, ms=3, label="particles (median)")
         if yex is not None:
             axp.plot(xl, np.asarray(yex) * factor, "-", color="k", lw=1.0, label="exact")
         axp.set_xlabel(f"{cname} [{L}]" if not units.code else f"{cname} ({L})")
