@@ -82,3 +82,32 @@ def test_bad_plugin_modules_are_bad_input(tmp_path, capsys):
                       ("broken.py", "importing it failed"), ("missing.py", "no such problem")):
         assert main(["init", "--problem", str(tmp_path / name)]) == 2
         assert msg in capsys.readouterr().err
+
+
+def test_entry_point_problems_are_found(monkeypatch, tmp_path):
+    import importlib.metadata as md
+    import types
+
+    from dtfehydro.config import load_config
+    from dtfehydro.problems.plugins import ProblemRegistry
+    mod = types.ModuleType("fake_kh")
+    mod.PARAMS = {"n": 4}
+    mod.make_ic = lambda params, gamma: None
+
+    class EP:
+        name, value = "fake", "fake_kh"
+
+        def load(self):
+            return mod
+
+    monkeypatch.setattr(md, "entry_points", lambda group: [EP()] if group ==
+                        "dtfehydro.problems" else [])
+    monkeypatch.setattr(ProblemRegistry, "_entry_points_loaded", False)
+    monkeypatch.setattr(REGISTRY, "_entry_points_loaded", False, raising=False)
+    try:
+        (tmp_path / "d.toml").write_text('[run]\nt_end = 1.0\n[problem]\ntype = "fake"\nn = 6\n')
+        cfg = load_config(tmp_path / "d.toml")
+        assert cfg.problem.type == "fake" and cfg.problem.params == {"n": 6}
+    finally:
+        dict.pop(REGISTRY, "fake", None)
+        REGISTRY._entry_points_loaded = False
