@@ -374,7 +374,10 @@ def main(argv=None) -> int:
     try:
         return COMMANDS[args.command](args)
     except BAD_INPUT as exc:
-        print(f"dtfehydro: error: {_message(exc)}", file=sys.stderr)
+        msg = _message(exc)
+        if "unknown problem" in msg and isinstance(exc, ConfigError):
+            msg += " (a problem module of your own: add --problem MODULE.py)"
+        print(f"dtfehydro: error: {msg}", file=sys.stderr)
         if os.environ.get("DTFEHYDRO_DEBUG") == "1":
             traceback.print_exc()
         return 2
