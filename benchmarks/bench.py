@@ -1,7 +1,7 @@
 """Per-step cost benchmark: the same as `dtfehydro bench` (dtfehydro/bench.py)."""
 import sys
 
-from dtfehydro.bench import main
+from dtfehydro.driver.bench import main
 
 if __name__ == "__main__":
     sys.exit(main())

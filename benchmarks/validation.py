@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 from dtfehydro.analysis.exact import gresho, sedov_radius, sedov_taylor  # noqa: E402
 from dtfehydro.config import load_config  # noqa: E402
 from dtfehydro.problems import REGISTRY  # noqa: E402
-from dtfehydro.simulation import Simulation  # noqa: E402
+from dtfehydro.driver.simulation import Simulation  # noqa: E402
 
 DECKS = ROOT / "problems"
 FIG = ROOT / "docs" / "figures"

@@ -20,8 +20,8 @@ from dtfehydro.config import (ConfigError, check_config, config_to_toml, default
                               dumps_toml, load_config, output_dir, problem_registry)
 from dtfehydro.io.checkpoint import CheckpointError
 from dtfehydro.io.snapshot import SnapshotError, read_snapshot, state_from_snapshot, write_snapshot
-from dtfehydro.registry import RegistryError, lookup
-from dtfehydro.state import StateError
+from dtfehydro.core.registry import RegistryError, lookup
+from dtfehydro.core.state import StateError
 
 log = logging.getLogger("dtfehydro")
 
@@ -83,7 +83,7 @@ def _parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="median per-step cost split by part, DTFE and SPH, peak "
                         "memory (docs/performance.md)")
-    from dtfehydro.bench import add_arguments as _bench_arguments
+    from dtfehydro.driver.bench import add_arguments as _bench_arguments
     _bench_arguments(be)
 
     th = sub.add_parser("thermo", help="thermal equilibrium curve, stability and cooling "
@@ -115,7 +115,7 @@ def cmd_run(args) -> int:
     cfg = load_config(args.deck, overrides)
     outdir = output_dir(cfg)
     state = _initial_state(cfg)
-    from dtfehydro.simulation import Simulation
+    from dtfehydro.driver.simulation import Simulation
     log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
              cfg.run.t_end, outdir)
     sim = Simulation(cfg, state, outdir)
@@ -125,7 +125,7 @@ def cmd_run(args) -> int:
 
 def cmd_restart(args) -> int:
     from dtfehydro.io.checkpoint import latest_checkpoint, read_checkpoint
-    from dtfehydro.simulation import Simulation
+    from dtfehydro.driver.simulation import Simulation
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: no such run directory")
@@ -268,7 +268,7 @@ COMMANDS["compare"] = cmd_compare
 
 
 def cmd_bench(args) -> int:
-    from dtfehydro.bench import run
+    from dtfehydro.driver.bench import run
     return run(args)
 
 

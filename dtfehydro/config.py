@@ -2,7 +2,7 @@
 
 Every key is known or rejected: an error names the file, the section, the key and the closest
 valid name.  Numbers may be plain code-unit numbers or strings with units (``"0.6 kpc"``),
-converted once here with astropy (see :mod:`dtfehydro.units`).  The resolved config (every
+converted once here with astropy (see :mod:`dtfehydro.core.units`).  The resolved config (every
 default filled in) is :meth:`Config.to_dict`; :func:`config_to_toml` gives its TOML text and
 :func:`config_from_dict` rebuilds a Config from it (e.g. from a snapshot).
 
@@ -20,11 +20,11 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from .tessellation import BACKENDS as TESSELLATION_BACKENDS
-from .tessellation import DEFAULT_BACKEND
+from dtfehydro.geometry.tessellation import BACKENDS as TESSELLATION_BACKENDS
+from dtfehydro.geometry.tessellation import DEFAULT_BACKEND
 
-from dtfehydro.registry import RegistryError, lookup
-from dtfehydro.units import UnitError, UnitSystem
+from dtfehydro.core.registry import RegistryError, lookup
+from dtfehydro.core.units import UnitError, UnitSystem
 
 HYDRO_METHODS = ("dtfe", "sph")
 VISCOSITY_MODELS = ("none", "tess", "edge", "sph")
@@ -358,7 +358,7 @@ def _number_in(value, unit: str, what: str, example: str) -> float:
     if not isinstance(value, str):
         raise _Bad(f"expected {what} like {example!r}, got {_fmt(value)}")
     import astropy.units as u
-    from dtfehydro.units import parse_quantity
+    from dtfehydro.core.units import parse_quantity
     try:
         return float(parse_quantity(value).to_value(unit, equivalencies=u.temperature()))
     except UnitError as exc:

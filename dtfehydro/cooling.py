@@ -15,7 +15,7 @@ mu = (1 + 4 y) / (1 + y) = 1.2350, so rho / (mu m_H) = (1 + y) n_H = n_tot.
 
 This module works in cgs (rho in g cm^-3, u in erg g^-1, t in s).  The hydro code converts
 at its boundary; :meth:`RadiativeModel.update_u_code` does that for a
-:class:`dtfehydro.units.UnitSystem`.
+:class:`dtfehydro.core.units.UnitSystem`.
 
 Models, by name (``RadiativeModel(cooling=..., heating=...)``):
 
@@ -42,8 +42,8 @@ import astropy.constants as _c
 import numpy as np
 
 from dtfehydro.kernels import cooling as K
-from dtfehydro.registry import lookup
-from dtfehydro.tessellation import usable_cores
+from dtfehydro.core.registry import lookup
+from dtfehydro.geometry.tessellation import usable_cores
 
 PARALLEL_MIN = 2048   # particles per thread below which the update runs in one thread
 

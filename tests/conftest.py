@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from dtfehydro.ics.lattice import bcc_lattice
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 
 @pytest.fixture

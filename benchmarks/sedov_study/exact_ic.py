@@ -2,7 +2,7 @@ import numpy as np
 from dtfehydro.analysis.exact import sedov_radius, sedov_taylor
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.problems._common import make_state
-from dtfehydro.density import dtfe_density
+from dtfehydro.geometry.volumes import dtfe_density
 G = 5/3
 
 def exact_state(n, t0, E=1.0, p_bg=1e-6, u_from="dtfe", alpha=1.0):

@@ -5,7 +5,7 @@ import validation as V
 from dtfehydro.analysis.exact import sedov_radius, sedov_taylor
 from dtfehydro.config import load_config
 from dtfehydro.problems import REGISTRY
-from dtfehydro.simulation import Simulation
+from dtfehydro.driver.simulation import Simulation
 G = 5/3
 RATIO = V.ke_weighted_radius_ratio(G)
 INJ = None

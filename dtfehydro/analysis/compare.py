@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..density import dtfe_density, dtfe_interpolate
-from ..sph import sph_density, sph_field
-from ..state import as_box
+from dtfehydro.geometry.volumes import dtfe_density, dtfe_interpolate
+from dtfehydro.hydro.sph.scheme import sph_density, sph_field
+from dtfehydro.core.state import as_box
 
 SECTORS = {1: "rho_SPH/<rho> < 1",
            2: "1 <= rho_SPH/<rho> <= 10, DTFE below SPH",
@@ -220,7 +220,7 @@ def compare_snapshot(path, out=None, axis: str = "z", at: float | None = None,
     sectors.csv into ``out`` (default: <snapshot stem>_compare next to it).  ``n_neighbours``
     defaults to the snapshot's [hydro] n_neighbours, else 40.  Returns the :func:`compare`
     dict plus ``files``."""
-    from ..io.snapshot import read_snapshot
+    from dtfehydro.io.snapshot import read_snapshot
     snap = read_snapshot(path)
     path = Path(path)
     out = Path(out) if out is not None else path.with_name(path.stem + "_compare")

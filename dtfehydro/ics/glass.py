@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..forces import HydroParams, evaluate
-from ..state import ParticleState, as_box
+from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate
+from dtfehydro.core.state import ParticleState, as_box
 
 log = logging.getLogger("dtfehydro")
 

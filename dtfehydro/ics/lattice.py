@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtfehydro.state import as_box
+from dtfehydro.core.state import as_box
 
 _RTOL = 1e-9
 

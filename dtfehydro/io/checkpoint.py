@@ -32,7 +32,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 log = logging.getLogger("dtfehydro")
 

@@ -23,8 +23,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from dtfehydro.state import ParticleState
-from dtfehydro.units import DIMENSIONS, UnitSystem
+from dtfehydro.core.state import ParticleState
+from dtfehydro.core.units import DIMENSIONS, UnitSystem
 
 PART = "PartType0"
 
@@ -131,7 +131,7 @@ def write_snapshot(path, state: ParticleState, fields: dict | None = None,
     """Write ``state`` and the per-particle ``fields`` (name -> array of N rows) to ``path``.
 
     A field value may also be ``(array, dimension, description)`` with ``dimension`` a key
-    of :data:`dtfehydro.units.DIMENSIONS`; names in :data:`FIELD_INFO` need only the array.
+    of :data:`dtfehydro.core.units.DIMENSIONS`; names in :data:`FIELD_INFO` need only the array.
 
     ``config_dict`` is the resolved config (``Config.to_dict()``, or a Config) stored in
     /Parameters; ``units_cgs`` the /Units attributes (``UnitSystem.cgs()``; default cgs).

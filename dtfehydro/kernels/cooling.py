@@ -15,7 +15,7 @@ sources); every other constant comes in as an argument.
 """
 import math
 
-from . import jit
+from dtfehydro.kernels import jit
 
 
 @jit

@@ -6,7 +6,7 @@ orientation; zero for a flat tetrahedron of a degenerate set).
 """
 import numpy as np
 
-from . import jit
+from dtfehydro.kernels import jit
 
 
 @jit

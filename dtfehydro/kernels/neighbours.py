@@ -1,4 +1,4 @@
-"""Neighbour-search kernels (numba) for the SPH pair list (dtfehydro.sph).
+"""Neighbour-search kernels (numba) for the SPH pair list (dtfehydro.hydro.sph.scheme).
 
 Distances are computed the way the reference search (scipy's cKDTree on the explicit periodic
 images, ``sph._neighbours_reference``) computes them: the image of x_j is x_j + s L, d =
@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from . import jit
+from dtfehydro.kernels import jit
 
 GUESS = 1.05   # grid_knn: next threshold / the previous particle's m-th distance
 

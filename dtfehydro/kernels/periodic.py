@@ -16,7 +16,7 @@ padded tessellation:
 """
 import numpy as np
 
-from . import jit
+from dtfehydro.kernels import jit
 
 
 @jit

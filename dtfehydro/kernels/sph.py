@@ -1,6 +1,6 @@
 """SPH pair kernels (numba): density, velocity divergence and curl, forces and du/dt.
 
-All loops run over a symmetric pair list (i < j, each pair once; dtfehydro.sph builds it) in a
+All loops run over a symmetric pair list (i < j, each pair once; dtfehydro.hydro.sph.scheme builds it) in a
 fixed order, so results are bitwise reproducible.  ``dx[p] = x_i - x_j`` (minimum image) and
 ``r[p] = |dx[p]|`` for the pair p = (i, j).  Kernel: the M4 cubic spline (Monaghan 1992),
 support 2h,
@@ -13,7 +13,7 @@ grad_i W_ij = [dW/dr(r, h_i) + dW/dr(r, h_j)] / 2 * dx / r (Hernquist & Katz 198
 """
 import math
 
-from . import jit
+from dtfehydro.kernels import jit
 
 
 @jit

@@ -1,7 +1,7 @@
 """Tessellation artificial viscosity (numba): a viscous pressure per tetrahedron."""
 import numpy as np
 
-from . import jit
+from dtfehydro.kernels import jit
 
 
 @jit

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtfehydro.state import ParticleState, as_box
+from dtfehydro.core.state import ParticleState, as_box
 
 
 def check_gamma(gamma) -> float:

@@ -18,7 +18,7 @@ import astropy.units as u
 import numpy as np
 
 from dtfehydro.problems._common import check_gamma, make_state, positive_int
-from dtfehydro.units import UnitError, parse_quantity
+from dtfehydro.core.units import UnitError, parse_quantity
 
 NAME = "ism"
 T_END = "15 Myr"
@@ -71,7 +71,7 @@ def physical(params: dict) -> dict:
 def make_ic(params: dict, gamma: float, config=None):
     from dtfehydro.config import ThermoConfig
     from dtfehydro.cooling import K_B, M_H
-    from dtfehydro.units import UnitSystem
+    from dtfehydro.core.units import UnitSystem
 
     g = check_gamma(gamma)
     n = positive_int(params, "n", NAME, minimum=8)

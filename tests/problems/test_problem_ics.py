@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dtfehydro.problems import REGISTRY
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 G = 5 / 3
 DECKS = Path(__file__).resolve().parents[2] / "problems"

@@ -109,7 +109,7 @@ def test_restart_is_bitwise(visc, tmp_path, reference, caplog):
 def test_stop_file_checkpoints_and_restarts_bitwise(tmp_path, reference):
     from dtfehydro.config import load_config
     from dtfehydro.problems import REGISTRY
-    from dtfehydro.simulation import Simulation
+    from dtfehydro.driver.simulation import Simulation
     out = tmp_path / "run"
     cfg = load_config(DECK, SMALL)
     sim = Simulation(cfg, REGISTRY["sod"].make_ic(cfg.problem.params, cfg.hydro.gamma), out)
@@ -124,7 +124,7 @@ def test_stop_file_checkpoints_and_restarts_bitwise(tmp_path, reference):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_checkpoints_and_restarts_bitwise(sig, tmp_path, reference, monkeypatch):
-    from dtfehydro.simulation import Simulation
+    from dtfehydro.driver.simulation import Simulation
     record = Simulation._record
 
     def record_and_signal(self, row):
@@ -271,7 +271,7 @@ def test_every_tessellation_backend_gives_bitwise_the_same_run(settings, tmp_pat
                                                                monkeypatch):
     """The Qhull reference and the numba backend on parallel slabs (forced on this small tube:
     3 slabs along it) give bitwise the same run as the default (numba)."""
-    import dtfehydro.tessellation as T
+    import dtfehydro.geometry.tessellation as T
     monkeypatch.setattr(T, "PARALLEL_MIN", 10)
     ref = reference("tess")
     out = tmp_path / "run"

@@ -10,7 +10,7 @@ import pytest
 from dtfehydro.cli import main
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.io.snapshot import read_snapshot, write_snapshot
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 DECK = Path(__file__).resolve().parents[2] / "problems" / "sod.toml"
 SMALL = ["problem.n_x=16", "problem.n_yz=2", "run.t_end=0.06"]
@@ -148,7 +148,7 @@ def test_positions_outside_the_box_are_wrapped_with_a_warning(tmp_path, capsys):
 # ----------------------------------------------------------------------------- run time
 
 def test_nan_at_run_time_exit_1_with_diagnostic_snapshot(tmp_path, capsys, monkeypatch):
-    from dtfehydro.simulation import Simulation
+    from dtfehydro.driver.simulation import Simulation
     step = Simulation.step
 
     def poisoned(self, dt):
@@ -166,7 +166,7 @@ def test_nan_at_run_time_exit_1_with_diagnostic_snapshot(tmp_path, capsys, monke
 
 
 def test_collapsed_time_step_exit_1(tmp_path, capsys, monkeypatch):
-    import dtfehydro.simulation as simulation
+    import dtfehydro.driver.simulation as simulation
     real = simulation.timestep
 
     def collapsing(state, d, *args):

@@ -10,7 +10,7 @@ import pytest
 from dtfehydro import cli
 from dtfehydro import config as config_mod
 from dtfehydro.io.snapshot import read_snapshot, write_snapshot
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 
 def _make_ic(params, gamma):
@@ -34,7 +34,7 @@ def fake(monkeypatch):
         def run(self):
             calls.append("run")
 
-    monkeypatch.setitem(sys.modules, "dtfehydro.simulation",
+    monkeypatch.setitem(sys.modules, "dtfehydro.driver.simulation",
                         types.SimpleNamespace(Simulation=FakeSimulation))
     return calls
 
@@ -118,7 +118,7 @@ def test_runtime_error_exit_1(tmp_path, fake, monkeypatch, capsys):
         def run(self):
             raise RuntimeError("tessellation failed\nsecond line")
 
-    monkeypatch.setitem(sys.modules, "dtfehydro.simulation", types.SimpleNamespace(Simulation=Boom))
+    monkeypatch.setitem(sys.modules, "dtfehydro.driver.simulation", types.SimpleNamespace(Simulation=Boom))
     monkeypatch.delenv("DTFEHYDRO_DEBUG", raising=False)
     (tmp_path / "d.toml").write_text(GOOD)
     monkeypatch.chdir(tmp_path)

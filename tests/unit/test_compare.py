@@ -8,7 +8,7 @@ from dtfehydro.analysis.compare import compare, sector_table, sectors
 from dtfehydro.cli import main
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.io.snapshot import write_snapshot
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 
 def test_sector_definitions():

@@ -11,8 +11,8 @@ from dtfehydro.analysis import thermo
 from dtfehydro.cooling import (K_B, M_H, SEC_PER_MYR, RadiativeError, RadiativeModel,
                                X_DEFAULT, MU_DEFAULT)
 from dtfehydro.kernels import cooling as KC
-from dtfehydro.registry import RegistryError
-from dtfehydro.units import UnitSystem
+from dtfehydro.core.registry import RegistryError
+from dtfehydro.core.units import UnitSystem
 
 from . import twins
 

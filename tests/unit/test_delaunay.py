@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-import dtfehydro.tessellation as T
+import dtfehydro.geometry.tessellation as T
 from dtfehydro.kernels import delaunay as D
 from dtfehydro.kernels.periodic import canonical_order, keep_periodic
-from dtfehydro.tessellation import jitter, mean_spacing, periodic_delaunay, periodic_images
+from dtfehydro.geometry.tessellation import jitter, mean_spacing, periodic_delaunay, periodic_images
 
 
 def _exact_orient_ref(a, b, c, d):
@@ -288,7 +288,7 @@ def test_edge_kernel_equals_its_numpy_twin(case):
 
 
 def test_threaded_tet_volumes_are_bitwise_the_serial_ones(monkeypatch):
-    import dtfehydro.density as DN
+    import dtfehydro.geometry.volumes as DN
     rng = np.random.default_rng(9)
     pos = rng.random((2000, 3))
     t = periodic_delaunay(pos, 1.0)

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from dtfehydro import dtfe_density, dtfe_interpolate
-from dtfehydro.density import interpolate_values
-from dtfehydro.forces import HydroParams, evaluate, flip_remap
+from dtfehydro.geometry.volumes import interpolate_values
+from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate, flip_remap
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.kernels.geometry import tet_geometry
-from dtfehydro.state import ParticleState
-from dtfehydro.tessellation import periodic_delaunay, tet_keys
+from dtfehydro.core.state import ParticleState
+from dtfehydro.geometry.tessellation import periodic_delaunay, tet_keys
 
 
 def _sc_lattice(n, box=1.0):
@@ -85,7 +85,7 @@ def test_incomplete_cover_is_detected_and_the_margin_enlarged(caplog, monkeypatc
     """A triangulation whose kept tetrahedra all pass the circumsphere check but do not fill the
     box (seen next to the large voids of a two-phase ISM at 3 spacings) is never returned: the
     volume check makes the margin grow, as the circumsphere check does."""
-    import dtfehydro.tessellation as T
+    import dtfehydro.geometry.tessellation as T
     rng = np.random.default_rng(11)
     pos = rng.random((600, 3))
     real = T._check_volume
@@ -190,7 +190,7 @@ def test_edge_viscosity_conserves_angular_momentum_and_dissipates(random_state):
     d0 = evaluate(s, HydroParams(viscosity="none"))
     d1 = evaluate(s, HydroParams(viscosity="edge"))
     f = s.mass[:, None] * (d1.acc - d0.acc)
-    from dtfehydro.tessellation import delaunay_edges
+    from dtfehydro.geometry.tessellation import delaunay_edges
     ed = delaunay_edges(d1.tess)
     # unwrapped positions: every edge's force acts along its image vector, so sum the
     # torques pair by pair (x_i x F + (x_j + s L) x (-F) = (x_i - x_j - s L) x F = 0)
@@ -239,7 +239,7 @@ def test_flip_remap_keeps_pressure_and_energy():
     d_old = evaluate(s, p)
     s.pos += 0.02 * rng.normal(size=(n, 3)) * d_old.spacing.mean()   # enough motion to flip
     vstar_old = np.empty(n)
-    from dtfehydro.density import star_volumes, tet_volumes
+    from dtfehydro.geometry.volumes import star_volumes, tet_volumes
     vstar_old = star_volumes(d_old.tess, tet_volumes(d_old.tess, s.pos)[0])
     p_before = 4 * (p.gamma - 1) * s.mass * s.u / vstar_old
     e_before = np.sum(s.mass * s.u)
@@ -267,7 +267,7 @@ def test_bcc_star_centroids_are_the_particles(bcc_state):
 def test_kdk_step_conserves_momentum_and_energy(reg, remap, visc):
     """A few steps on a jittered lattice with motion: momentum to round-off; energy to the
     integrator's O(dt^2) error (remap and regularisation move no energy)."""
-    from dtfehydro.integrator import init_switch, kdk_step, timestep
+    from dtfehydro.driver.integrator import init_switch, kdk_step, timestep
     rng = np.random.default_rng(8)
     pos = bcc_lattice((5, 5, 5), 1.0)
     n = pos.shape[0]
@@ -289,7 +289,7 @@ def test_kdk_step_conserves_momentum_and_energy(reg, remap, visc):
 def test_energy_error_is_second_order_in_dt_without_flips():
     """Smooth adiabatic flow on a BCC lattice (a sound wave: no flips): the energy error of a
     fixed time interval falls ~4x when dt halves."""
-    from dtfehydro.integrator import kdk_step
+    from dtfehydro.driver.integrator import kdk_step
     from dtfehydro.problems import REGISTRY
     mod = REGISTRY["soundwave"]
     par = dict(mod.PARAMS, n_x=8, n_yz=2, amplitude=0.05)
@@ -319,8 +319,8 @@ def test_tessellation_is_canonical_whatever_the_margin_and_order():
     c = periodic_delaunay(pos[perm], 1.0, ids=ids[perm], margin=3.0)
     assert np.array_equal(perm[c.tets], a.tets) and np.array_equal(c.shifts, a.shifts)
     # and the evaluation remembers the margin that passed
-    from dtfehydro.forces import HydroParams, tessellate
-    from dtfehydro.state import ParticleState
+    from dtfehydro.hydro.dtfe.scheme import HydroParams, tessellate
+    from dtfehydro.core.state import ParticleState
     st = ParticleState(pos, 0.0, 1.0 / 800, 1.0, ids, np.ones(3))
     t1 = tessellate(st, HydroParams(margin=1.0))        # too thin: retried and enlarged
     assert st.margin_hint > 1.0 and t1.retries >= 1

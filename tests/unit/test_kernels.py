@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from dtfehydro.forces import HydroParams, evaluate
+from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate
 from dtfehydro.kernels import geometry as K
 from dtfehydro.kernels import viscosity as KV
-from dtfehydro.tessellation import periodic_delaunay
+from dtfehydro.geometry.tessellation import periodic_delaunay
 
 from . import twins
 
@@ -99,7 +99,7 @@ def test_work_weighted_heating_matches_twin_and_total(random_state):
 
 
 def test_delaunay_edges_match_brute_force(random_state):
-    from dtfehydro.tessellation import delaunay_edges
+    from dtfehydro.geometry.tessellation import delaunay_edges
     s = random_state
     t = _tess(s)
     ed = delaunay_edges(t)
@@ -118,7 +118,7 @@ def test_delaunay_edges_match_brute_force(random_state):
 
 
 def test_edge_viscosity_kernels_match_twins(random_state):
-    from dtfehydro.tessellation import delaunay_edges
+    from dtfehydro.geometry.tessellation import delaunay_edges
     s = random_state
     d = evaluate(s, HydroParams(viscosity="none"))
     t = d.tess

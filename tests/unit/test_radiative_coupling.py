@@ -16,7 +16,7 @@ from dtfehydro.config import ConfigError, load_config
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.problems import REGISTRY
 from dtfehydro.problems._common import make_state
-from dtfehydro.simulation import Simulation
+from dtfehydro.driver.simulation import Simulation
 
 DECK = Path(__file__).resolve().parents[2] / "problems" / "ism_small.toml"
 TINY = ["problem.n=512", "problem.glass_steps=20"]

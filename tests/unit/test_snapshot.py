@@ -5,8 +5,8 @@ import pytest
 
 from dtfehydro.io.snapshot import (SnapshotError, read_snapshot, snapshot_name,
                                    state_from_snapshot, write_snapshot)
-from dtfehydro.state import ParticleState
-from dtfehydro.units import UnitSystem
+from dtfehydro.core.state import ParticleState
+from dtfehydro.core.units import UnitSystem
 
 CONFIG = {"run": {"name": "t", "t_end": 1.0, "dt_max": float("inf")},
           "output": {"snapshot_times": []},

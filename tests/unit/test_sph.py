@@ -1,4 +1,4 @@
-"""SPH mode (dtfehydro.sph, kernels/sph.py): kernels vs twins, density vs brute force, the
+"""SPH mode (dtfehydro.hydro.sph.scheme, kernels/sph.py): kernels vs twins, density vs brute force, the
 neighbour count, pair list, conservation in all four force/viscosity combinations, config and
 CLI wiring."""
 from pathlib import Path
@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 import dtfehydro
-from dtfehydro.forces import HydroParams, evaluate
+from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate
 from dtfehydro.ics.lattice import bcc_lattice
-from dtfehydro.integrator import timestep
+from dtfehydro.driver.integrator import timestep
 from dtfehydro.kernels import sph as KS
-from dtfehydro.sph import neighbours, sph_field
-from dtfehydro.state import ParticleState
+from dtfehydro.hydro.sph.scheme import neighbours, sph_field
+from dtfehydro.core.state import ParticleState
 
 from . import twins
 
@@ -292,7 +292,7 @@ def _case(name):
 @pytest.mark.parametrize("name", ["random cube", "random box k=8", "perturbed bcc", "thin tube",
                                   "bcc ties", "bcc ties k=32", "clumps", "duplicates"])
 def test_fast_neighbours_bitwise_equal_to_reference(name):
-    from dtfehydro.sph import _neighbours_fast, _neighbours_reference
+    from dtfehydro.hydro.sph.scheme import _neighbours_fast, _neighbours_reference
     pos, box, k = _case(name)
     ref = _neighbours_reference(pos, box, k)
     _same_neighbours(neighbours(pos, box, k), ref)
@@ -313,7 +313,7 @@ def test_fast_neighbours_bitwise_equal_to_reference(name):
 
 def test_fast_neighbours_sph_density_and_forces_identical(random_state):
     """Same pair list, hence bitwise the same SPH evaluation as with the reference search."""
-    import dtfehydro.sph as S
+    import dtfehydro.hydro.sph.scheme as S
     s = random_state
     p = HydroParams(method="sph", viscosity="sph")
     d_fast = evaluate(s, p)
@@ -329,7 +329,7 @@ def test_fast_neighbours_sph_density_and_forces_identical(random_state):
 
 def test_neighbour_kernels_match_twins():
     from dtfehydro.kernels import neighbours as KN
-    from dtfehydro.sph import pair_union
+    from dtfehydro.hydro.sph.scheme import pair_union
     rng = np.random.default_rng(4)
     box = np.array([1.0, 0.8, 1.2])
     n, m = 700, 21

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .forces import Derivatives, HydroParams, evaluate
-from .integrator import init_switch, kdk_step, timestep
-from .state import ParticleState, StateError, validate_state
-from .tessellation import TessellationError, changed_tets, tet_keys
+from dtfehydro import __version__
+from dtfehydro.hydro.dtfe.scheme import Derivatives, HydroParams, evaluate
+from dtfehydro.driver.integrator import init_switch, kdk_step, timestep
+from dtfehydro.core.state import ParticleState, StateError, validate_state
+from dtfehydro.geometry.tessellation import TessellationError, changed_tets, tet_keys
 
 log = logging.getLogger("dtfehydro")
 
@@ -155,7 +155,7 @@ class Simulation:
     def write_snapshot(self) -> Path | None:
         if self.outdir is None:
             return None
-        from .io.snapshot import snapshot_name, write_snapshot
+        from dtfehydro.io.snapshot import snapshot_name, write_snapshot
         path = self.outdir / snapshot_name(self._snap_index)
         write_snapshot(path, self.state, self.snapshot_fields(), self.cfg.to_dict(),
                        self._units_cgs())
@@ -166,7 +166,7 @@ class Simulation:
 
     def _units_cgs(self) -> dict:
         try:
-            from .units import units_cgs
+            from dtfehydro.core.units import units_cgs
             return units_cgs(self.cfg)
         except Exception:   # units module without this helper: dimensionless code units
             return {"length": 1.0, "mass": 1.0, "time": 1.0}
@@ -175,7 +175,7 @@ class Simulation:
         """Open run.log and diagnostics.csv; ``resume_step``: a restart, which keeps the rows
         up to that step (later ones were written after the checkpoint) and appends."""
         self.outdir.mkdir(parents=True, exist_ok=True)
-        from .config import config_to_toml
+        from dtfehydro.config import config_to_toml
         (self.outdir / "config.toml").write_text(config_to_toml(self.cfg))
         self._log_handler = logging.FileHandler(self.outdir / "run.log", mode="a")
         self._log_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
@@ -359,7 +359,7 @@ class Simulation:
         s = self.state
         path = None
         if self.outdir is not None:
-            from .io.snapshot import write_snapshot
+            from dtfehydro.io.snapshot import write_snapshot
             path = self.outdir / f"failure_step{s.step:06d}.h5"
             try:
                 write_snapshot(path, s, {}, self.cfg.to_dict(), self._units_cgs())
@@ -433,8 +433,8 @@ class Simulation:
         the state (with ``extra``), the derivatives held between steps (evaluated at mid-step
         u and the predicted velocity, so not recomputable from the state) except the pure
         geometry of the tessellation (``DERIVABLE``), and the run's bookkeeping."""
-        from .config import config_to_toml
-        from .io.checkpoint import Checkpoint
+        from dtfehydro.config import config_to_toml
+        from dtfehydro.io.checkpoint import Checkpoint
         arrays, scalars = {}, {}
         for name, v in _fields_of(self.deriv).items():
             if name in DERIVABLE:
@@ -455,7 +455,7 @@ class Simulation:
         """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
         if self.outdir is None or self._last_ckpt_step == self.state.step:
             return None
-        from .io.checkpoint import checkpoint_name, prune_checkpoints, write_checkpoint
+        from dtfehydro.io.checkpoint import checkpoint_name, prune_checkpoints, write_checkpoint
         path = write_checkpoint(self.checkpoint_dir / checkpoint_name(self.state.step),
                                 self.checkpoint_state())
         prune_checkpoints(self.checkpoint_dir, self.cfg.checkpoint.keep)
@@ -468,7 +468,7 @@ class Simulation:
     def _remove_old_checkpoints(self) -> None:
         """A fresh run in a used run directory: the old run's checkpoints must not be taken
         for this run's."""
-        from .io.checkpoint import list_checkpoints
+        from dtfehydro.io.checkpoint import list_checkpoints
         old = list_checkpoints(self.checkpoint_dir) if self.outdir is not None else []
         if old:
             log.warning("removing %d checkpoints of an earlier run in %s", len(old),
@@ -483,8 +483,8 @@ class Simulation:
         ``overrides`` ("section.key=value") change the checkpoint's config; each changed key is
         logged (a changed physics key ends the bitwise identity with the uninterrupted run).
         """
-        from .config import config_from_dict
-        from .io.checkpoint import Checkpoint, read_checkpoint
+        from dtfehydro.config import config_from_dict
+        from dtfehydro.io.checkpoint import Checkpoint, read_checkpoint
         ckpt = source if isinstance(source, Checkpoint) else read_checkpoint(source)
         saved = tomllib.loads(ckpt.config_toml)
         cfg = config_from_dict(saved, source=str(ckpt.path or "<checkpoint>"),

@@ -21,14 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dtfehydro.density import star_volumes, tet_volumes  # noqa: E402
-from dtfehydro.forces import HydroParams, evaluate  # noqa: E402
+from dtfehydro.geometry.volumes import star_volumes, tet_volumes  # noqa: E402
+from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate  # noqa: E402
 from dtfehydro.ics.lattice import bcc_lattice  # noqa: E402
-from dtfehydro.integrator import init_switch, kdk_step, timestep  # noqa: E402
+from dtfehydro.driver.integrator import init_switch, kdk_step, timestep  # noqa: E402
 from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate  # noqa: E402,E501
 from dtfehydro.kernels.viscosity import tet_viscous_pressure, viscous_heating  # noqa: E402
-from dtfehydro.state import ParticleState  # noqa: E402
-from dtfehydro.tessellation import changed_tets, periodic_delaunay, tet_keys, usable_cores  # noqa: E402,E501
+from dtfehydro.core.state import ParticleState  # noqa: E402
+from dtfehydro.geometry.tessellation import changed_tets, periodic_delaunay, tet_keys, usable_cores  # noqa: E402,E501
 
 
 def make_state(n_target: int, seed: int = 0) -> ParticleState:
@@ -111,7 +111,7 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     step()
 
     # SPH mode on the same particles: neighbour search, and a full step
-    from dtfehydro.sph import neighbours
+    from dtfehydro.hydro.sph.scheme import neighbours
     ps = HydroParams(method="sph", viscosity="sph")
     s2 = make_state(n_target)
     t_ngb = _time(lambda: neighbours(s2.pos, s2.box, ps.n_neighbours), reps)

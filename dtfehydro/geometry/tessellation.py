@@ -37,10 +37,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay
 
-from .kernels.delaunay import delaunay as _numba_delaunay
-from .kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
+from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
+from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
                                periodic_volume, rows_sorted, sorted_rows4, unique_edges)
-from .state import as_box
+from dtfehydro.core.state import as_box
 
 log = logging.getLogger("dtfehydro")
 

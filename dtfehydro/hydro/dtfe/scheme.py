@@ -15,13 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import eos
-from .density import DIM_FACTOR, star_volumes, tet_volumes
-from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate
-from .kernels.viscosity import (edge_viscosity, edge_volume_sum, tet_conduction,
+from dtfehydro.hydro import eos
+from dtfehydro.geometry.volumes import DIM_FACTOR, star_volumes, tet_volumes
+from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate
+from dtfehydro.kernels.viscosity import (edge_viscosity, edge_volume_sum, tet_conduction,
                                 tet_viscous_pressure, viscous_heating, viscous_heating_work)
-from .state import ParticleState
-from .tessellation import (DEFAULT_BACKEND, Tessellation, delaunay_edges, mean_spacing,
+from dtfehydro.core.state import ParticleState
+from dtfehydro.geometry.tessellation import (DEFAULT_BACKEND, Tessellation, delaunay_edges, mean_spacing,
                            periodic_delaunay)
 
 SWITCHED_MODELS = ("tess", "edge")   # viscosity models with a per-particle alpha (the switch)
@@ -138,7 +138,7 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
     ``params.method == "sph"``: the SPH derivatives (sph.evaluate; ``tess`` and ``vstar_old``
     unused)."""
     if params.method == "sph":
-        from . import sph
+        from dtfehydro.hydro.sph import scheme as sph
         return sph.evaluate(state, params, vel=vel)
     if tess is None:
         tess = tessellate(state, params)
@@ -192,7 +192,7 @@ def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | Non
         q_edge = add_edge_viscosity(state, params, tess, state.pos, vol, vel, rho, cs, acc,
                                     dudt)
     elif params.viscosity == "sph":     # Monaghan (1992) Pi_ij on the SPH pairs (sph.py)
-        from .sph import add_sph_viscosity
+        from dtfehydro.hydro.sph.scheme import add_sph_viscosity
         add_sph_viscosity(state, params, vel, rho, cs, acc, dudt)
     if params.conduction > 0:
         tet_conduction(tess.tets, state.u, state.mass, cs, vstar, params.conduction, dudt)

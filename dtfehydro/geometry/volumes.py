@@ -5,9 +5,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .kernels.geometry import star_sum, tet_geometry
-from .state import as_box
-from .tessellation import Tessellation, periodic_delaunay, usable_cores
+from dtfehydro.kernels.geometry import star_sum, tet_geometry
+from dtfehydro.core.state import as_box
+from dtfehydro.geometry.tessellation import Tessellation, periodic_delaunay, usable_cores
 
 DIM_FACTOR = 4.0   # D + 1 for D = 3
 PARALLEL_MIN_TETS = 100_000   # tetrahedra per thread below which tet_volumes uses one thread

@@ -46,21 +46,21 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import eos
-from .density import _prepare, star_volumes, tet_volumes
-from .forces import Derivatives, HydroParams
-from .kernels.geometry import dtfe_forces, star_count, star_sum, tet_rate
-from .kernels.neighbours import cell_sort as _cell_sort
-from .kernels.neighbours import grid_knn as _grid_knn
-from .kernels.neighbours import image_distances as _image_distances
-from .kernels.neighbours import pair_buckets as _pair_buckets
-from .kernels.neighbours import pair_compact as _pair_compact
-from .kernels.neighbours import pair_dx as _pair_dx
-from .kernels.sph import sph_density as _sph_density_kernel
-from .kernels.sph import sph_forces, sph_velocity_derivatives
-from .kernels.viscosity import tet_viscous_pressure, viscous_heating
-from .state import ParticleState
-from .tessellation import Tessellation, periodic_delaunay, periodic_images
+from dtfehydro.hydro import eos
+from dtfehydro.geometry.volumes import _prepare, star_volumes, tet_volumes
+from dtfehydro.hydro.dtfe.scheme import Derivatives, HydroParams
+from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_rate
+from dtfehydro.kernels.neighbours import cell_sort as _cell_sort
+from dtfehydro.kernels.neighbours import grid_knn as _grid_knn
+from dtfehydro.kernels.neighbours import image_distances as _image_distances
+from dtfehydro.kernels.neighbours import pair_buckets as _pair_buckets
+from dtfehydro.kernels.neighbours import pair_compact as _pair_compact
+from dtfehydro.kernels.neighbours import pair_dx as _pair_dx
+from dtfehydro.kernels.sph import sph_density as _sph_density_kernel
+from dtfehydro.kernels.sph import sph_forces, sph_velocity_derivatives
+from dtfehydro.kernels.viscosity import tet_viscous_pressure, viscous_heating
+from dtfehydro.core.state import ParticleState
+from dtfehydro.geometry.tessellation import Tessellation, periodic_delaunay, periodic_images
 
 BALSARA_EPS = 1e-4
 MAX_TRIES = 12
@@ -408,7 +408,7 @@ def evaluate(state: ParticleState, params: HydroParams, vel: np.ndarray | None =
             acc += force / mass[:, None]
             viscous_heating(tess.tets, q, dvdt, mass, dudt)
         else:
-            from .forces import add_edge_viscosity
+            from dtfehydro.hydro.dtfe.scheme import add_edge_viscosity
             q_edge = add_edge_viscosity(state, params, tess, pos, vol, vel, rho, cs, acc, dudt)
     else:
         tess = _empty_tessellation(n, state.box)

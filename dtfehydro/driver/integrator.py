@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .density import star_volumes, tet_volumes
-from .kernels.geometry import star_centroid_offset, tet_signal_timestep
-from .kernels.viscosity import edge_signal_timestep
-from .forces import SWITCHED_MODELS, Derivatives, HydroParams, evaluate
-from .tessellation import delaunay_edges
-from .state import ParticleState
+from dtfehydro.geometry.volumes import star_volumes, tet_volumes
+from dtfehydro.kernels.geometry import star_centroid_offset, tet_signal_timestep
+from dtfehydro.kernels.viscosity import edge_signal_timestep
+from dtfehydro.hydro.dtfe.scheme import SWITCHED_MODELS, Derivatives, HydroParams, evaluate
+from dtfehydro.geometry.tessellation import delaunay_edges
+from dtfehydro.core.state import ParticleState
 
 U_FLOOR_FRACTION = 1e-12
 
