@@ -1,14 +1,28 @@
 """dtfehydro: self-consistent DTFE particle hydrodynamics.
 
-Public functions: dtfe_density, dtfe_interpolate, sph_density, read_snapshot.
+Public functions: dtfe_density, dtfe_interpolate, interpolate_values, sph_density,
+read_snapshot; the Simulation driver.  They are loaded on first use, so that importing a light
+module (``dtfehydro.config``) does not load numba or scipy.
 """
 __version__ = "0.1.0"
 
-from dtfehydro.geometry.volumes import dtfe_density, dtfe_interpolate  # noqa: E402,F401
-from dtfehydro.hydro.sph.scheme import sph_density  # noqa: E402,F401
+_PUBLIC = {
+    "dtfe_density": "dtfehydro.geometry.volumes",
+    "dtfe_interpolate": "dtfehydro.geometry.volumes",
+    "interpolate_values": "dtfehydro.geometry.volumes",
+    "sph_density": "dtfehydro.hydro.sph.kernel",
+    "read_snapshot": "dtfehydro.io.snapshot",
+    "Simulation": "dtfehydro.driver.simulation",
+}
+__all__ = sorted(_PUBLIC)
 
 
-def read_snapshot(path):
-    """Read a snapshot written by dtfehydro (Gadget-HDF5 layout) into a dict of arrays."""
-    from dtfehydro.io.snapshot import read_snapshot as _read
-    return _read(path)
+def __getattr__(name):
+    if name in _PUBLIC:
+        import importlib
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'dtfehydro' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

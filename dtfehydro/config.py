@@ -716,3 +716,27 @@ def default_deck(problem: str) -> str:
                 add(f"{f.name} = {_toml_value(value)}", comment)
     width = max(len(t) for t, c in rows if c)
     return "\n".join(f"{t:<{width}}  # {c}" if c else t for t, c in rows) + "\n"
+
+
+@dataclass(frozen=True)
+class Physics:
+    """The physics sections of a config, for a scheme outside a run (tests, benchmarks, the
+    glass generator): :func:`physics`."""
+
+    hydro: HydroConfig
+    viscosity: ViscosityConfig
+    tessellation: TessellationConfig
+    thermo: ThermoConfig = ThermoConfig()
+    units: UnitSystem = UnitSystem()
+
+
+def physics(hydro: dict | None = None, viscosity: dict | None = None,
+            tessellation: dict | None = None, thermo: dict | None = None) -> Physics:
+    """Validated physics sections from plain dicts (code units; every default filled in), e.g.
+    ``make_scheme(physics(hydro={"method": "sph"}))``."""
+    ctx, units = _Ctx("<physics>"), UnitSystem()
+    tables = {"hydro": hydro or {}, "viscosity": viscosity or {},
+              "tessellation": tessellation or {}, "thermo": thermo or {}}
+    built = {name: _build_section(name, _SECTIONS[name], table, ctx, units)
+             for name, table in tables.items()}
+    return Physics(**built)

@@ -43,7 +43,7 @@ import numpy as np
 
 from dtfehydro.kernels import cooling as K
 from dtfehydro.core.registry import lookup
-from dtfehydro.geometry.tessellation import usable_cores
+from dtfehydro.core.cpu import usable_cores
 
 PARALLEL_MIN = 2048   # particles per thread below which the update runs in one thread
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from dtfehydro.geometry.volumes import dtfe_density, dtfe_interpolate
-from dtfehydro.hydro.sph.scheme import sph_density, sph_field
+from dtfehydro.hydro.sph.kernel import sph_density, sph_field
 from dtfehydro.core.state import as_box
 
 SECTORS = {1: "rho_SPH/<rho> < 1",

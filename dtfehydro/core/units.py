@@ -29,6 +29,7 @@ DIMENSIONS: dict[str, tuple[int, int, int]] = {
     "pressure": (-1, 1, -2),
     "volume": (3, 0, 0),
     "specific energy rate": (2, 0, -3),
+    "frequency": (0, 0, -1),
 }
 
 _NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?inf)\s*(.*?)\s*$")

@@ -7,8 +7,11 @@ integrator, with the SPH step on the same particles and the peak memory.
 
 Particles: a BCC lattice displaced by 0.2 spacings at random (a generic, non-degenerate set
 with glass-like tessellation statistics; a relaxed 64k glass costs minutes to make).
-Figures are medians over the repetitions after one warm-up (numba compilation); the machine
-is shared, so compare ratios measured in the same run.
+The step columns are the timers of real steps of a Simulation (driver/simulation.py: the same
+code path as a run, flip remap, regularisation, switch and flip count included), read from
+its own timers (core/timers.py), not a rebuilt pipeline.  Figures are medians over the
+repetitions after one warm-up step (numba compilation); the machine is shared, so compare
+ratios measured in the same run.
 """
 from __future__ import annotations
 
@@ -21,14 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from dtfehydro.geometry.volumes import star_volumes, tet_volumes  # noqa: E402
-from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate  # noqa: E402
-from dtfehydro.ics.lattice import bcc_lattice  # noqa: E402
-from dtfehydro.driver.integrator import init_switch, kdk_step, timestep  # noqa: E402
-from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate  # noqa: E402,E501
-from dtfehydro.kernels.viscosity import tet_viscous_pressure, viscous_heating  # noqa: E402
-from dtfehydro.core.state import ParticleState  # noqa: E402
-from dtfehydro.geometry.tessellation import changed_tets, periodic_delaunay, tet_keys, usable_cores  # noqa: E402,E501
+from dtfehydro.config import config_from_dict
+from dtfehydro.core.cpu import usable_cores
+from dtfehydro.core.state import ParticleState
+from dtfehydro.driver.simulation import Simulation
+from dtfehydro.geometry.tessellation import periodic_delaunay
+from dtfehydro.ics.lattice import bcc_lattice
 
 
 def make_state(n_target: int, seed: int = 0) -> ParticleState:
@@ -50,87 +51,59 @@ def _time(f, reps):
     return float(np.median(out))
 
 
+def simulation(state: ParticleState, overrides=()) -> Simulation:
+    """A Simulation (no run directory) of ``state`` with the default physics (or
+    ``overrides``, "section.key=value"), initialised: its steps are the real steps of a run."""
+    cfg = config_from_dict({"run": {"t_end": 1e3, "name": "bench"}, "problem": {"type": "noise"}},
+                           source="<bench>", overrides=list(overrides))
+    sim = Simulation(cfg, state)
+    sim.initialise()
+    return sim
+
+
+def advance(sim: Simulation) -> dict:
+    """One real step (time step, KDK, flip count); returns its timers."""
+    dt, _ = sim._timestep()
+    sim.step(dt)
+    return sim.timers.steps[-1]
+
+
 def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     s = make_state(n_target)
-    p = HydroParams()
-    d = evaluate(s, p)
-    init_switch(s, d, p)
-    tess = d.tess
+    dtfe = simulation(s)
+    tcfg = dtfe.cfg.tessellation
+    tess = dtfe.deriv.tess
     n, m = s.n, tess.n_tets
-    threads = usable_cores() if p.threads == 0 else p.threads
-    t_tess = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin,
+    threads = usable_cores() if tcfg.threads == 0 else tcfg.threads
+    t_tess = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=tcfg.margin,
                                              threads=threads), reps)
-    t_tess1 = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin,
+    t_tess1 = _time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=tcfg.margin,
                                               threads=1), reps)
     # the reference backend (the tessellation before issue 5): fewer repetitions, it is slow
-    t_qhull = (_time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=p.margin,
+    t_qhull = (_time(lambda: periodic_delaunay(s.pos, s.box, ids=s.ids, margin=tcfg.margin,
                                                backend="qhull"), max(1, min(reps, 3)))
                if qhull else float("nan"))
 
-    vel = s.vel
-    buf = {"vstar": np.empty(n), "nstar": np.empty(n, dtype=np.int64), "dvdt": np.empty(m),
-           "dvs": np.empty(n), "coef": np.empty(m), "f": np.empty((n, 3)), "q": np.empty(m),
-           "du": np.zeros(n)}
-
-    geo = {}
-
-    def density():
-        """Volumes and gradients, star volumes and counts: the DTFE density."""
-        geo["vol"], geo["grad"] = tet_volumes(tess, s.pos)
-        star_sum(tess.tets, geo["vol"], buf["vstar"])
-        star_count(tess.tets, buf["nstar"])
-
-    def forces():
-        """dV/dt of tetrahedra and stars, tetrahedron pressures, the force scatter."""
-        grad = geo["grad"]
-        tet_rate(tess.tets, grad, vel, buf["dvdt"])
-        star_sum(tess.tets, buf["dvdt"], buf["dvs"])
-        tet_pressure_sum(tess.tets, d.P, buf["coef"])
-        dtfe_forces(tess.tets, grad, buf["coef"], buf["f"])
-
-    def viscosity():
-        tet_viscous_pressure(tess.tets, d.dvdt_tet, d.vstar, d.nstar.astype(np.float64), d.rho,
-                             d.cs, s.extra["alpha"], p.beta / p.alpha, buf["q"])
-        viscous_heating(tess.tets, buf["q"], d.dvdt_tet, s.mass, buf["du"])
-
-    density(); forces(); viscosity()             # warm-up (numba compile)
-    t_dens = _time(density, reps)
-    t_forc = _time(forces, reps)
-    t_kern = t_dens + t_forc
-    t_visc = _time(viscosity, reps)
-    state = {"d": d, "keys": tet_keys(d.tess)}
-
-    def step():
-        """A step as Simulation.step does it: the KDK step and the flip count."""
-        dt, _ = timestep(s, state["d"], 0.3)
-        state["d"] = kdk_step(s, state["d"], p, dt)
-        keys = tet_keys(state["d"].tess)
-        changed_tets(state["keys"], keys)
-        state["keys"] = keys
-
-    step()
-
-    # SPH mode on the same particles: neighbour search, and a full step
-    from dtfehydro.hydro.sph.scheme import neighbours
-    ps = HydroParams(method="sph", viscosity="sph")
-    s2 = make_state(n_target)
-    t_ngb = _time(lambda: neighbours(s2.pos, s2.box, ps.n_neighbours), reps)
-    st2 = {"d": evaluate(s2, ps)}
-
-    def sph_step():
-        dt, _ = timestep(s2, st2["d"], 0.3)
-        st2["d"] = kdk_step(s2, st2["d"], ps, dt)
-
-    sph_step()
-    # the DTFE and SPH steps alternate, so that a drift of this shared machine's speed does not
-    # bias their ratio; the ratio is the median of the per-pair ratios
-    t_d, t_s = [], []
+    # the real steps of a run (DTFE defaults; SPH mode with its viscosity on the same
+    # particles), read from the run's own timers; a warm-up step each (numba compilation).
+    # The DTFE and SPH steps alternate, so that a drift of this shared machine's speed does
+    # not bias their ratio; the ratio is the median of the per-pair ratios.
+    sph = simulation(make_state(n_target), ["hydro.method=sph", "viscosity.model=sph"])
+    advance(dtfe)
+    advance(sph)
+    td, ts = [], []
     for _ in range(reps):
-        t_d.append(_time(step, 1))
-        t_s.append(_time(sph_step, 1))
-    t_step, t_sph = float(np.median(t_d)), float(np.median(t_s))
-    t_int = max(t_step - t_tess - t_kern - t_visc, 0.0)
-    ratio = float(np.median(np.array(t_d) / np.array(t_s)))
+        td.append(advance(dtfe))
+        ts.append(advance(sph))
+
+    def med(rows, key):
+        return float(np.median([r.get(key, 0.0) for r in rows]))
+
+    t_step, t_sph = med(td, "step"), med(ts, "step")
+    parts = {k: med(td, k) for k in ("tessellation", "density", "forces", "viscosity")}
+    t_int = max(t_step - sum(parts.values()), 0.0)
+    ratio = float(np.median(np.array([r["step"] for r in td]) / np.array([r["step"] for r in ts])))
+    t_ngb = med(ts, "neighbours")
 
     # cooling: the implicit radiative update of every particle over one step (gi97 + pe_const,
     # n_H = 0.3 cm^-3, T spread over 50 K - 2e4 K, dt = 0.1 Myr: the ISM problem's regime)
@@ -144,14 +117,17 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     # I/O: one snapshot of the state with the usual fields
     from dtfehydro.io.snapshot import write_snapshot
     with tempfile.TemporaryDirectory() as tmp:
-        fields = {"Density": d.rho, "StarVolume": d.vstar, "Pressure": d.P}
-        t_io = _time(lambda: write_snapshot(Path(tmp) / "s.h5", s, fields), reps)
+        fields = dtfe.snapshot_fields()
+        t_io = _time(lambda: write_snapshot(Path(tmp) / "s.h5", dtfe.state, fields), reps)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # MiB (Linux: KiB)
     return {"cooling_s": t_cool, "snapshot_io_s": t_io, "peak_rss_mib": peak, "N": n,
-            "n_tets": m, "images": tess.n_images, "tessellation_s": t_tess,
-            "threads": threads, "backend": p.backend, "tessellation_1thread_s": t_tess1, "tessellation_qhull_s": t_qhull,
-            "kernels_s": t_kern, "density_s": t_dens, "forces_s": t_forc,
-            "viscosity_s": t_visc, "integrator_other_s": t_int,
+            "n_tets": m, "images": tess.n_images, "tessellation_s": parts["tessellation"],
+            "tessellation_alone_s": t_tess,
+            "threads": threads, "backend": tcfg.backend, "tessellation_1thread_s": t_tess1,
+            "tessellation_qhull_s": t_qhull,
+            "kernels_s": parts["density"] + parts["forces"], "density_s": parts["density"],
+            "forces_s": parts["forces"], "viscosity_s": parts["viscosity"],
+            "integrator_other_s": t_int,
             "step_s": t_step, "us_per_particle": 1e6 * t_step / n,
             "sph_neighbours_s": t_ngb, "sph_step_s": t_sph, "dtfe_over_sph": ratio}
 
@@ -189,10 +165,10 @@ def run(a) -> int:
     print(" | ".join(f"{h:>16s}" for h in ("N", "images", b, "threads", f"{b} 1 thread",
                                           "qhull", f"qhull / {b}")))
     for r in rows:
-        print(" | ".join([f"{r['N']:>16d}", f"{r['images']:>16d}", f"{r['tessellation_s']:>16.4f}",
+        print(" | ".join([f"{r['N']:>16d}", f"{r['images']:>16d}", f"{r['tessellation_alone_s']:>16.4f}",
                           f"{r['threads']:>16d}", f"{r['tessellation_1thread_s']:>16.4f}",
                           f"{r['tessellation_qhull_s']:>16.4f}",
-                          f"{r['tessellation_qhull_s'] / r['tessellation_s']:>16.2f}"]))
+                          f"{r['tessellation_qhull_s'] / r['tessellation_alone_s']:>16.2f}"]))
     print()
     print("SPH mode (40 neighbours, Monaghan viscosity + Balsara) on the same particles")
     print(" | ".join(f"{h:>16s}" for h in ("N", "neighbour search", "density+forces+visc",

@@ -1,12 +1,10 @@
-"""Simulation: the only owner of mutable run state.  step(), run(), diagnostics, outputs."""
+"""Simulation: owns the particle state and the scheme's derivatives, and composes the small
+parts of a run (driver/): the output and checkpoint schedules, diagnostics and run files, stop
+and signal handling, failure forensics, timers.  The engine never asks which scheme it runs
+(hydro/base.py)."""
 from __future__ import annotations
 
-import csv
-import dataclasses
 import logging
-import math
-import signal
-import threading
 import time
 import tomllib
 from pathlib import Path
@@ -14,66 +12,64 @@ from pathlib import Path
 import numpy as np
 
 from dtfehydro import __version__
-from dtfehydro.hydro.dtfe.scheme import Derivatives, HydroParams, evaluate
-from dtfehydro.driver.integrator import init_switch, kdk_step, timestep
+from dtfehydro.config import config_from_dict, config_to_toml
 from dtfehydro.core.state import ParticleState, StateError, validate_state
-from dtfehydro.geometry.tessellation import TessellationError, changed_tets, tet_keys
+from dtfehydro.core.units import UnitSystem, units_cgs
+from dtfehydro.driver.control import StopControl
+from dtfehydro.driver.diagnostics import (DIAG_COLUMNS, Progress, RunFiles,  # noqa: F401
+                                          diagnostics_row, radiated_energy, total_energy)
+from dtfehydro.driver.forensics import (SimulationError, failure, first_bad_particle,  # noqa: F401
+                                        limiting_particle)
+from dtfehydro.driver.integrator import kdk_step, timestep
+from dtfehydro.driver.schedule import CheckpointSchedule, OutputSchedule, schedule_key
+from dtfehydro.core.timers import Timers
+from dtfehydro.geometry.tessellation import TessellationError
+from dtfehydro.hydro.base import make_scheme
+from dtfehydro.io.checkpoint import (Checkpoint, checkpoint_name, list_checkpoints,
+                                     prune_checkpoints, read_checkpoint, write_checkpoint)
+from dtfehydro.io.snapshot import snapshot_name, write_snapshot
 
 log = logging.getLogger("dtfehydro")
 
-DIAG_COLUMNS = ["step", "t", "dt", "dt_criterion", "mass", "px", "py", "pz", "e_kin", "e_th",
-                "e_tot", "e_rad", "rel_e_err", "v_rms", "rho_scatter", "rho_max", "rho_min", "n_tets", "changed_tets",
-                "alpha_mean", "alpha_max", "margin", "wall_s"]
 DT_COLLAPSE = 1e-10   # a time step below this fraction of t_end is a collapse: the run fails
 
 
-def output_times(t_start: float, t_end: float, snapshot_dt: float, extra=()) -> list[float]:
-    """Sorted output times in (t_start, t_end], t_end always included."""
-    times = set()
-    if snapshot_dt > 0:
-        k = math.floor(t_start / snapshot_dt + 1e-9) + 1
-        while k * snapshot_dt < t_end * (1 - 1e-12):
-            times.add(k * snapshot_dt)
-            k += 1
-    times.update(float(t) for t in extra if t_start < t < t_end)
-    times.add(float(t_end))
-    return sorted(times)
-
-
 class Simulation:
-    """A run: configuration, particle state, derivatives and the run directory."""
+    """A run: configuration, particle state, the scheme and its derivatives, the run directory.
+
+    ``run()`` advances to run.t_end; ``step(dt)`` one step; :meth:`from_checkpoint` continues
+    a checkpoint bit for bit.  ``on_step`` (optional callback(sim)) runs after every step."""
 
     def __init__(self, config, state: ParticleState, outdir: Path | str | None = None):
         self.cfg = config
         self.state = state
         self.outdir = Path(outdir) if outdir is not None else None
-        self.params = HydroParams.from_config(config)
+        self.scheme = make_scheme(config)
+        self.timers = Timers()
+        self.scheme.timers = self.timers
         thermo = getattr(config, "thermo", None)
         self.radiative = thermo.model(config.hydro.gamma) if thermo is not None else None
         self._radiate = None
         if self.radiative is not None:
             model, units = self.radiative, config.units
             self._radiate = lambda u, rho, dudt, dt: model.update_u_code(u, rho, dudt, dt, units)
-        if config.hydro.method not in ("dtfe", "sph"):
-            raise ValueError(f"hydro.method {config.hydro.method!r} is not available yet")
-        self.deriv: Derivatives | None = None
-        self._keys = None
-        self._changed = 0
+        self.deriv = None
         self.e0 = None
-        self._snap_index = 0
-        self._wall0 = time.perf_counter()
-        self._diag_file = None
-        self._log_handler = None
-        self.on_step = None          # optional callback(sim) after every step (analysis)
-        self._last_snapshot_t = None
-        self._outs: list[float] = []      # pending output times
-        self._restored = None             # the Checkpoint this run continues (from_checkpoint)
-        self._next_ckpt_t = math.inf
-        self._last_ckpt_step = None
-        self._last_ckpt_wall = time.perf_counter()
+        self.history: list[dict] = []
+        self.on_step = None
         self.stop_reason = None
-        self.exit_code = 0
-        self._signal = None
+        self.control = StopControl(self.outdir, config.run.wall_limit)
+        self.outputs: OutputSchedule | None = None
+        self.checkpoints: CheckpointSchedule | None = None
+        self._snap_index = 0
+        self._last_snapshot_t = None
+        self._restored = None             # the Checkpoint this run continues (from_checkpoint)
+        self._files: RunFiles | None = None
+        self._wall0 = time.perf_counter()
+
+    @property
+    def exit_code(self) -> int:
+        return self.control.exit_code
 
     # -- physics -----------------------------------------------------------------
     def initialise(self) -> None:
@@ -84,66 +80,37 @@ class Simulation:
         for w in validate_state(self.state, source):
             log.warning(w)
         try:
-            self.deriv = evaluate(self.state, self.params)
+            self.deriv = self.scheme.evaluate(self.state)
         except TessellationError as exc:
             raise StateError(f"{source}: {self.state.n} particles in the box "
                              f"{self.state.box.tolist()} cannot be tessellated with a margin of "
                              f"{cfg.tessellation.margin:g} spacings ({exc})") from None
-        init_switch(self.state, self.deriv, self.params)
+        self.scheme.viscosity.begin(self.state, self.deriv)
         if self.radiative is not None and "e_rad" not in self.state.extra:
             self.state.extra["e_rad"] = np.zeros(self.state.n)
-        self._keys = tet_keys(self.deriv.tess)
+        self.scheme.observe(self.deriv, first=True)
         self.e0 = self.total_energy()
 
     def radiated_energy(self) -> float:
-        """Energy radiated since the start (negative: net heating), summed in index order."""
-        e_rad = self.state.extra.get("e_rad")
-        return float(np.sum(e_rad)) if e_rad is not None else 0.0
+        return radiated_energy(self.state)
 
     def total_energy(self) -> float:
-        """Kinetic + thermal + radiated: conserved by the scheme."""
-        return (self.state.kinetic_energy() + self.state.thermal_energy()
-                + self.radiated_energy())
+        return total_energy(self.state)
 
     def step(self, dt: float) -> None:
-        self.deriv = kdk_step(self.state, self.deriv, self.params, dt, self._radiate)
-        keys = tet_keys(self.deriv.tess)
-        self._changed = changed_tets(self._keys, keys)
-        self._keys = keys
+        with self.timers("step"):
+            self.deriv = kdk_step(self.state, self.deriv, self.scheme, dt, self._radiate,
+                                  self.timers)
+            self.scheme.observe(self.deriv)
+        self.timers.end_step()
 
-    # -- diagnostics ---------------------------------------------------------------
     def diagnostics(self, dt: float = 0.0, criterion: str = "") -> dict:
-        s, d = self.state, self.deriv
-        p = s.momentum()
-        ek, eth, erad = s.kinetic_energy(), s.thermal_energy(), self.radiated_energy()
-        et = ek + eth
-        mtot = float(s.mass.sum())
-        vrms = float(np.sqrt(np.sum(s.mass * np.einsum("ij,ij->i", s.vel, s.vel)) / mtot))
-        alpha = s.extra.get("alpha")
-        return {"step": s.step, "t": s.t, "dt": dt, "dt_criterion": criterion, "mass": mtot,
-                "px": p[0], "py": p[1], "pz": p[2], "e_kin": ek, "e_th": eth, "e_tot": et,
-                "e_rad": erad,
-                "rel_e_err": (et + erad - self.e0) / abs(self.e0) if self.e0 else 0.0,
-                "v_rms": vrms, "rho_scatter": float(np.std(d.rho) / np.mean(d.rho)),
-                "rho_max": float(np.max(d.rho) / (mtot / np.prod(s.box))),
-                "rho_min": float(np.min(d.rho) / (mtot / np.prod(s.box))),
-                "n_tets": d.tess.n_tets, "changed_tets": self._changed,
-                "alpha_mean": float(alpha.mean()) if alpha is not None else 0.0,
-                "alpha_max": float(alpha.max()) if alpha is not None else 0.0,
-                "margin": d.tess.margin, "wall_s": time.perf_counter() - self._wall0}
+        return diagnostics_row(self.state, self.deriv, self.scheme, self.e0,
+                               time.perf_counter() - self._wall0, dt, criterion)
 
     # -- outputs ---------------------------------------------------------------------
     def snapshot_fields(self) -> dict:
-        d = self.deriv
-        # SmoothingLength is the kernel support radius (the Gadget/yt convention): in SPH mode
-        # 2 h_i; in DTFE mode the radius of the sphere that holds 40 particles at the DTFE
-        # density, (3 * 40 m_i / (4 pi rho_i))^(1/3) (docs/snapshots.md)
-        if getattr(d, "h", None) is not None:
-            h = 2.0 * d.h
-        else:
-            h = (3.0 * 40.0 * d.vstar / (4.0 * 4.0 * np.pi)) ** (1.0 / 3.0)
-        f = {"Density": d.rho, "SmoothingLength": h, "StarVolume": d.vstar, "Pressure": d.P,
-             "VelocityDivergence": d.div}
+        f = self.scheme.snapshot_fields(self.state, self.deriv)
         if "alpha" in self.state.extra:
             f["ViscosityAlpha"] = self.state.extra["alpha"]
         if self.radiative is not None:
@@ -155,61 +122,28 @@ class Simulation:
     def write_snapshot(self) -> Path | None:
         if self.outdir is None:
             return None
-        from dtfehydro.io.snapshot import snapshot_name, write_snapshot
         path = self.outdir / snapshot_name(self._snap_index)
-        write_snapshot(path, self.state, self.snapshot_fields(), self.cfg.to_dict(),
-                       self._units_cgs())
-        log.info("snapshot %s at t = %.6g (step %d)", path.name, self.state.t, self.state.step)
+        with self.timers("io"):
+            write_snapshot(path, self.state, self.snapshot_fields(), self.cfg.to_dict(),
+                           units_cgs(self.cfg))
+        log.info("snapshot %s at t = %.6g%s (step %d)", path.name, self.state.t,
+                 self._time_unit(), self.state.step)
         self._snap_index += 1
         self._last_snapshot_t = self.state.t
         return path
 
-    def _units_cgs(self) -> dict:
-        try:
-            from dtfehydro.core.units import units_cgs
-            return units_cgs(self.cfg)
-        except Exception:   # units module without this helper: dimensionless code units
-            return {"length": 1.0, "mass": 1.0, "time": 1.0}
-
-    def _open_outputs(self, resume_step: int | None = None) -> None:
-        """Open run.log and diagnostics.csv; ``resume_step``: a restart, which keeps the rows
-        up to that step (later ones were written after the checkpoint) and appends."""
-        self.outdir.mkdir(parents=True, exist_ok=True)
-        from dtfehydro.config import config_to_toml
-        (self.outdir / "config.toml").write_text(config_to_toml(self.cfg))
-        self._log_handler = logging.FileHandler(self.outdir / "run.log", mode="a")
-        self._log_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-        log.addHandler(self._log_handler)
-        if log.level == logging.NOTSET or log.level > logging.INFO:
-            log.setLevel(logging.INFO)
-        diag = self.outdir / "diagnostics.csv"
-        kept = []
-        if resume_step is not None and diag.exists():
-            with open(diag, newline="") as f:
-                kept = [r for r in csv.DictReader(f)
-                        if r.get("step", "").isdigit() and int(r["step"]) <= resume_step]
-        self._diag_file = open(diag, "w", newline="")
-        self._diag_writer = csv.DictWriter(self._diag_file, fieldnames=DIAG_COLUMNS,
-                                           restval="", extrasaction="ignore")
-        self._diag_writer.writeheader()
-        self._diag_writer.writerows(kept)
-        self._diag_file.flush()
-
-    def _close_outputs(self) -> None:
-        if self._diag_file is not None:
-            self._diag_file.close()
-            self._diag_file = None
-        if self._log_handler is not None:
-            log.removeHandler(self._log_handler)
-            self._log_handler.close()
-            self._log_handler = None
+    def _time_unit(self) -> str:
+        """" Myr" where the deck set [units] (e.g. the ISM), "" for code units."""
+        u = self.cfg.units
+        if u == UnitSystem():
+            return ""
+        t = u.time.strip()
+        return " " + (t[2:] if t.startswith("1 ") else f"x {t}")
 
     def _record(self, row: dict) -> None:
         self.history.append(row)
-        if self._diag_file is not None:
-            self._diag_writer.writerow({k: (f"{v:.17g}" if isinstance(v, float) else v)
-                                        for k, v in row.items()})
-            self._diag_file.flush()
+        if self._files is not None:
+            self._files.write_row(row)
 
     # -- the run loop -------------------------------------------------------------------
     def run(self) -> ParticleState:
@@ -221,40 +155,35 @@ class Simulation:
         ``self.exit_code`` is the exit code the CLI returns (0; 128 + signal number after a
         signal).  A Simulation made by :meth:`from_checkpoint` continues its checkpoint."""
         cfg = self.cfg
-        self.history: list[dict] = []
+        self.history = []
         restart = self._restored is not None
-        self.stop_reason, self.exit_code, self._signal = None, 0, None
-        self._segment0 = time.perf_counter()
+        self.stop_reason = None
         if self.outdir is not None:
-            self._open_outputs(resume_step=self.state.step if restart else None)
-        old_handlers = self._install_signal_handlers()
+            self._files = RunFiles(self.outdir, config_to_toml(cfg),
+                                   resume_step=self.state.step if restart else None)
+        self.control.install()
         try:
             log.info("dtfehydro %s: %d particles, box %s, method %s, viscosity %s",
-                     __version__, self.state.n, self.state.box.tolist(), cfg.hydro.method,
-                     self.params.viscosity)
+                     __version__, self.state.n, self._box_text(), cfg.hydro.method,
+                     cfg.viscosity.model)
             t_end = cfg.run.t_end
             if restart:
-                log.info("restart from %s at t = %.6g, step %d", self._restored.path,
-                         self.state.t, self.state.step)
+                log.info("restart from %s at t = %.6g%s, step %d", self._restored.path,
+                         self.state.t, self._time_unit(), self.state.step)
             else:
                 self.initialise()
                 self._remove_old_checkpoints()
                 self._record(self.diagnostics())
                 self.write_snapshot()
-                self._outs = output_times(self.state.t, t_end, cfg.output.snapshot_dt,
-                                          cfg.output.snapshot_times)
-                self._next_ckpt_t = self._next_checkpoint_time()
-            self._last_ckpt_wall = time.perf_counter()
-            self._last_progress_wall = time.perf_counter()
+                self.outputs = OutputSchedule(cfg, self.state.t)
+                self.checkpoints = CheckpointSchedule(cfg, self.state.t)
+            self.checkpoints.last_wall = time.perf_counter()
+            progress = Progress(cfg.run, self._time_unit().strip())
             while self.state.t < t_end and self.state.step < cfg.run.max_steps:
                 wall_step0 = time.perf_counter()
                 dt, crit = self._timestep()
-                t_next = self._outs[0]
-                hit = False
-                if self.state.t + dt >= t_next * (1 - 1e-12):
-                    dt, crit, hit = t_next - self.state.t, crit + "+output", True
-                elif self.state.t + 1.5 * dt > t_next:   # avoid a sliver step before output
-                    dt = 0.5 * (t_next - self.state.t)
+                dt, crit, hit = self.outputs.clip(self.state.t, dt, crit)
+                t_next = self.outputs.next()
                 self._advance(dt)
                 if hit:
                     self.state.t = t_next            # exact, free of round-off accumulation
@@ -262,17 +191,12 @@ class Simulation:
                 self._record(row)
                 if self.on_step is not None:
                     self.on_step(self)
-                wall_now = time.perf_counter()
-                if (self.state.step % cfg.run.log_every == 0 or hit
-                        or (cfg.run.log_seconds > 0
-                            and wall_now - self._last_progress_wall >= cfg.run.log_seconds)):
-                    self._progress(row, t_end)
-                    self._last_progress_wall = wall_now
+                progress.maybe(row, t_end, hit)
                 if hit:
                     self.write_snapshot()
-                    self._outs.pop(0)
-                reason = self._stop_requested(time.perf_counter() - wall_step0)
-                if reason is not None or self._checkpoint_due():
+                    self.outputs.pop()
+                reason = self.control.requested(time.perf_counter() - wall_step0)
+                if reason is not None or self.checkpoints.due(self.state.step, self.state.t):
                     self.write_checkpoint(reason or "interval")
                 if reason is not None:
                     self.stop_reason = reason
@@ -286,189 +210,87 @@ class Simulation:
                 # the end state (max_steps or a stop): provisional, the checkpoint holds the
                 # snapshot index before it, so a restart overwrites it with the next output
                 self.write_snapshot()
-            log.info("done: t = %.6g after %d steps, energy error %.3e, wall %.1f s",
-                     self.state.t, self.state.step,
-                     self.diagnostics()["rel_e_err"],
-                     time.perf_counter() - self._wall0)
+            log.info("done: t = %.6g%s after %d steps, energy error %.3e, wall %.1f s",
+                     self.state.t, self._time_unit(), self.state.step,
+                     self.diagnostics()["rel_e_err"], time.perf_counter() - self._wall0)
         finally:
-            self._restore_signal_handlers(old_handlers)
-            self._close_outputs()
+            self.control.restore()
+            if self._files is not None:
+                self._files.close()
+                self._files = None
         return self.state
 
-    def _progress(self, row: dict, t_end: float) -> None:
-        wall = row["wall_s"]
-        frac = self.state.t / t_end if t_end > 0 else 1.0
-        eta = wall * (1 - frac) / frac if frac > 0 else float("nan")
-        log.info("step %6d  t %.5g  dt %.3g (%s)  E err %+.2e  changed tets %d  wall %.1f s  "
-                 "ETA %.0f s", row["step"], row["t"], row["dt"], row["dt_criterion"],
-                 row["rel_e_err"], row["changed_tets"], wall, eta)
+    def _box_text(self) -> str:
+        b = self.state.box
+        return "[" + ", ".join(f"{x:.6g}" for x in b) + "]" + self._length_unit()
+
+    def _length_unit(self) -> str:
+        u = self.cfg.units
+        if u == UnitSystem():
+            return ""
+        length = u.length.strip()
+        return " " + (length[2:] if length.startswith("1 ") else f"x {length}")
 
     # -- failures --------------------------------------------------------------------------
     def _timestep(self):
         cfg = self.cfg
         try:
-            dt, crit = timestep(self.state, self.deriv, cfg.run.cfl, cfg.run.dt_max, self.params)
+            dt, crit = timestep(self.state, self.deriv, self.scheme, cfg.run.cfl, cfg.run.dt_max)
         except FloatingPointError as exc:
             raise self._failure(str(exc)) from None
         if dt < DT_COLLAPSE * cfg.run.t_end:
             raise self._failure(f"the time step collapsed to {dt:.3g} (< {DT_COLLAPSE:g} t_end; "
-                                f"criterion {crit}); {self._limiting_particle(crit)}")
+                                f"criterion {crit}); "
+                                f"{limiting_particle(self.state, self.deriv, crit)}")
         return dt, crit
 
     def _advance(self, dt: float) -> None:
         try:
             self.step(dt)
         except (FloatingPointError, ArithmeticError, TessellationError, ValueError) as exc:
-            bad = self._first_bad_particle()
+            bad = first_bad_particle(self.state)
             raise self._failure(bad or f"{type(exc).__name__}: {exc}") from None
-        bad = self._first_bad_particle(check_deriv=True)
+        bad = first_bad_particle(self.state, self.deriv)
         if bad:
             raise self._failure(bad)
 
-    def _first_bad_particle(self, check_deriv: bool = False) -> str:
-        s = self.state
-        checks = [("position", s.pos), ("velocity", s.vel), ("internal energy", s.u)]
-        if check_deriv and self.deriv is not None:
-            checks += [("acceleration", self.deriv.acc), ("du/dt", self.deriv.dudt)]
-        for name, a in checks:
-            bad = ~np.isfinite(a.reshape(s.n, -1)).all(axis=1)
-            if name == "internal energy":
-                bad |= ~(a > 0)
-            if np.any(bad):
-                i = int(np.nonzero(bad)[0][0])
-                return (f"particle id {int(s.ids[i])} (index {i}) has {name} {a[i].tolist()!r} "
-                        f"({int(bad.sum())} bad particles)")
-        return ""
-
-    def _limiting_particle(self, crit: str) -> str:
-        d, s = self.deriv, self.state
-        l = d.spacing
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if crit.startswith("accel"):
-                est = np.sqrt(l / np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc)))
-            elif crit.startswith("energy"):
-                est = np.where(d.dudt < 0, s.u / -d.dudt, np.inf)
-            else:
-                est = l / (d.cs + np.abs(getattr(d, "div", 0.0)) * l)
-        i = int(np.nanargmin(est))
-        return (f"limited by particle id {int(s.ids[i])} (index {i}): spacing {l[i]:.3g}, "
-                f"sound speed {d.cs[i]:.3g}, |a| {float(np.linalg.norm(d.acc[i])):.3g}, "
-                f"u {s.u[i]:.3g}, du/dt {d.dudt[i]:.3g}")
-
-    def _failure(self, what: str) -> "SimulationError":
-        s = self.state
-        path = None
-        if self.outdir is not None:
-            from dtfehydro.io.snapshot import write_snapshot
-            path = self.outdir / f"failure_step{s.step:06d}.h5"
-            try:
-                write_snapshot(path, s, {}, self.cfg.to_dict(), self._units_cgs())
-            except Exception as exc:  # the diagnostic must not hide the failure
-                log.error("could not write the diagnostic snapshot %s: %s", path, exc)
-                path = None
-        msg = f"step {s.step}, t = {s.t:.6g}: {what}"
-        if path is not None:
-            msg += f"; diagnostic snapshot {path}"
-        log.error(msg)
-        return SimulationError(msg)
-
-    # -- stopping ----------------------------------------------------------------------------
-    def _install_signal_handlers(self):
-        if threading.current_thread() is not threading.main_thread():
-            return None
-        old = {}
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            try:
-                old[sig] = signal.signal(sig, self._on_signal)
-            except (ValueError, OSError):
-                pass
-        return old
-
-    def _restore_signal_handlers(self, old) -> None:
-        for sig, handler in (old or {}).items():
-            signal.signal(sig, handler)
-
-    def _on_signal(self, signum, frame) -> None:
-        if self._signal is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt          # a second Ctrl-C: stop now, no checkpoint
-        self._signal = signum
-        log.warning("%s received: checkpointing and stopping after this step",
-                    signal.Signals(signum).name)
-
-    def _stop_requested(self, step_wall: float) -> str | None:
-        if self._signal is not None:
-            self.exit_code = 128 + int(self._signal)
-            return signal.Signals(self._signal).name
-        if self.outdir is not None and (self.outdir / "stop").exists():
-            (self.outdir / "stop").unlink(missing_ok=True)
-            log.info("stop file found (and removed)")
-            return "stop file"
-        limit = self.cfg.run.wall_limit
-        if limit > 0 and time.perf_counter() - self._segment0 + 1.5 * step_wall >= limit:
-            return f"wall-clock limit {limit:g} s"
-        return None
+    def _failure(self, what: str) -> SimulationError:
+        return failure(self.state, what, self.outdir, self.cfg.to_dict(), units_cgs(self.cfg))
 
     # -- checkpoints ---------------------------------------------------------------------------
-    def _next_checkpoint_time(self) -> float:
-        every = self.cfg.checkpoint.every_time
-        if every <= 0:
-            return math.inf
-        return (math.floor(self.state.t / every + 1e-9) + 1) * every
-
-    def _checkpoint_due(self) -> bool:
-        c, s = self.cfg.checkpoint, self.state
-        due = c.every_steps > 0 and s.step % c.every_steps == 0
-        if s.t >= self._next_ckpt_t * (1 - 1e-12):
-            due, self._next_ckpt_t = True, self._next_checkpoint_time()
-        if c.every_wall > 0 and time.perf_counter() - self._last_ckpt_wall >= c.every_wall:
-            due = True
-        return due
-
     @property
     def checkpoint_dir(self) -> Path | None:
         return self.outdir / "checkpoints" if self.outdir is not None else None
 
-    def checkpoint_state(self):
-        """Everything the next step consumes, as a :class:`dtfehydro.io.checkpoint.Checkpoint`:
-        the state (with ``extra``), the derivatives held between steps (evaluated at mid-step
-        u and the predicted velocity, so not recomputable from the state) except the pure
-        geometry of the tessellation (``DERIVABLE``), and the run's bookkeeping."""
-        from dtfehydro.config import config_to_toml
-        from dtfehydro.io.checkpoint import Checkpoint
-        arrays, scalars = {}, {}
-        for name, v in _fields_of(self.deriv).items():
-            if name in DERIVABLE:
-                continue
-            if isinstance(v, np.ndarray) and v.dtype.kind in "fiub":
-                arrays[name] = v
-            elif isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
-                scalars[name] = v
+    def checkpoint_state(self) -> Checkpoint:
+        """Everything the next step consumes: the state (with ``extra``), the derivatives the
+        scheme says it needs (scheme.checkpoint_arrays), and the run's bookkeeping."""
+        arrays, scalars = self.scheme.checkpoint_arrays(self.deriv)
         run = {"e0": float(self.e0), "snap_index": int(self._snap_index),
-               "last_snapshot_t": self._last_snapshot_t, "changed_tets": int(self._changed),
+               "last_snapshot_t": self._last_snapshot_t,
+               "changed_tets": int(self.scheme.memory().get("changed_tets", 0)),
                "wall_elapsed": time.perf_counter() - self._wall0,
-               "next_checkpoint_t": float(self._next_ckpt_t),
-               "schedule": _schedule_key(self.cfg), "method": self.cfg.hydro.method}
+               "next_checkpoint_t": float(self.checkpoints.next_t),
+               "schedule": schedule_key(self.cfg), "method": self.cfg.hydro.method}
         return Checkpoint(self.state, config_to_toml(self.cfg), arrays, scalars, run,
-                          np.asarray(self._outs, dtype=np.float64), __version__)
+                          np.asarray(self.outputs.times, dtype=np.float64), __version__)
 
     def write_checkpoint(self, reason: str = "") -> Path | None:
         """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
-        if self.outdir is None or self._last_ckpt_step == self.state.step:
+        if self.outdir is None or self.checkpoints.last_step == self.state.step:
             return None
-        from dtfehydro.io.checkpoint import checkpoint_name, prune_checkpoints, write_checkpoint
-        path = write_checkpoint(self.checkpoint_dir / checkpoint_name(self.state.step),
-                                self.checkpoint_state())
-        prune_checkpoints(self.checkpoint_dir, self.cfg.checkpoint.keep)
-        self._last_ckpt_step = self.state.step
-        self._last_ckpt_wall = time.perf_counter()
-        log.info("checkpoint %s at t = %.6g, step %d (%s)", path.name, self.state.t,
-                 self.state.step, reason)
+        with self.timers("io"):
+            path = write_checkpoint(self.checkpoint_dir / checkpoint_name(self.state.step),
+                                    self.checkpoint_state())
+            prune_checkpoints(self.checkpoint_dir, self.cfg.checkpoint.keep)
+        self.checkpoints.written(self.state.step)
+        log.info("checkpoint %s at t = %.6g%s, step %d (%s)", path.name, self.state.t,
+                 self._time_unit(), self.state.step, reason)
         return path
 
     def _remove_old_checkpoints(self) -> None:
         """A fresh run in a used run directory: the old run's checkpoints must not be taken
         for this run's."""
-        from dtfehydro.io.checkpoint import list_checkpoints
         old = list_checkpoints(self.checkpoint_dir) if self.outdir is not None else []
         if old:
             log.warning("removing %d checkpoints of an earlier run in %s", len(old),
@@ -483,8 +305,6 @@ class Simulation:
         ``overrides`` ("section.key=value") change the checkpoint's config; each changed key is
         logged (a changed physics key ends the bitwise identity with the uninterrupted run).
         """
-        from dtfehydro.config import config_from_dict
-        from dtfehydro.io.checkpoint import Checkpoint, read_checkpoint
         ckpt = source if isinstance(source, Checkpoint) else read_checkpoint(source)
         saved = tomllib.loads(ckpt.config_toml)
         cfg = config_from_dict(saved, source=str(ckpt.path or "<checkpoint>"),
@@ -492,62 +312,27 @@ class Simulation:
         for line in _config_changes(saved, cfg.to_dict()):
             log.warning("restart: %s", line)
         sim = cls(cfg, ckpt.state, outdir)
-        sim._restore(ckpt, schedule_changed=ckpt.run.get("schedule") != _schedule_key(cfg))
+        sim._restore(ckpt, schedule_changed=ckpt.run.get("schedule") != schedule_key(cfg))
         return sim
 
     def _restore(self, ckpt, schedule_changed: bool = False) -> None:
-        # the tessellation of the checkpointed positions is deterministic: re-tessellating gives
-        # the same tess and geometry; every other derivative comes from the file
-        d = evaluate(self.state.copy(), self.params)
-        fields_now = _fields_of(d)
-        if "vstar" in ckpt.deriv and "vstar" in fields_now and \
-                not np.array_equal(ckpt.deriv["vstar"], fields_now["vstar"]):
-            log.warning("restart: the re-tessellation differs from the checkpointed one; the "
-                        "continuation will not be bitwise identical")
-        for name, a in ckpt.deriv.items():
-            if name in fields_now:
-                setattr(d, name, a)
-        for name, v in ckpt.deriv_scalars.items():
-            if name in fields_now:
-                setattr(d, name, type(fields_now[name])(v))
+        d = self.scheme.restore(self.state, ckpt.deriv, ckpt.deriv_scalars)
         self.deriv = d
-        init_switch(self.state, d, self.params)       # a viscosity switched on at restart
-        self._keys = tet_keys(d.tess) if getattr(d, "tess", None) is not None else None
+        self.scheme.viscosity.begin(self.state, d)    # a viscosity switched on at restart
+        self.scheme.observe(d, first=True)
         r = ckpt.run
+        self.scheme.recall({"changed_tets": int(r.get("changed_tets", 0))})
         self.e0 = float(r["e0"])
         self._snap_index = int(r["snap_index"])
         self._last_snapshot_t = r["last_snapshot_t"]
-        self._changed = int(r.get("changed_tets", 0))
         self._wall0 = time.perf_counter() - float(r.get("wall_elapsed", 0.0))
-        self._last_ckpt_step = self.state.step
         self._restored = ckpt
-        if schedule_changed or len(ckpt.pending_outputs) == 0:
-            self._outs = output_times(self.state.t, self.cfg.run.t_end,
-                                      self.cfg.output.snapshot_dt, self.cfg.output.snapshot_times)
-        else:
-            self._outs = [float(t) for t in ckpt.pending_outputs]
-        nxt = float(r.get("next_checkpoint_t", math.inf))
-        self._next_ckpt_t = self._next_checkpoint_time() \
-            if schedule_changed or not math.isfinite(nxt) else nxt
-
-
-DERIVABLE = ("grad", "vol")   # pure geometry of (tessellation, positions): not checkpointed
-
-
-class SimulationError(RuntimeError):
-    """A run that cannot go on (NaN, collapsed time step); names step, particle, quantity."""
-
-
-def _fields_of(obj) -> dict:
-    if dataclasses.is_dataclass(obj):
-        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-    return dict(vars(obj))
-
-
-def _schedule_key(cfg) -> str:
-    """What the output and checkpoint schedules depend on (a change means: recompute them)."""
-    return repr((cfg.run.t_end, cfg.output.snapshot_dt, tuple(cfg.output.snapshot_times),
-                 cfg.checkpoint.every_time))
+        pending = None if schedule_changed or len(ckpt.pending_outputs) == 0 else \
+            [float(t) for t in ckpt.pending_outputs]
+        self.outputs = OutputSchedule(self.cfg, self.state.t, pending)
+        nxt = None if schedule_changed else float(r.get("next_checkpoint_t", float("inf")))
+        self.checkpoints = CheckpointSchedule(self.cfg, self.state.t, nxt)
+        self.checkpoints.last_step = self.state.step
 
 
 def _flat(d: dict, prefix: str = "") -> dict:

@@ -40,6 +40,7 @@ from scipy.spatial import Delaunay
 from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
 from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
                                periodic_volume, rows_sorted, sorted_rows4, unique_edges)
+from dtfehydro.core.cpu import usable_cores
 from dtfehydro.core.state import as_box
 
 log = logging.getLogger("dtfehydro")
@@ -290,14 +291,6 @@ def _select_numpy(simp, orig, shf, ids, n, pts_j, lo, hi):
     return vid, vsh, 0
 
 
-def usable_cores() -> int:
-    """The number of CPU cores this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:   # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
 def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
     """The numba path: the Bowyer-Watson kernel on the padded set, or on ``threads`` slabs of
     it in parallel threads (the kernels release the GIL), then the selection and the canonical
@@ -461,3 +454,22 @@ def _changed_tets_numpy(old_tess: Tessellation, new_tess: Tessellation) -> int:
     vn, cn = np.unique(new, return_counts=True)
     common, io, jn = np.intersect1d(vo, vn, assume_unique=True, return_indices=True)
     return int(new.size - np.minimum(co[io], cn[jn]).sum())
+
+
+class FlipCounter:
+    """The number of tetrahedra of each new tessellation that the previous one did not have
+    (the flips of a step; diagnostics.csv ``changed_tets``)."""
+
+    def __init__(self):
+        self.keys = None
+        self.changed = 0
+
+    def observe(self, tess: Tessellation | None, first: bool = False) -> None:
+        """Record ``tess`` (None: no tessellation); ``first``: a start or restart, which
+        counts nothing."""
+        keys = tet_keys(tess) if tess is not None else None
+        if not first and self.keys is not None and keys is not None:
+            self.changed = changed_tets(self.keys, keys)
+        elif not first:
+            self.changed = 0
+        self.keys = keys

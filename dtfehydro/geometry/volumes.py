@@ -7,7 +7,8 @@ import numpy as np
 
 from dtfehydro.kernels.geometry import star_sum, tet_geometry
 from dtfehydro.core.state import as_box
-from dtfehydro.geometry.tessellation import Tessellation, periodic_delaunay, usable_cores
+from dtfehydro.core.cpu import usable_cores
+from dtfehydro.geometry.tessellation import Tessellation, periodic_delaunay
 
 DIM_FACTOR = 4.0   # D + 1 for D = 3
 PARALLEL_MIN_TETS = 100_000   # tetrahedra per thread below which tet_volumes uses one thread
@@ -46,6 +47,13 @@ def _prepare(pos, mass, box):
     pos[pos >= box] = 0.0
     mass = np.broadcast_to(np.asarray(mass, dtype=np.float64), (pos.shape[0],))
     return pos, np.ascontiguousarray(mass), box
+
+
+def wrapped_positions(state) -> np.ndarray:
+    """The state's positions, or a copy wrapped into [0, L) where some lie outside."""
+    if np.any(state.pos < 0) or np.any(state.pos >= state.box):
+        return _prepare(state.pos, state.mass, state.box)[0]
+    return state.pos
 
 
 def dtfe_density(pos, mass, box, margin: float = 3.0) -> np.ndarray:

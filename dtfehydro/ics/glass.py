@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate
+from dtfehydro.config import physics
+from dtfehydro.hydro.base import make_scheme
 from dtfehydro.core.state import ParticleState, as_box
 
 log = logging.getLogger("dtfehydro")
@@ -44,7 +45,8 @@ def low_k_power(pos: np.ndarray, box, kmax: int = 2) -> dict:
 
 
 def glass_stats(state: ParticleState, margin: float = 3.0) -> dict:
-    d = evaluate(state, HydroParams(viscosity="none", margin=margin))
+    d = make_scheme(physics(viscosity={"model": "none"},
+                            tessellation={"margin": margin})).evaluate(state)
     return {"n": state.n, "scatter": float(np.std(d.rho) / np.mean(d.rho)),
             "power_lowk": low_k_power(state.pos, state.box)}
 
@@ -74,10 +76,10 @@ def make_glass(n: int, box, seed: int = 0, steps: int | None = None, cache: bool
         return state, glass_stats(state)
     rng = np.random.default_rng(seed)
     state = ParticleState(rng.random((n, 3)) * box, 0.0, 1.0 / n, 1.0, np.arange(n), box)
-    params = HydroParams(viscosity="none")
+    scheme = make_scheme(physics(viscosity={"model": "none"}))   # DTFE forces, no viscosity
     u0 = 1.0
     for it in range(steps):
-        d = evaluate(state, params)
+        d = scheme.evaluate(state)
         dt = 0.3 * float(np.min(d.spacing / d.cs))
         state.vel = damping * state.vel + dt * d.acc
         # limit a step's displacement to a fraction of the spacing

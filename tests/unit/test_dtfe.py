@@ -6,7 +6,8 @@ import pytest
 
 from dtfehydro import dtfe_density, dtfe_interpolate
 from dtfehydro.geometry.volumes import interpolate_values
-from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate, flip_remap
+from dtfehydro.hydro.dtfe.scheme import DriftCarry, flip_remap
+from tests.helpers import scheme
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.kernels.geometry import tet_geometry
 from dtfehydro.core.state import ParticleState
@@ -128,9 +129,9 @@ def test_interpolation_linear_field_exact_and_equal_at_particles():
 
 def test_uniform_pressure_gives_zero_acceleration(random_state):
     s = random_state
-    d = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="none").evaluate(s)
     s.u[:] = 1.0 / d.rho        # P = (gamma-1) rho u uniform
-    d = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="none").evaluate(s)
     scale = np.mean(d.P) * np.mean(d.vstar) ** (2 / 3) / np.mean(s.mass)   # P l^2 / m
     assert np.max(np.abs(d.acc)) < 1e-12 * scale
 
@@ -139,7 +140,7 @@ def test_uniform_pressure_gives_zero_acceleration(random_state):
 def test_momentum_and_energy_rates_vanish(random_state, visc):
     s = random_state
     s.extra["alpha"] = np.random.default_rng(2).random(s.n)
-    d = evaluate(s, HydroParams(viscosity=visc))
+    d = scheme(viscosity=visc).evaluate(s)
     f = s.mass[:, None] * d.acc
     fscale = np.sum(np.abs(f))
     assert np.all(np.abs(f.sum(axis=0)) < 1e-13 * fscale)
@@ -152,7 +153,7 @@ def test_torque_vanishes_per_tetrahedron(random_state):
     """sum_k x_k x dV_T/dx_k = 0 for every T: with P_T shared by its 4 vertices, the pressure
     forces conserve angular momentum (periodic boxes have no global angular momentum)."""
     s = random_state
-    d = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="none").evaluate(s)
     t = d.tess
     x = s.pos[t.tets] + t.shifts * t.box
     torque = np.cross(x, d.grad).sum(axis=1)
@@ -164,10 +165,10 @@ def test_torque_vanishes_per_tetrahedron(random_state):
 def test_galilean_invariance(random_state, visc):
     s = random_state
     s.extra["alpha"] = np.full(s.n, 0.7)
-    d1 = evaluate(s, HydroParams(viscosity=visc))
+    d1 = scheme(viscosity=visc).evaluate(s)
     s2 = s.copy()
     s2.vel += np.array([3.0, -2.0, 5.0])
-    d2 = evaluate(s2, HydroParams(viscosity=visc))
+    d2 = scheme(viscosity=visc).evaluate(s2)
     np.testing.assert_allclose(d1.acc, d2.acc, rtol=1e-9, atol=1e-9 * np.abs(d1.acc).max())
     np.testing.assert_allclose(d1.dudt, d2.dudt, rtol=1e-8, atol=1e-9 * np.abs(d1.dudt).max())
 
@@ -175,8 +176,8 @@ def test_galilean_invariance(random_state, visc):
 def test_viscosity_only_dissipates(random_state):
     s = random_state
     s.extra["alpha"] = np.ones(s.n)
-    d0 = evaluate(s, HydroParams(viscosity="none"))
-    d1 = evaluate(s, HydroParams(viscosity="tess"))
+    d0 = scheme(viscosity="none").evaluate(s)
+    d1 = scheme(viscosity="tess").evaluate(s)
     assert np.all(d1.q >= 0)
     heating = np.sum(s.mass * (d1.dudt - d0.dudt))
     assert heating > 0
@@ -187,8 +188,8 @@ def test_edge_viscosity_conserves_angular_momentum_and_dissipates(random_state):
     zero) to round-off; the heating is positive and equals minus the viscous power."""
     s = random_state
     s.extra["alpha"] = np.random.default_rng(6).random(s.n)
-    d0 = evaluate(s, HydroParams(viscosity="none"))
-    d1 = evaluate(s, HydroParams(viscosity="edge"))
+    d0 = scheme(viscosity="none").evaluate(s)
+    d1 = scheme(viscosity="edge").evaluate(s)
     f = s.mass[:, None] * (d1.acc - d0.acc)
     from dtfehydro.geometry.tessellation import delaunay_edges
     ed = delaunay_edges(d1.tess)
@@ -220,8 +221,8 @@ def test_edge_viscosity_uniform_compression_is_isotropic(bcc_state):
     s = bcc_state
     s.vel = -(s.pos - 0.5)
     s.extra["alpha"] = np.ones(s.n)
-    d = evaluate(s, HydroParams(viscosity="edge"))
-    d0 = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="edge").evaluate(s)
+    d0 = scheme(viscosity="none").evaluate(s)
     # interior particles (far from the velocity jump at the box edge) feel no net force
     inner = np.all(np.abs(s.pos - 0.5) < 0.2, axis=1)
     assert inner.sum() > 10
@@ -233,10 +234,10 @@ def test_flip_remap_keeps_pressure_and_energy():
     rng = np.random.default_rng(4)
     n = 400
     s = ParticleState(rng.random((n, 3)), 0.0, 1.0 / n, rng.uniform(1, 1.01, n), np.arange(n), 1.0)
-    p = HydroParams(viscosity="none")
-    d_old = evaluate(s, p)
+    p = scheme(viscosity="none")
+    d_old = p.evaluate(s)
     s.u[:] = (1.0 + 0.01 * rng.random(n)) / d_old.rho     # nearly uniform pressure
-    d_old = evaluate(s, p)
+    d_old = p.evaluate(s)
     s.pos += 0.02 * rng.normal(size=(n, 3)) * d_old.spacing.mean()   # enough motion to flip
     vstar_old = np.empty(n)
     from dtfehydro.geometry.volumes import star_volumes, tet_volumes
@@ -244,7 +245,7 @@ def test_flip_remap_keeps_pressure_and_energy():
     p_before = 4 * (p.gamma - 1) * s.mass * s.u / vstar_old
     e_before = np.sum(s.mass * s.u)
     s.wrap()
-    d_new = evaluate(s, p, vstar_old=vstar_old)
+    d_new = p.evaluate(s, carry=DriftCarry(vstar_old))
     assert d_new.n_remapped > 0
     np.testing.assert_allclose(np.sum(s.mass * s.u), e_before, rtol=1e-13)
     # pressures continuous up to the tiny energy correction
@@ -256,7 +257,7 @@ def test_bcc_star_centroids_are_the_particles(bcc_state):
     """On a BCC lattice every star is centred on its particle: regularisation does nothing."""
     from dtfehydro.kernels.geometry import star_centroid_offset
     s = bcc_state
-    d = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="none").evaluate(s)
     off = np.empty((s.n, 3))
     star_centroid_offset(s.pos, s.box, d.tess.tets, d.tess.shifts, d.vol, d.vstar, off)
     assert np.max(np.abs(off)) < 1e-12
@@ -267,19 +268,19 @@ def test_bcc_star_centroids_are_the_particles(bcc_state):
 def test_kdk_step_conserves_momentum_and_energy(reg, remap, visc):
     """A few steps on a jittered lattice with motion: momentum to round-off; energy to the
     integrator's O(dt^2) error (remap and regularisation move no energy)."""
-    from dtfehydro.driver.integrator import init_switch, kdk_step, timestep
+    from dtfehydro.driver.integrator import kdk_step, timestep
     rng = np.random.default_rng(8)
     pos = bcc_lattice((5, 5, 5), 1.0)
     n = pos.shape[0]
     pos = (pos + 0.03 * rng.normal(size=pos.shape)) % 1.0
     s = ParticleState(pos, 0.05 * rng.normal(size=(n, 3)), 1.0 / n, 1.0, np.arange(n), 1.0)
     s.vel -= s.vel.mean(axis=0)
-    p = HydroParams(regularise=reg, flip_remap=remap, viscosity=visc)
-    d = evaluate(s, p)
-    init_switch(s, d, p)
+    p = scheme(regularise=reg, flip_remap=remap, viscosity=visc)
+    d = p.evaluate(s)
+    p.viscosity.begin(s, d)
     e0 = s.kinetic_energy() + s.thermal_energy()
     for _ in range(10):
-        dt, _ = timestep(s, d, 0.3, params=p)
+        dt, _ = timestep(s, d, p, 0.3)
         d = kdk_step(s, d, p, dt)
     assert np.all(np.abs(s.momentum()) < 1e-15)
     e1 = s.kinetic_energy() + s.thermal_energy()
@@ -293,11 +294,11 @@ def test_energy_error_is_second_order_in_dt_without_flips():
     from dtfehydro.problems import REGISTRY
     mod = REGISTRY["soundwave"]
     par = dict(mod.PARAMS, n_x=8, n_yz=2, amplitude=0.05)
-    p = HydroParams(viscosity="none")
+    p = scheme(viscosity="none")
     errs = []
     for nsteps in (10, 20, 40):
         s = mod.make_ic(par, p.gamma)
-        d = evaluate(s, p)
+        d = p.evaluate(s)
         e0 = s.kinetic_energy() + s.thermal_energy()
         for _ in range(nsteps):
             d = kdk_step(s, d, p, 0.2 / nsteps)
@@ -319,10 +320,9 @@ def test_tessellation_is_canonical_whatever_the_margin_and_order():
     c = periodic_delaunay(pos[perm], 1.0, ids=ids[perm], margin=3.0)
     assert np.array_equal(perm[c.tets], a.tets) and np.array_equal(c.shifts, a.shifts)
     # and the evaluation remembers the margin that passed
-    from dtfehydro.hydro.dtfe.scheme import HydroParams, tessellate
     from dtfehydro.core.state import ParticleState
     st = ParticleState(pos, 0.0, 1.0 / 800, 1.0, ids, np.ones(3))
-    t1 = tessellate(st, HydroParams(margin=1.0))        # too thin: retried and enlarged
+    t1 = scheme(margin=1.0).tessellate(st)        # too thin: retried and enlarged
     assert st.margin_hint > 1.0 and t1.retries >= 1
-    t2 = tessellate(st, HydroParams(margin=1.0))        # starts from the hint: no retry
+    t2 = scheme(margin=1.0).tessellate(st)        # starts from the hint: no retry
     assert t2.retries == 0 and np.array_equal(t1.tets, t2.tets)

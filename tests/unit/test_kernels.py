@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate
+from tests.helpers import scheme
 from dtfehydro.kernels import geometry as K
 from dtfehydro.kernels import viscosity as KV
 from dtfehydro.geometry.tessellation import periodic_delaunay
@@ -45,7 +45,7 @@ def test_star_sum_rate_forces_match_twins(random_state):
 
 def test_viscosity_kernels_match_twins(random_state):
     s = random_state
-    d = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="none").evaluate(s)
     t = d.tess
     alpha = np.random.default_rng(1).random(s.n)
     q = np.empty(t.n_tets)
@@ -65,7 +65,7 @@ def test_conduction_centroid_timestep_match_twins(random_state):
     from dtfehydro.kernels.geometry import star_centroid_offset, tet_signal_timestep
     from dtfehydro.kernels.viscosity import tet_conduction
     s = random_state
-    d = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="none").evaluate(s)
     t = d.tess
     du = np.zeros(s.n)
     tet_conduction(t.tets, s.u, s.mass, d.cs, d.vstar, 0.1, du)
@@ -87,7 +87,7 @@ def test_conduction_centroid_timestep_match_twins(random_state):
 def test_work_weighted_heating_matches_twin_and_total(random_state):
     s = random_state
     s.extra["alpha"] = np.ones(s.n)
-    d = evaluate(s, HydroParams(viscosity="tess"))
+    d = scheme(viscosity="tess").evaluate(s)
     t = d.tess
     du = np.zeros(s.n)
     KV.viscous_heating_work(t.tets, d.q, d.dvdt_tet, d.grad, s.vel, s.mass, du)
@@ -120,7 +120,7 @@ def test_delaunay_edges_match_brute_force(random_state):
 def test_edge_viscosity_kernels_match_twins(random_state):
     from dtfehydro.geometry.tessellation import delaunay_edges
     s = random_state
-    d = evaluate(s, HydroParams(viscosity="none"))
+    d = scheme(viscosity="none").evaluate(s)
     t = d.tess
     ed = delaunay_edges(t)
     sv = np.empty(ed.n_edges)

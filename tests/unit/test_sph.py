@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 import dtfehydro
-from dtfehydro.hydro.dtfe.scheme import HydroParams, evaluate
+from tests.helpers import scheme
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.driver.integrator import timestep
 from dtfehydro.kernels import sph as KS
-from dtfehydro.hydro.sph.scheme import neighbours, sph_field
+from dtfehydro.geometry.neighbours import neighbours
+from dtfehydro.hydro.sph.kernel import sph_field
 from dtfehydro.core.state import ParticleState
 
 from . import twins
@@ -146,7 +147,7 @@ def test_conservation_to_round_off(random_state, method, visc, bal):
     s = random_state
     # a converging flow so that the viscosity acts on many pairs
     s.vel += -0.8 * (s.pos - 0.5 * s.box)
-    d = evaluate(s, HydroParams(method=method, viscosity=visc, balsara=bal, switch="none"))
+    d = scheme(method=method, viscosity=visc, balsara=bal, switch="none").evaluate(s)
     m = s.mass
     f = m[:, None] * d.acc
     assert np.all(np.abs(f.sum(axis=0)) < 1e-13 * np.abs(f).sum(axis=0))
@@ -155,7 +156,7 @@ def test_conservation_to_round_off(random_state, method, visc, bal):
     scale = np.abs(power).sum() + np.abs(heat).sum()
     assert abs(power.sum() + heat.sum()) < 1e-13 * scale
     # the viscous part alone is conservative too, and dissipative
-    d0 = evaluate(s, HydroParams(method=method, viscosity="none"))
+    d0 = scheme(method=method, viscosity="none").evaluate(s)
     pv, hv = m * np.einsum("ij,ij->i", s.vel, d.acc - d0.acc), m * (d.dudt - d0.dudt)
     if visc != "none":
         assert abs(pv.sum() + hv.sum()) < 1e-13 * (np.abs(pv).sum() + np.abs(hv).sum())
@@ -164,17 +165,17 @@ def test_conservation_to_round_off(random_state, method, visc, bal):
 
 def test_viscosity_galilean_and_off_at_rest(random_state):
     s = random_state
-    p = HydroParams(method="sph", viscosity="sph")
-    d = evaluate(s, p)
+    p = scheme(method="sph", viscosity="sph")
+    d = p.evaluate(s)
     s2 = s.copy()
     s2.vel += np.array([3.0, -1.0, 2.0])
-    d2 = evaluate(s2, p)
+    d2 = p.evaluate(s2)
     np.testing.assert_allclose(d2.acc, d.acc, rtol=1e-9, atol=1e-9 * np.abs(d.acc).max())
     np.testing.assert_allclose(d2.dudt, d.dudt, rtol=1e-9, atol=1e-9 * np.abs(d.dudt).max())
     s3 = s.copy()
     s3.vel[:] = 0.0                                    # at rest: no viscosity at all
-    e = evaluate(s3, p)
-    e0 = evaluate(s3, HydroParams(method="sph", viscosity="none"))
+    e = p.evaluate(s3)
+    e0 = scheme(method="sph", viscosity="none").evaluate(s3)
     np.testing.assert_array_equal(e.acc, e0.acc)
     np.testing.assert_array_equal(e.dudt, e0.dudt)
 
@@ -183,24 +184,24 @@ def test_balsara_shear_vs_compression(bcc_state):
     s = bcc_state
     k = 2 * np.pi
     s.vel[:, 0] = 0.1 * np.sin(k * s.pos[:, 1])        # pure shear: div v = 0
-    d = evaluate(s, HydroParams(method="sph", viscosity="sph"))
+    d = scheme(method="sph", viscosity="sph").evaluate(s)
     assert np.median(d.fbal) < 0.05
     s.vel[:] = 0.0
     s.vel[:, 0] = 0.1 * np.sin(k * s.pos[:, 0])        # pure compression: curl v = 0
-    d = evaluate(s, HydroParams(method="sph", viscosity="sph"))
+    d = scheme(method="sph", viscosity="sph").evaluate(s)
     assert np.median(d.fbal) > 0.95
 
 
 def test_sph_derivatives_and_timestep(random_state):
     s = random_state
-    d = evaluate(s, HydroParams(method="sph", viscosity="sph"))
-    assert d.tess.n_tets == 0 and d.n_pairs > 20 * s.n
+    d = scheme(method="sph", viscosity="sph").evaluate(s)
+    assert d.mesh is None and d.n_pairs > 20 * s.n
     np.testing.assert_array_equal(d.spacing, d.h)
-    dt, crit = timestep(s, d, 0.3)
+    dt, crit = timestep(s, d, scheme(method="sph", viscosity="sph"), 0.3)
     assert 0 < dt <= 0.3 * np.min(d.h / d.vsig) * (1 + 1e-15)
     assert np.all(d.vsig >= 2 * d.cs.min())
-    dtess = evaluate(s, HydroParams(method="sph", viscosity="tess"))
-    assert dtess.tess.n_tets > 0
+    dtess = scheme(method="sph", viscosity="tess").evaluate(s)
+    assert dtess.mesh.tess.n_tets > 0
 
 
 def test_sph_field_reproduces_density_and_uniform():
@@ -221,8 +222,9 @@ def test_config_accepts_sph(tmp_path):
     deck.write_text("[run]\nt_end = 1.0\n[problem]\ntype = 'sod'\n[hydro]\nmethod = 'sph'\n"
                     "n_neighbours = 32\n[viscosity]\nmodel = 'sph'\nbalsara = false\n")
     cfg = load_config(deck)
-    p = HydroParams.from_config(cfg)
-    assert (p.method, p.n_neighbours, p.viscosity, p.balsara) == ("sph", 32, "sph", False)
+    from dtfehydro.hydro.base import make_scheme
+    p = make_scheme(cfg)
+    assert (p.name, p.n_neighbours, p.viscosity.name, p.balsara) == ("sph", 32, "sph", False)
     with pytest.raises(ConfigError, match="did you mean 'sph'"):
         load_config(deck, ["hydro.method=sphh"])
     with pytest.raises(ConfigError, match="n_neighbours"):
@@ -292,7 +294,7 @@ def _case(name):
 @pytest.mark.parametrize("name", ["random cube", "random box k=8", "perturbed bcc", "thin tube",
                                   "bcc ties", "bcc ties k=32", "clumps", "duplicates"])
 def test_fast_neighbours_bitwise_equal_to_reference(name):
-    from dtfehydro.hydro.sph.scheme import _neighbours_fast, _neighbours_reference
+    from dtfehydro.geometry.neighbours import _neighbours_fast, _neighbours_reference
     pos, box, k = _case(name)
     ref = _neighbours_reference(pos, box, k)
     _same_neighbours(neighbours(pos, box, k), ref)
@@ -313,14 +315,14 @@ def test_fast_neighbours_bitwise_equal_to_reference(name):
 
 def test_fast_neighbours_sph_density_and_forces_identical(random_state):
     """Same pair list, hence bitwise the same SPH evaluation as with the reference search."""
-    import dtfehydro.hydro.sph.scheme as S
+    import dtfehydro.geometry.neighbours as S
     s = random_state
-    p = HydroParams(method="sph", viscosity="sph")
-    d_fast = evaluate(s, p)
+    p = scheme(method="sph", viscosity="sph")
+    d_fast = p.evaluate(s)
     fast = S._neighbours_fast
     try:
         S._neighbours_fast = lambda *a, **kw: None
-        d_ref = evaluate(s, p)
+        d_ref = p.evaluate(s)
     finally:
         S._neighbours_fast = fast
     for f in ("rho", "acc", "dudt", "h", "vsig"):
@@ -329,7 +331,7 @@ def test_fast_neighbours_sph_density_and_forces_identical(random_state):
 
 def test_neighbour_kernels_match_twins():
     from dtfehydro.kernels import neighbours as KN
-    from dtfehydro.hydro.sph.scheme import pair_union
+    from dtfehydro.geometry.neighbours import pair_union
     rng = np.random.default_rng(4)
     box = np.array([1.0, 0.8, 1.2])
     n, m = 700, 21

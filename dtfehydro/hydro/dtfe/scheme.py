@@ -1,4 +1,5 @@
-"""DTFE hydrodynamics: density, pressure, accelerations and du/dt from a tessellation.
+"""The DTFE scheme (``hydro.method = "dtfe"``): density, pressure, accelerations and du/dt
+from the periodic Delaunay tessellation.
 
 Equations (docs/method.md section 3), from L = sum_i m_i (v_i^2/2 - u_i(rho_i, s_i)) with
 rho_i = 4 m_i / V_i:
@@ -7,92 +8,75 @@ rho_i = 4 m_i / V_i:
     m_i du_i/dt = -(P_i / 4) sum_{T containing i} dV_T/dt  +  viscous heating
     dV_T/dt     = sum_k dV_T/dx_k . v_k
 
-with q_T the tessellation viscous pressure (viscosity.py).
+with q_T the viscous pressure a tetrahedron viscosity model folds into the tetrahedron
+pressures (hydro/viscosity/tess.py); other models add their forces themselves.  Around the
+drift (``after_drift``): the flip remap's reference volumes and the regularisation.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 
-from dtfehydro.hydro import eos
-from dtfehydro.geometry.volumes import DIM_FACTOR, star_volumes, tet_volumes
-from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_pressure_sum, tet_rate
-from dtfehydro.kernels.viscosity import (edge_viscosity, edge_volume_sum, tet_conduction,
-                                tet_viscous_pressure, viscous_heating, viscous_heating_work)
 from dtfehydro.core.state import ParticleState
-from dtfehydro.geometry.tessellation import (DEFAULT_BACKEND, Tessellation, delaunay_edges, mean_spacing,
-                           periodic_delaunay)
+from dtfehydro.core.timers import NO_TIMERS
+from dtfehydro.geometry.stars import StarGeometry, star_geometry
+from dtfehydro.geometry.tessellation import (FlipCounter, Tessellation, mean_spacing,
+                                             periodic_delaunay)
+from dtfehydro.geometry.volumes import DIM_FACTOR, star_volumes, tet_volumes, wrapped_positions
+from dtfehydro.hydro import eos
+from dtfehydro.hydro.base import (Derivatives, ViscosityContext, dataclass_arrays,
+                                  register_scheme)
+from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_pressure_sum,
+                                        tet_signal_timestep)
+from dtfehydro.kernels.viscosity import tet_conduction
 
-SWITCHED_MODELS = ("tess", "edge")   # viscosity models with a per-particle alpha (the switch)
-
-
-@dataclass(frozen=True)
-class HydroParams:
-    gamma: float = 5.0 / 3.0
-    viscosity: str = "tess"      # "none" | "tess" | "edge" | "sph"
-    alpha: float = 1.0           # the maximum (or constant) alpha
-    beta: float = 2.0            # the quadratic coefficient at alpha = alpha_max
-    switch: str = "cd"           # "none" (alpha constant) | "cd"
-    alpha_min: float = 0.0
-    decay: float = 0.2           # alpha decays at the rate decay * c / l
-    heating: str = "equal"       # tess viscosity heat split: "equal" | "work"
-    margin: float = 3.0          # tessellation margin in mean spacings
-    backend: str = DEFAULT_BACKEND  # Delaunay backend: "numba" | "qhull" (tessellation.py)
-    threads: int = 0              # numba backend threads (0: every usable core)
-    flip_remap: str = "pressure"  # "pressure" | "none": what a flip of the tessellation keeps
-    remap_fraction: float = 1.0   # fraction f of the flip's pressure jump removed (u *= ratio^f)
-    conduction: float = 0.0       # artificial conduction coefficient (0: off)
-    regularise: float = 0.5       # drift towards star centroids at speed ~ regularise * c
-    method: str = "dtfe"          # "dtfe" | "sph" (sph.py)
-    n_neighbours: int = 40        # SPH: neighbours inside 2h (SPH mode and "sph" viscosity)
-    balsara: bool = True          # SPH-kernel viscosity: Balsara (1995) shear factor
-
-    @classmethod
-    def from_config(cls, cfg) -> "HydroParams":
-        v = cfg.viscosity
-        return cls(gamma=cfg.hydro.gamma, viscosity=v.model, alpha=v.alpha, beta=v.beta,
-                   switch=v.switch, alpha_min=v.alpha_min, decay=v.decay,
-                   margin=cfg.tessellation.margin, backend=cfg.tessellation.backend,
-                   threads=cfg.tessellation.threads,
-                   flip_remap=cfg.hydro.flip_remap,
-                   remap_fraction=cfg.hydro.remap_fraction,
-                   conduction=cfg.hydro.conduction,
-                   regularise=cfg.hydro.regularise,
-                   method=cfg.hydro.method, n_neighbours=cfg.hydro.n_neighbours,
-                   balsara=v.balsara, heating=v.heating)
+log = logging.getLogger("dtfehydro")
 
 
 @dataclass
-class Derivatives:
-    tess: Tessellation
-    vol: np.ndarray      # (M,) signed tetrahedron volumes
-    grad: np.ndarray     # (M,4,3) dV_T/dx_k
-    vstar: np.ndarray    # (N,) star (contiguous Voronoi cell) volumes
-    nstar: np.ndarray    # (N,) tetrahedra per star
-    rho: np.ndarray
-    P: np.ndarray
-    cs: np.ndarray
-    spacing: np.ndarray  # (m/rho)^(1/3)
-    acc: np.ndarray
-    dudt: np.ndarray
-    dvdt_tet: np.ndarray
-    div: np.ndarray      # (N,) velocity divergence of the star, (dV_i/dt) / V_i
-    q: np.ndarray        # (M,) viscous pressure
-    n_remapped: int = 0  # particles whose u the flip remap changed this evaluation
+class DTFEDerivatives(Derivatives):
+    mesh: StarGeometry = None
+    q: np.ndarray = None        # (M,) tetrahedron viscous pressure (zeros without one)
+    n_remapped: int = 0         # particles whose u the flip remap changed this evaluation
     q_edge: np.ndarray = None   # (E,) edge viscous pressures ("edge" viscosity), else None
 
+    # the tessellation quantities under their historical names
+    @property
+    def tess(self) -> Tessellation:
+        return self.mesh.tess
 
-def tessellate(state: ParticleState, params: HydroParams) -> Tessellation:
-    """The periodic Delaunay tessellation of the state.  Starts from the margin that passed last
-    time for this state (``state.margin_hint``, in spacings, not checkpointed), so that a
-    clumpy set does not fail the margin check at every step; the canonical tetrahedron order
-    makes the result independent of the margin used."""
-    hint = max(params.margin, getattr(state, "margin_hint", 0.0))
-    tess = periodic_delaunay(state.pos, state.box, ids=state.ids, margin=hint,
-                             backend=params.backend, threads=params.threads)
-    state.margin_hint = tess.margin / mean_spacing(state.n, state.box)
-    return tess
+    @property
+    def vol(self):
+        return self.mesh.vol
+
+    @property
+    def grad(self):
+        return self.mesh.grad
+
+    @property
+    def vstar(self):
+        return self.mesh.vstar
+
+    @property
+    def nstar(self):
+        return self.mesh.nstar
+
+    @property
+    def dvdt_tet(self):
+        return self.mesh.dvdt_tet
+
+
+@dataclass
+class DriftCarry:
+    vstar_old: np.ndarray | None   # the old connectivity's star volumes at the new positions
+
+
+# the derivative arrays a checkpoint keeps: not functions of the positions (mid-step u, the
+# predicted velocity); the tessellation geometry (vol, grad) is recomputed
+_MESH_ARRAYS = ("vstar", "nstar", "dvdt_tet")
+_ARRAYS = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "q", "q_edge")
 
 
 def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarray,
@@ -129,93 +113,160 @@ def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarra
     return int(idx.size)
 
 
-def evaluate(state: ParticleState, params: HydroParams, tess: Tessellation | None = None,
-             vel: np.ndarray | None = None, vstar_old: np.ndarray | None = None) -> Derivatives:
-    """All derivatives at the current positions.  ``vel`` (default state.vel) is the velocity
-    used for dV/dt (the integrator passes the predicted end-of-step velocity).  ``vstar_old``:
-    the star volumes of the previous tessellation at the current positions; when given, the
-    flip remap (``params.flip_remap``) is applied to state.u before pressures are computed.
-    ``params.method == "sph"``: the SPH derivatives (sph.evaluate; ``tess`` and ``vstar_old``
-    unused)."""
-    if params.method == "sph":
-        from dtfehydro.hydro.sph import scheme as sph
-        return sph.evaluate(state, params, vel=vel)
-    if tess is None:
-        tess = tessellate(state, params)
-    if vel is None:
-        vel = state.vel
-    n = state.n
-    vol, grad = tet_volumes(tess, state.pos)
-    vstar = star_volumes(tess, vol)
-    n_remapped = 0
-    if vstar_old is not None:
-        n_remapped = flip_remap(state, vstar_old, vstar, params.flip_remap,
-                                params.remap_fraction)
-    nstar = np.empty(n, dtype=np.int64)
-    star_count(tess.tets, nstar)
-    rho = DIM_FACTOR * state.mass / vstar
-    P = eos.pressure(rho, state.u, params.gamma)
-    cs = eos.sound_speed(state.u, params.gamma)
-    spacing = (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+@register_scheme
+class DTFEScheme:
+    name = "dtfe"
+    viscosities = ("none", "tess", "edge", "sph")
+    timers = NO_TIMERS       # the run's core.timers.Timers when in a Simulation
 
-    dvdt = np.empty(tess.n_tets)
-    tet_rate(tess.tets, grad, vel, dvdt)
-    dvstar = np.empty(n)
-    star_sum(tess.tets, dvdt, dvstar)
-    div = dvstar / vstar
+    def __init__(self, cfg, viscosity):
+        self.gamma = cfg.hydro.gamma
+        self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
+        self.conduction, self.regularise = cfg.hydro.conduction, cfg.hydro.regularise
+        self.n_neighbours = cfg.hydro.n_neighbours
+        self.tcfg = cfg.tessellation
+        self.viscosity = viscosity
+        self.flips = FlipCounter()
 
-    coef = np.empty(tess.n_tets)
-    tet_pressure_sum(tess.tets, P, coef)
-    coef *= 0.25
-    q = np.zeros(tess.n_tets)
-    if params.viscosity == "tess":
-        alpha = state.extra.get("alpha")
-        if alpha is None:
-            alpha = np.full(n, params.alpha)
-        tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, alpha,
-                             params.beta / params.alpha if params.alpha > 0 else 0.0, q)
-        coef += q
-    elif params.viscosity not in ("none", "sph", "edge"):
-        raise ValueError(f"unknown viscosity model {params.viscosity!r} "
-                         "(use 'none', 'tess', 'edge' or 'sph')")
-    force = np.empty((n, 3))
-    dtfe_forces(tess.tets, grad, coef, force)
-    acc = force / state.mass[:, None]
-    dudt = -(P / DIM_FACTOR) * dvstar / state.mass
-    if params.viscosity == "tess":
-        if params.heating == "work":
-            viscous_heating_work(tess.tets, q, dvdt, grad, vel, state.mass, dudt)
-        else:
-            viscous_heating(tess.tets, q, dvdt, state.mass, dudt)
-    q_edge = None
-    if params.viscosity == "edge":
-        q_edge = add_edge_viscosity(state, params, tess, state.pos, vol, vel, rho, cs, acc,
-                                    dudt)
-    elif params.viscosity == "sph":     # Monaghan (1992) Pi_ij on the SPH pairs (sph.py)
-        from dtfehydro.hydro.sph.scheme import add_sph_viscosity
-        add_sph_viscosity(state, params, vel, rho, cs, acc, dudt)
-    if params.conduction > 0:
-        tet_conduction(tess.tets, state.u, state.mass, cs, vstar, params.conduction, dudt)
-    return Derivatives(tess, vol, grad, vstar, nstar, rho, P, cs, spacing, acc, dudt, dvdt, div, q,
-                       n_remapped, q_edge)
+    # -- geometry ---------------------------------------------------------------------
+    def tessellate(self, state: ParticleState) -> Tessellation:
+        """The periodic Delaunay tessellation of the state.  Starts from the margin that passed
+        last time for this state (``state.margin_hint``, in spacings, not checkpointed), so that
+        a clumpy set does not fail the margin check at every step; the canonical tetrahedron
+        order makes the result independent of the margin used."""
+        hint = max(self.tcfg.margin, getattr(state, "margin_hint", 0.0))
+        tess = periodic_delaunay(state.pos, state.box, ids=state.ids, margin=hint,
+                                 backend=self.tcfg.backend, threads=self.tcfg.threads)
+        state.margin_hint = tess.margin / mean_spacing(state.n, state.box)
+        return tess
 
+    # -- the scheme interface ---------------------------------------------------------------
+    def evaluate(self, state: ParticleState, vel=None, carry: DriftCarry | None = None
+                 ) -> DTFEDerivatives:
+        tm = self.timers
+        with tm("tessellation"):
+            tess = self.tessellate(state)
+        if vel is None:
+            vel = state.vel
+        with tm("density"):
+            mesh = star_geometry(tess, state.pos, vel)
+            n_remapped = 0
+            if carry is not None and carry.vstar_old is not None:
+                n_remapped = flip_remap(state, carry.vstar_old, mesh.vstar, self.flip_mode,
+                                        self.remap_fraction)
+            vstar = mesh.vstar
+            rho = DIM_FACTOR * state.mass / vstar
+            P = eos.pressure(rho, state.u, self.gamma)
+            cs = eos.sound_speed(state.u, self.gamma)
+            spacing = (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+        ctx = ViscosityContext(state, wrapped_positions(state), vel, rho, cs, None, None, mesh,
+                               out={})
+        with tm("viscosity"):
+            q = self.viscosity.tet_pressure(ctx)
+        with tm("forces"):
+            coef = np.empty(tess.n_tets)
+            tet_pressure_sum(tess.tets, P, coef)
+            coef *= 0.25
+            if q is not None:
+                coef += q
+            force = np.empty((state.n, 3))
+            dtfe_forces(tess.tets, mesh.grad, coef, force)
+            ctx.acc = force / state.mass[:, None]
+            ctx.dudt = -(P / DIM_FACTOR) * mesh.dvstar / state.mass
+        ctx.q = q
+        with tm("viscosity"):
+            self.viscosity.apply(ctx, folded=q is not None)
+            if self.conduction > 0:
+                tet_conduction(tess.tets, state.u, state.mass, cs, vstar, self.conduction,
+                               ctx.dudt)
+        return DTFEDerivatives(rho, P, cs, spacing, ctx.acc, ctx.dudt, mesh.div, mesh=mesh,
+                               q=q if q is not None else np.zeros(tess.n_tets),
+                               n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
 
-def switch_alpha(state: ParticleState, params: HydroParams) -> np.ndarray:
-    """The per-particle viscosity alpha (the switch state; constant alpha without one)."""
-    alpha = state.extra.get("alpha")
-    return np.full(state.n, params.alpha) if alpha is None else alpha
+    def after_drift(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> DriftCarry:
+        vstar_old = None
+        if self.flip_mode != "none":
+            # the old connectivity at the new (unwrapped) positions: its star volumes differ
+            # from the new tessellation's only where the tessellation flipped
+            vol_old, _ = tet_volumes(d.tess, state.pos)
+            vstar_old = star_volumes(d.tess, vol_old)
+        if self.regularise > 0:
+            self._regularise(state, d, dt)
+        return DriftCarry(vstar_old)
 
+    def _regularise(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> None:
+        """Move every particle a little towards the centroid of its star (its contiguous
+        Voronoi cell, from the previous tessellation): x_i += lam_i (c_i - x_i), lam_i =
+        min(1, regularise * c_s,i dt / l_i).  Velocities are untouched (momentum and energy
+        exact); the flip remap then keeps the pressures continuous across the change of
+        volumes.  Regularises the particle arrangement (a Lloyd-like relaxation, after AREPO's
+        mesh regularisation, Springel 2010) and so bounds the DTFE density noise."""
+        off = np.empty((state.n, 3))
+        star_centroid_offset(state.pos - dt * state.vel, state.box, d.tess.tets, d.tess.shifts,
+                             d.vol, d.vstar, off)
+        lam = np.minimum(1.0, self.regularise * d.cs * dt / d.spacing)
+        state.pos += lam[:, None] * off
 
-def add_edge_viscosity(state: ParticleState, params: HydroParams, tess: Tessellation,
-                       pos: np.ndarray, vol: np.ndarray, vel: np.ndarray, rho: np.ndarray, cs: np.ndarray,
-                       acc: np.ndarray, dudt: np.ndarray) -> np.ndarray:
-    """Add the Delaunay-edge viscosity (kernels.viscosity.edge_viscosity) to ``acc`` and
-    ``dudt`` in place; returns the viscous pressure of every edge."""
-    ed = delaunay_edges(tess)
-    svol = np.empty(ed.n_edges)
-    edge_volume_sum(ed.tet_edge, vol, svol)
-    q = np.empty(ed.n_edges)
-    boa = params.beta / params.alpha if params.alpha > 0 else 0.0
-    edge_viscosity(pos, tess.box, ed.pi, ed.pj, ed.shift, svol, vel, rho, cs,
-                   switch_alpha(state, params), boa, state.mass, acc, dudt, q)
-    return q
+    def courant(self, state: ParticleState, d: DTFEDerivatives, cfl: float) -> float:
+        """cfl * min over tetrahedra of l_T / v_sig,T (kernels.geometry.tet_signal_timestep:
+        v_sig,T = c_T (1 + alpha_T) + (2 + beta_T) l_T w_T, the largest vertex sound speed and
+        the viscous signal speed of a tetrahedron viscosity), and the viscosity model's own
+        criterion (the edge viscosity: over the Delaunay edges)."""
+        alpha, boa = self.viscosity.tet_signal(state)
+        m = d.mesh
+        dt = cfl * float(tet_signal_timestep(m.tess.tets, d.spacing, d.cs, m.dvdt_tet, m.vstar,
+                                             m.nstar.astype(np.float64), alpha, boa))
+        return min(dt, cfl * float(self.viscosity.courant(state, m, d.cs, d.spacing)))
+
+    def snapshot_fields(self, state: ParticleState, d: DTFEDerivatives) -> dict:
+        # SmoothingLength is a kernel support radius (the Gadget/yt convention): the radius of
+        # the sphere that holds n_neighbours particles at the DTFE density (docs/snapshots.md)
+        k = self.n_neighbours
+        h = (3.0 * k * d.vstar / (4.0 * DIM_FACTOR * np.pi)) ** (1.0 / 3.0)
+        return {
+            "Density": (d.rho, "density", "DTFE density: 4 m / (volume of the star of Delaunay "
+                        "tetrahedra)"),
+            "SmoothingLength": (h, "length", f"radius of the sphere holding {k} particles at "
+                                "the DTFE density (for SPH-kernel tools such as yt)"),
+            "StarVolume": (d.vstar, "volume", "volume of the star (all Delaunay tetrahedra "
+                           "sharing the particle)"),
+            "Pressure": (d.P, "pressure", "thermal pressure (gamma - 1) rho u"),
+            "VelocityDivergence": (d.div, "frequency", "velocity divergence of the star, "
+                                   "(dV/dt) / V"),
+        }
+
+    def memory(self) -> dict:
+        return {"changed_tets": int(self.flips.changed)}
+
+    def recall(self, memory: dict) -> None:
+        self.flips.changed = int(memory.get("changed_tets", 0))
+
+    def observe(self, d: DTFEDerivatives, first: bool = False) -> None:
+        self.flips.observe(d.tess, first)
+
+    def diagnostics(self, state: ParticleState, d: DTFEDerivatives) -> dict:
+        return {"n_tets": d.tess.n_tets, "changed_tets": self.flips.changed,
+                "margin": d.tess.margin}
+
+    def checkpoint_arrays(self, d: DTFEDerivatives):
+        arrays, scalars = dataclass_arrays(d, skip=("mesh",))
+        arrays.update({k: getattr(d.mesh, k) for k in _MESH_ARRAYS})
+        return arrays, scalars
+
+    def restore(self, state: ParticleState, arrays: dict, scalars: dict) -> DTFEDerivatives:
+        # the tessellation of the checkpointed positions is deterministic (evaluated on a copy:
+        # the margin hint of the running state starts afresh, as after any restart)
+        d = self.evaluate(state.copy())
+        if "vstar" in arrays and not np.array_equal(arrays["vstar"], d.vstar):
+            log.warning(
+                "restart: the re-tessellation differs from the checkpointed one; the "
+                "continuation will not be bitwise identical")
+        for k in _MESH_ARRAYS:
+            if k in arrays:
+                setattr(d.mesh, k, arrays[k])
+        for k in _ARRAYS:
+            if k in arrays:
+                setattr(d, k, arrays[k])
+        if "n_remapped" in scalars:
+            d.n_remapped = int(scalars["n_remapped"])
+        return d

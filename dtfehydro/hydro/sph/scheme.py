@@ -1,20 +1,9 @@
-"""SPH comparison mode (METHOD.md sections 5, 6a): density, forces and SPH-kernel viscosity.
+"""The SPH comparison scheme (``hydro.method = "sph"``; METHOD.md sections 5, 6a).
 
-* Neighbours (:func:`neighbours`): a minimum-image search on the positions wrapped into the
-  box (a numba cell grid, or scipy's periodic cKDTree for clumped sets; :func:`_neighbours_fast`)
-  wherever every distance that matters lies below half of every box side, otherwise the
-  periodic-image search (:func:`_neighbours_reference`); both give bitwise the same h and
-  pairs (distances computed the same way).  2 h_i is set halfway between the distances to the
-  n-th and (n+1)-th nearest *other* particle (n = ``n_neighbours``, default 40; the particle
-  itself is not counted), so exactly n other particles lie strictly inside the kernel support
-  2 h_i.  Where the n-th and (n+1)-th distances tie (lattices) 2 h_i is that distance: the
-  particles on that shell sit on the kernel's edge, where W and dW/dr vanish, and the count
-  strictly inside is smaller than n.  Periodic images count as neighbours (2 h_i may exceed
-  half the box, e.g. in thin tubes; a particle's own images then are neighbours too).
-* Pair list: the union of i's neighbours and j's, i.e. every pair with
-  r_ij < max(2 h_i, 2 h_j), each pair once (i < j, sorted), built once per evaluation.
+* Neighbours and smoothing lengths: geometry/neighbours.py (exactly ``n_neighbours`` other
+  particles inside 2 h_i, default 40).
 * Density (Hernquist & Katz 1989): rho_i = 1/2 sum_j m_j [W(r_ij, h_i) + W(r_ij, h_j)], the
-  sum including j = i, W the M4 cubic spline (kernels/sph.py).
+  sum including j = i, W the M4 cubic spline (kernels/sph.py, hydro/sph/kernel.py).
 * Equations of motion and energy, with G_ij = grad_i W_ij = [grad W(h_i) + grad W(h_j)] / 2:
 
       dv_i/dt = -sum_j m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) G_ij
@@ -26,311 +15,36 @@
   it is pairwise energy-conservative all the same: the pair (i, j) adds
   m_i m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) v_ij . G_ij to sum m du/dt and minus that to
   sum m v . a.  Momentum is exact since the pair forces are antisymmetric.
-* Viscosity (Monaghan 1992) for v_ij . x_ij < 0: mu_ij = h_ij v_ij . x_ij / (r^2 + 0.01 h_ij^2),
-  Pi_ij = f_ij (-alpha c_ij mu_ij + beta mu_ij^2) / rho_ij, constant alpha, beta times the
-  Balsara (1995) factor f_ij = (f_i + f_j)/2, f_i = |div v| / (|div v| + |curl v| + 1e-4 c_i/h_i)
-  from the SPH estimates of div v and curl v (``[viscosity] balsara = false``: f = 1).
-* Viscosity "sph" in DTFE mode (:func:`add_sph_viscosity`): the same Pi_ij on the SPH pairs,
-  with the DTFE densities, added to the DTFE accelerations and du/dt (exactly conservative).
-* Viscosity "tess" in SPH mode: the particles are tessellated too, and the tessellation
-  viscous pressure (viscosity.py) acts on the SPH forces, with its switch (so every deck runs
-  unchanged with ``hydro.method = "sph"``).
-* Viscosity "edge" in SPH mode: likewise, the Delaunay-edge viscosity on the SPH forces.
-* Time step (integrator.timestep): cfl * min_i h_i / v_sig,i, v_sig,i = max_j (c_i + c_j -
-  3 min(0, v_ij . x_ij / r_ij)) (Monaghan 1997).
+* Viscosity: the ``sph`` model's (alpha, beta) are folded into the pair forces
+  (hydro/viscosity/sph.py, Monaghan 1992 with the Balsara factor).  The tessellation models
+  (``tess``, ``edge``) act on the SPH forces too: the particles are then tessellated as well,
+  and the star's exact volume rate drives their switch (so every deck runs with
+  ``hydro.method = "sph"``).
+* Time step: cfl * min_i h_i / v_sig,i, v_sig,i = max_j (c_i + c_j - 3 min(0, v_ij . x_ij /
+  r_ij)) (Monaghan 1997); the pair signal speed only, whatever the viscosity model.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from dtfehydro.hydro import eos
-from dtfehydro.geometry.volumes import _prepare, star_volumes, tet_volumes
-from dtfehydro.hydro.dtfe.scheme import Derivatives, HydroParams
-from dtfehydro.kernels.geometry import dtfe_forces, star_count, star_sum, tet_rate
-from dtfehydro.kernels.neighbours import cell_sort as _cell_sort
-from dtfehydro.kernels.neighbours import grid_knn as _grid_knn
-from dtfehydro.kernels.neighbours import image_distances as _image_distances
-from dtfehydro.kernels.neighbours import pair_buckets as _pair_buckets
-from dtfehydro.kernels.neighbours import pair_compact as _pair_compact
-from dtfehydro.kernels.neighbours import pair_dx as _pair_dx
-from dtfehydro.kernels.sph import sph_density as _sph_density_kernel
-from dtfehydro.kernels.sph import sph_forces, sph_velocity_derivatives
-from dtfehydro.kernels.viscosity import tet_viscous_pressure, viscous_heating
 from dtfehydro.core.state import ParticleState
-from dtfehydro.geometry.tessellation import Tessellation, periodic_delaunay, periodic_images
-
-BALSARA_EPS = 1e-4
-MAX_TRIES = 12
-FAST_TOL = 1e-12      # bound on |tree distance - recomputed distance| / max(L) (rounding only)
-GRID_CELL = 1.1      # grid cell side / mean distance of the (k+1)-th neighbour
-GRID_RINGS = 1       # the grid search starts with the 3^3 cells around a particle's own
-GRID_CLUMP = 4.0     # use the tree where particles see GRID_CLUMP x the uniform cell occupancy
-WORKERS = -1         # cKDTree query threads (the result does not depend on them)
-
-
-@dataclass
-class Neighbours:
-    """Smoothing lengths and the symmetric pair list of a particle set."""
-
-    h: np.ndarray        # (N,) smoothing lengths (support 2h)
-    pi: np.ndarray       # (P,) int64, first particle of each pair (pi < pj)
-    pj: np.ndarray       # (P,) int64
-    dx: np.ndarray       # (P,3) x_i - x_j, minimum image
-    r: np.ndarray        # (P,) |dx|
-
-
-def neighbours(pos, box, n_neighbours: int = 40) -> Neighbours:
-    """h_i (exactly ``n_neighbours`` other particles, periodic images included, inside 2 h_i)
-    and the symmetric pair list.  ``pos`` must already lie in [0, L).
-
-    The fast path (:func:`_neighbours_fast`) is used where every distance that matters lies
-    safely below half of every box side; otherwise (thin boxes, a particle's own images among
-    its neighbours, very few particles) the periodic-image search
-    (:func:`_neighbours_reference`).  Both give bitwise the same h and pair list.
-    """
-    nb = _neighbours_fast(pos, box, n_neighbours)
-    return nb if nb is not None else _neighbours_reference(pos, box, n_neighbours)
-
-
-def _box3(box) -> np.ndarray:
-    return np.broadcast_to(np.asarray(box, dtype=np.float64), (3,)).copy()
-
-
-def _neighbours_fast(pos, box, n_neighbours: int = 40, grid: bool | None = None):
-    """The minimum-image search, or None where it does not apply (then the caller uses the
-    reference).  Every distance is computed the reference's way (kernels/neighbours.py), so
-    2 h_i and the pair list are bitwise the reference's.
-
-    1. A cell grid (kernels/neighbours.grid_knn, cells of ~GRID_CELL times the mean distance
-       of the (k+1)-th neighbour): the k + 1 nearest other particles of every particle, exact.
-       Skipped where the particles are clumped (the mean occupancy of a particle's own cell
-       above GRID_CLUMP times the uniform value), where the grid cannot serve a particle (the
-       rings would wrap) it leaves that particle to step 2.
-    2. scipy's periodic cKDTree (``boxsize``): the k + 3 nearest particles, self included, as
-       candidates, their distances recomputed (image_distances).  The tree's own distances
-       differ from those by rounding only (< TOL); a row is accepted where its (k+1)-th
-       smallest recomputed distance lies TOL below the tree's largest (no particle outside the
-       candidates can come closer); rows that fail (ties on a lattice) are queried again with
-       twice as many candidates.
-    Both steps require the (k+1)-th distance (and the tree's largest) to lie TOL below half the
-    smallest box side (then every neighbour is its own minimum image, and no other image of
-    any particle can come closer); otherwise None.  So does a particle with k + 1 others at
-    distance 0 (the reference decides).  ``grid``: None = as above, True = step 1 whatever the
-    clumping, False = step 2 only (the tests run both).
-    """
-    k = int(n_neighbours)
-    if k < 1:
-        raise ValueError(f"n_neighbours must be >= 1, got {n_neighbours}")
-    n = pos.shape[0]
-    box = _box3(box)
-    if n < k + 3 or np.any(pos < 0) or np.any(pos >= box):
-        return None
-    pos = np.ascontiguousarray(pos, dtype=np.float64)
-    tol = FAST_TOL * float(np.max(box))
-    half = 0.5 * float(np.min(box))
-    support = np.empty(n)
-    edges_a, edges_b = [], []
-    rows = np.arange(n, dtype=np.int64)
-
-    def accept(rws, e, idx, lo, hi):
-        sup = 0.5 * (lo + hi)
-        support[rws] = sup
-        inside = e < sup[:, None]
-        edges_a.append(np.repeat(rws, inside.sum(axis=1)))
-        edges_b.append(idx[inside])
-
-    r_est = (3.0 * (k + 1) * float(np.prod(box)) / (4.0 * np.pi * n)) ** (1.0 / 3.0)
-    nc = np.maximum(np.floor(box / (GRID_CELL * r_est)), 1).astype(np.int64)
-    r_max = int(np.min((nc - 1) // 2))           # rings that do not wrap onto themselves
-    if grid is not False and r_max >= GRID_RINGS and np.prod(nc) <= 4 * n:
-        cell_of = np.empty(n, dtype=np.int64)
-        cell_start = np.empty(int(np.prod(nc)) + 1, dtype=np.int64)
-        order = np.empty(n, dtype=np.int64)
-        _cell_sort(pos, box, nc, cell_of, cell_start, order)
-        occ = np.diff(cell_start).astype(np.float64)
-        lam = n / occ.size
-        if grid or np.dot(occ, occ) / n <= GRID_CLUMP * (lam + 1.0):
-            best_d = np.empty((n, k + 1))
-            best_i = np.empty((n, k + 1), dtype=np.int64)
-            status = np.ones(n, dtype=np.int64)
-            for R in range(GRID_RINGS, r_max + 1):
-                todo = status == 1
-                if not np.any(todo):
-                    break
-                _grid_knn(pos, box, nc, cell_start, order, R, todo, tol, r_est, best_d, best_i,
-                          status)
-            if np.any(status == 2):
-                return None
-            done = status == 0
-            lo, hi = best_d[done, k - 1], best_d[done, k]
-            if np.any(hi == 0.0):
-                return None
-            accept(rows[done], best_d[done], best_i[done], lo, hi)
-            rows = rows[~done]
-    if rows.size:
-        tree = cKDTree(pos, boxsize=box)
-        kq = k + 3              # self, the k + 1 that define h, one more to bound the rest
-    while rows.size:
-        if kq > n:
-            return None
-        tdist, idx = tree.query(pos[rows], k=kq, workers=WORKERS)
-        t_last = tdist[:, -1]
-        if not np.all(t_last < half - tol):
-            return None
-        idx = np.ascontiguousarray(idx, dtype=np.int64)
-        e = np.empty(idx.shape)
-        _image_distances(pos, box, rows, idx, e)
-        self_ = idx == rows[:, None]
-        if not np.all(self_.sum(axis=1) == 1):
-            return None                      # coincident particles: the reference decides
-        e[self_] = np.inf
-        part = np.partition(e, (k - 1, k), axis=1)
-        lo, hi = part[:, k - 1], part[:, k]
-        if np.any(hi == 0.0):
-            return None
-        ok = hi <= t_last - tol
-        accept(rows[ok], e[ok], idx[ok], lo[ok], hi[ok])
-        rows = rows[~ok]
-        kq *= 2
-    a = np.concatenate(edges_a)
-    b = np.concatenate(edges_b)
-    pi, pj = pair_union(np.minimum(a, b), np.maximum(a, b), n)
-    dx = np.empty((pi.size, 3))
-    _pair_dx(pos, box, pi, pj, dx)
-    r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
-    return Neighbours(0.5 * support, pi, pj, dx, r)
-
-
-def pair_union(lo, hi, n: int):
-    """The distinct pairs among (lo[p], hi[p]) (lo < hi, particle indices below n), ordered by
-    (pi, pj): the numba counterpart of ``np.unique(lo * n + hi)``."""
-    lo = np.ascontiguousarray(lo, dtype=np.int64)
-    hi = np.ascontiguousarray(hi, dtype=np.int64)
-    offsets = np.empty(n + 1, dtype=np.int64)
-    buf = np.empty(lo.size, dtype=np.int64)
-    ucount = np.empty(n, dtype=np.int64)
-    _pair_buckets(lo, hi, offsets, buf, ucount)
-    m = int(ucount.sum())
-    pi = np.empty(m, dtype=np.int64)
-    pj = np.empty(m, dtype=np.int64)
-    _pair_compact(offsets, buf, ucount, pi, pj)
-    return pi, pj
-
-
-def _neighbours_reference(pos, box, n_neighbours: int = 40) -> Neighbours:
-    """The reference search (NumPy/scipy; the fast path of :func:`neighbours` gives bitwise
-    the same result, tests/unit/test_sph.py) and the general one, used where 2h may reach half
-    the box.  ``pos`` must already lie in [0, L).
-
-    Periodic images of every particle within a reach R of the box are searched with a k-d tree
-    (so 2h may exceed half the box, as in thin tubes: a particle's own images are neighbours
-    like any other); R grows until the (n+1)-th neighbour of every particle lies within it,
-    which makes the search exact.  A pair (i, j, s) is x_i and the image x_j + s L, stored once
-    (i < j, or i = j with the shift s > 0 lexicographically, which stands for s and -s).
-    """
-    n = pos.shape[0]
-    k = int(n_neighbours)
-    if k < 1:
-        raise ValueError(f"n_neighbours must be >= 1, got {n_neighbours}")
-    reach = 1.5 * (3.0 * (k + 1) * np.prod(box) / (4.0 * np.pi * n)) ** (1.0 / 3.0)
-    for _ in range(MAX_TRIES):
-        pts, orig, shifts = periodic_images(pos, box, reach)
-        if pts.shape[0] >= k + 2:
-            dist, idx = cKDTree(pts).query(pos, k=k + 2)
-            far = float(np.max(dist[:, k + 1]))
-            if far <= reach:
-                break
-            reach = max(1.5 * reach, 1.01 * far) if np.isfinite(far) else 2.0 * reach
-        else:
-            reach *= 2.0
-    else:
-        raise RuntimeError(f"SPH neighbour search did not converge (reach {reach:.4g})")
-    other = idx != np.arange(n)[:, None]
-    if not np.all(other.sum(axis=1) == k + 1):
-        raise ValueError(f"more than {k + 1} particles coincide with a particle: "
-                         "SPH smoothing lengths are undefined")
-    dist = dist[other].reshape(n, k + 1)
-    idx = idx[other].reshape(n, k + 1)
-    support = 0.5 * (dist[:, k - 1] + dist[:, k])      # 2 h_i
-    inside = dist[:, :k] < support[:, None]
-    a = np.repeat(np.arange(n, dtype=np.int64), inside.sum(axis=1))
-    m = idx[:, :k][inside]
-    b, s = orig[m].astype(np.int64), shifts[m].copy()
-    # canonical form: (i, j, s) == (j, i, -s)
-    kk = int(np.max(np.abs(shifts))) if shifts.size else 0
-    width = 2 * kk + 1
-    code = lambda sh: ((sh[:, 0] + kk) * width + sh[:, 1] + kk) * width + sh[:, 2] + kk  # noqa: E731
-    centre = (kk * width + kk) * width + kk
-    flip = (a > b) | ((a == b) & (code(s) < centre))
-    a, b = np.where(flip, b, a), np.where(flip, a, b)
-    s[flip] *= -1
-    key = np.unique((a * n + b) * width ** 3 + code(s))
-    c = key % width ** 3
-    ab = key // width ** 3
-    pi, pj = ab // n, ab % n
-    sh = np.stack([c // (width * width), (c // width) % width, c % width], axis=1) - kk
-    dx = pos[pi] - (pos[pj] + sh * box)
-    r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
-    return Neighbours(0.5 * support, pi, pj, dx, r)
-
-
-def sph_density(pos, mass, box, n_neighbours: int = 40, return_h: bool = False):
-    """SPH density (Hernquist & Katz 1989, M4 cubic spline) of every particle in a periodic box.
-
-    h_i is such that exactly ``n_neighbours`` other particles lie within 2 h_i (see the module
-    docstring for ties).  pos (N,3) (wrapped into the box), mass scalar or (N,), box a float or
-    three floats.  Returns rho, or (rho, h) with ``return_h``.
-    """
-    pos, mass, box = _prepare(pos, mass, box)
-    nb = neighbours(pos, box, n_neighbours)
-    rho = np.empty(pos.shape[0])
-    _sph_density_kernel(nb.pi, nb.pj, nb.r, nb.h, mass, rho)
-    return (rho, nb.h) if return_h else rho
-
-
-def kernel_w(r, h):
-    """The M4 cubic spline W(r, h) (NumPy, vectorised), support 2h."""
-    q = np.asarray(r, dtype=np.float64) / h
-    w = np.where(q < 1.0, 1.0 - 1.5 * q ** 2 + 0.75 * q ** 3,
-                 np.where(q < 2.0, 0.25 * np.clip(2.0 - q, 0.0, None) ** 3, 0.0))
-    return w / (np.pi * np.asarray(h, dtype=np.float64) ** 3)
-
-
-def sph_field(pos, mass, box, h, points) -> np.ndarray:
-    """The SPH kernel estimate sum_j m_j W(|x - x_j|, h_j) at arbitrary ``points`` (K,3),
-    periodic images included."""
-    pos, mass, box = _prepare(pos, mass, box)
-    pts, _, _ = _prepare(points, 0.0, box)
-    h = np.asarray(h, dtype=np.float64)
-    img, orig, _ = periodic_images(pos, box, 2.0 * float(np.max(h)))
-    hits = cKDTree(pts).query_ball_point(img, 2.0 * h[orig])
-    counts = np.array([len(x) for x in hits], dtype=np.int64)
-    out = np.zeros(pts.shape[0])
-    if counts.sum() == 0:
-        return out
-    j = np.repeat(orig, counts)
-    x = np.repeat(img, counts, axis=0)
-    g = np.concatenate([np.asarray(v, dtype=np.int64) for v in hits if len(v)])
-    d = pts[g] - x
-    np.add.at(out, g, mass[j] * kernel_w(np.sqrt(np.einsum("ij,ij->i", d, d)), h[j]))
-    return out
-
-
-def balsara(div, curl, cs, h) -> np.ndarray:
-    """Balsara (1995) factor f_i = |div v| / (|div v| + |curl v| + 1e-4 c_i / h_i)."""
-    a = np.abs(div)
-    c = np.sqrt(np.einsum("ij,ij->i", curl, curl))
-    return a / (a + c + BALSARA_EPS * cs / h)
+from dtfehydro.core.timers import NO_TIMERS
+from dtfehydro.geometry.neighbours import neighbours
+from dtfehydro.geometry.stars import StarGeometry, star_geometry
+from dtfehydro.geometry.tessellation import FlipCounter, periodic_delaunay
+from dtfehydro.geometry.volumes import wrapped_positions
+from dtfehydro.hydro import eos
+from dtfehydro.hydro.base import (Derivatives, ViscosityContext, dataclass_arrays,
+                                  register_scheme)
+from dtfehydro.hydro.sph.kernel import balsara, density, velocity_derivatives
+from dtfehydro.kernels.sph import sph_forces
 
 
 @dataclass
 class SPHDerivatives(Derivatives):
-    """Derivatives of the SPH mode: the fields of :class:`forces.Derivatives` (``spacing`` is
-    h; ``vstar`` is 4 m/rho unless a tessellation is present; ``tess`` is an empty
-    tessellation, n_tets = 0, unless the tessellation viscosity needs one) plus:"""
+    """The SPH derivatives (``spacing`` is h)."""
 
     h: np.ndarray = None        # (N,) smoothing lengths
     vsig: np.ndarray = None     # (N,) signal velocities (time step)
@@ -338,112 +52,109 @@ class SPHDerivatives(Derivatives):
     curl: np.ndarray = None     # (N,3) SPH velocity curl
     fbal: np.ndarray = None     # (N,) Balsara factors (1 when off)
     n_pairs: int = 0
+    mesh: StarGeometry = None   # the tessellation, for a tessellation viscosity model
+    q_edge: np.ndarray = None   # (E,) edge viscous pressures ("edge" viscosity)
 
 
-def _empty_tessellation(n: int, box) -> Tessellation:
-    return Tessellation(np.empty((0, 4), dtype=np.int64), np.empty((0, 4, 3), dtype=np.int8),
-                        np.asarray(box, dtype=np.float64), n, 0.0, 0)
+_ARRAYS = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "h", "vsig", "div_sph", "curl",
+           "fbal", "q_edge")
 
 
-def _velocity_derivatives(nb: Neighbours, mass, rho, vel):
-    n = mass.shape[0]
-    div = np.empty(n)
-    curl = np.empty((n, 3))
-    sph_velocity_derivatives(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, vel, div, curl)
-    return div, curl
+@register_scheme
+class SPHScheme:
+    name = "sph"
+    viscosities = ("none", "sph", "tess", "edge")
+    timers = NO_TIMERS       # the run's core.timers.Timers when in a Simulation
 
+    def __init__(self, cfg, viscosity):
+        self.gamma = cfg.hydro.gamma
+        self.n_neighbours = cfg.hydro.n_neighbours
+        self.balsara = cfg.viscosity.balsara
+        self.tcfg = cfg.tessellation
+        self.viscosity = viscosity
+        self.flips = FlipCounter()
 
-def evaluate(state: ParticleState, params: HydroParams, vel: np.ndarray | None = None
-             ) -> SPHDerivatives:
-    """All SPH derivatives at the current positions (``vel``: the velocity for du/dt, the
-    viscosity and the switches; default state.vel)."""
-    if vel is None:
-        vel = state.vel
-    n, mass = state.n, state.mass
-    pos = state.pos
-    if np.any(pos < 0) or np.any(pos >= state.box):
-        pos, _, _ = _prepare(pos, mass, state.box)
-    nb = neighbours(pos, state.box, params.n_neighbours)
-    rho = np.empty(n)
-    _sph_density_kernel(nb.pi, nb.pj, nb.r, nb.h, mass, rho)
-    P = eos.pressure(rho, state.u, params.gamma)
-    cs = eos.sound_speed(state.u, params.gamma)
-    div_sph, curl = _velocity_derivatives(nb, mass, rho, vel)
-    fbal = balsara(div_sph, curl, cs, nb.h) if params.balsara else np.ones(n)
-    if params.viscosity == "sph":
-        alpha, beta = params.alpha, params.beta
-    elif params.viscosity in ("none", "tess", "edge"):
-        alpha = beta = 0.0
-    else:
-        raise ValueError(f"unknown viscosity model {params.viscosity!r} "
-                         "(use 'none', 'sph', 'tess' or 'edge')")
-    acc = np.empty((n, 3))
-    dudt = np.empty(n)
-    vsig = np.empty(n)
-    sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, P, cs, vel, fbal, alpha, beta, True,
-               acc, dudt, vsig)
-    div = div_sph
-    q_edge = None
-    if params.viscosity in ("tess", "edge"):
-        tess = periodic_delaunay(pos, state.box, ids=state.ids, margin=params.margin,
-                                 backend=params.backend, threads=params.threads)
-        vol, grad = tet_volumes(tess, pos)
-        vstar = star_volumes(tess, vol)
-        nstar = np.empty(n, dtype=np.int64)
-        star_count(tess.tets, nstar)
-        dvdt = np.empty(tess.n_tets)
-        tet_rate(tess.tets, grad, vel, dvdt)
-        dvstar = np.empty(n)
-        star_sum(tess.tets, dvdt, dvstar)
-        div = dvstar / vstar            # the exact star divergence drives the switch
-        a_sw = state.extra.get("alpha")
-        if a_sw is None:
-            a_sw = np.full(n, params.alpha)
-        q = np.zeros(tess.n_tets)
-        if params.viscosity == "tess":
-            tet_viscous_pressure(tess.tets, dvdt, vstar, nstar.astype(np.float64), rho, cs, a_sw,
-                                 params.beta / params.alpha if params.alpha > 0 else 0.0, q)
-            force = np.empty((n, 3))
-            dtfe_forces(tess.tets, grad, q, force)
-            acc += force / mass[:, None]
-            viscous_heating(tess.tets, q, dvdt, mass, dudt)
+    def evaluate(self, state: ParticleState, vel=None, carry=None) -> SPHDerivatives:
+        if vel is None:
+            vel = state.vel
+        n, mass = state.n, state.mass
+        tm = self.timers
+        pos = wrapped_positions(state)
+        with tm("neighbours"):
+            nb = neighbours(pos, state.box, self.n_neighbours)
+        with tm("density"):
+            rho = density(nb, mass)
+            P = eos.pressure(rho, state.u, self.gamma)
+            cs = eos.sound_speed(state.u, self.gamma)
+        with tm("forces"):
+            div_sph, curl = velocity_derivatives(nb, mass, rho, vel)
+            fbal = balsara(div_sph, curl, cs, nb.h) if self.balsara else np.ones(n)
+            coeffs = self.viscosity.pair_coefficients()
+            alpha, beta = coeffs if coeffs is not None else (0.0, 0.0)
+            acc = np.empty((n, 3))
+            dudt = np.empty(n)
+            vsig = np.empty(n)
+            sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, P, cs, vel, fbal, alpha,
+                       beta, True, acc, dudt, vsig)
+        div, mesh = div_sph, None
+        ctx = ViscosityContext(state, pos, vel, rho, cs, acc, dudt, out={})
+        if self.viscosity.needs_mesh:
+            t = self.tcfg
+            with tm("tessellation"):
+                tess = periodic_delaunay(pos, state.box, ids=state.ids, margin=t.margin,
+                                         backend=t.backend, threads=t.threads)
+            with tm("viscosity"):
+                mesh = ctx.mesh = star_geometry(tess, pos, vel)
+                div = mesh.div            # the exact star divergence drives the switch
+                ctx.q = self.viscosity.tet_pressure(ctx)
+                self.viscosity.apply(ctx, folded=False)
         else:
-            from dtfehydro.hydro.dtfe.scheme import add_edge_viscosity
-            q_edge = add_edge_viscosity(state, params, tess, pos, vol, vel, rho, cs, acc, dudt)
-    else:
-        tess = _empty_tessellation(n, state.box)
-        vol, grad, dvdt, q = np.empty(0), np.empty((0, 4, 3)), np.empty(0), np.empty(0)
-        vstar = 4.0 * mass / rho
-        nstar = np.zeros(n, dtype=np.int64)
-    return SPHDerivatives(tess, vol, grad, vstar, nstar, rho, P, cs, nb.h.copy(), acc, dudt,
-                          dvdt, div, q, 0, h=nb.h, vsig=vsig, div_sph=div_sph, curl=curl,
-                          fbal=fbal, n_pairs=int(nb.pi.size), q_edge=q_edge)
+            with tm("viscosity"):
+                self.viscosity.apply(ctx, folded=coeffs is not None)
+        return SPHDerivatives(rho, P, cs, nb.h.copy(), acc, dudt, div, h=nb.h, vsig=vsig,
+                              div_sph=div_sph, curl=curl, fbal=fbal, n_pairs=int(nb.pi.size),
+                              mesh=mesh, q_edge=ctx.out.get("q_edge"))
 
+    def after_drift(self, state, d, dt):
+        return None
 
-def add_sph_viscosity(state: ParticleState, params: HydroParams, vel: np.ndarray,
-                      rho: np.ndarray, cs: np.ndarray, acc: np.ndarray, dudt: np.ndarray
-                      ) -> Neighbours:
-    """DTFE mode with ``viscosity = "sph"``: add the Monaghan (1992) Pi_ij viscosity on the SPH
-    neighbour pairs (with the given, DTFE, densities and the Balsara factor from the SPH
-    estimates of div v and curl v) to ``acc`` and ``dudt`` in place.  Momentum and energy are
-    conserved exactly (antisymmetric pair forces; the heating is minus their power)."""
-    n, mass = state.n, state.mass
-    pos = state.pos
-    if np.any(pos < 0) or np.any(pos >= state.box):
-        pos, _, _ = _prepare(pos, mass, state.box)
-    nb = neighbours(pos, state.box, params.n_neighbours)
-    if params.balsara:
-        rho_sph = np.empty(n)
-        _sph_density_kernel(nb.pi, nb.pj, nb.r, nb.h, mass, rho_sph)
-        div, curl = _velocity_derivatives(nb, mass, rho_sph, vel)
-        fbal = balsara(div, curl, cs, nb.h)
-    else:
-        fbal = np.ones(n)
-    a = np.empty((n, 3))
-    du = np.empty(n)
-    vsig = np.empty(n)
-    sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, np.zeros(n), cs, vel, fbal,
-               params.alpha, params.beta, False, a, du, vsig)
-    acc += a
-    dudt += du
-    return nb
+    def courant(self, state, d: SPHDerivatives, cfl: float) -> float:
+        return cfl * float(np.min(d.h / d.vsig))
+
+    def snapshot_fields(self, state, d: SPHDerivatives) -> dict:
+        f = {
+            "Density": (d.rho, "density", f"SPH density (Hernquist & Katz 1989, M4 cubic spline, "
+                        f"{self.n_neighbours} neighbours)"),
+            "SmoothingLength": (2.0 * d.h, "length", "kernel support radius 2h"),
+            "Pressure": (d.P, "pressure", "thermal pressure (gamma - 1) rho u"),
+        }
+        what = ("velocity divergence of the star, (dV/dt) / V (drives the viscosity switch)"
+                if d.mesh is not None else "SPH estimate of the velocity divergence")
+        f["VelocityDivergence"] = (d.div, "frequency", what)
+        return f
+
+    def memory(self) -> dict:
+        return {"changed_tets": int(self.flips.changed)}
+
+    def recall(self, memory: dict) -> None:
+        self.flips.changed = int(memory.get("changed_tets", 0))
+
+    def observe(self, d: SPHDerivatives, first: bool = False) -> None:
+        self.flips.observe(d.mesh.tess if d.mesh is not None else None, first)
+
+    def diagnostics(self, state, d: SPHDerivatives) -> dict:
+        t = d.mesh.tess if d.mesh is not None else None
+        return {"n_tets": t.n_tets if t is not None else 0, "changed_tets": self.flips.changed,
+                "margin": t.margin if t is not None else 0.0}
+
+    def checkpoint_arrays(self, d: SPHDerivatives):
+        return dataclass_arrays(d, skip=("mesh",))
+
+    def restore(self, state, arrays: dict, scalars: dict) -> SPHDerivatives:
+        d = self.evaluate(state.copy())
+        for k in _ARRAYS:
+            if k in arrays:
+                setattr(d, k, arrays[k])
+        if "n_pairs" in scalars:
+            d.n_pairs = int(scalars["n_pairs"])
+        return d
