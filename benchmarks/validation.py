@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from dtfehydro.analysis.exact import gresho, sedov_radius, sedov_taylor  # noqa: E402
 from dtfehydro.config import load_config  # noqa: E402
+from dtfehydro.ics.deck import initial_state  # noqa: E402
 from dtfehydro.problems import REGISTRY  # noqa: E402
 from dtfehydro.driver.simulation import Simulation  # noqa: E402
 
@@ -33,8 +34,7 @@ def run_deck(name: str, overrides=(), keep=None):
 
     keep(sim) is called after every step (for time series)."""
     cfg = load_config(DECKS / f"{name}.toml", overrides)
-    mod = REGISTRY[cfg.problem.type]
-    state = mod.make_ic(dict(cfg.problem.params), cfg.hydro.gamma)
+    state = initial_state(cfg)
     sim = Simulation(cfg, state, None)
     t0 = time.perf_counter()
     if keep is None:

@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from dtfehydro.config import (ConfigError, check_config, config_to_toml, default_deck,
-                              dumps_toml, load_config, output_dir, problem_registry)
+                              dumps_toml, load_config, output_dir)
 from dtfehydro.io.checkpoint import CheckpointError
-from dtfehydro.io.snapshot import SnapshotError, read_snapshot, state_from_snapshot, write_snapshot
-from dtfehydro.core.registry import RegistryError, lookup
+from dtfehydro.io.snapshot import SnapshotError, read_snapshot, write_snapshot
+from dtfehydro.core.registry import RegistryError
 from dtfehydro.core.state import StateError
+from dtfehydro.ics.deck import initial_state
 
 log = logging.getLogger("dtfehydro")
 
@@ -93,19 +94,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _initial_state(cfg):
-    if cfg.ic.file:
-        log.info("initial conditions from %s", cfg.ic.file)
-        return state_from_snapshot(cfg.ic.file)
-    module = lookup("problem", cfg.problem.type, problem_registry())
-    import inspect
-    kw = {"config": cfg} if "config" in inspect.signature(module.make_ic).parameters else {}
-    try:
-        return module.make_ic(cfg.problem.params, cfg.hydro.gamma, **kw)
-    except ValueError as exc:   # the problem's own parameter checks: bad input
-        raise ConfigError(f"{cfg.source}: {exc}") from None
-
-
 def cmd_run(args) -> int:
     overrides = list(args.overrides)
     if args.ic:
@@ -113,8 +101,10 @@ def cmd_run(args) -> int:
     if args.output:
         overrides.append(f"output.dir={os.path.abspath(args.output)!s}")
     cfg = load_config(args.deck, overrides)
+    for w in cfg.warnings:
+        log.warning(w)
     outdir = output_dir(cfg)
-    state = _initial_state(cfg)
+    state = initial_state(cfg)
     from dtfehydro.driver.simulation import Simulation
     log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
              cfg.run.t_end, outdir)

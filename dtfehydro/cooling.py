@@ -47,13 +47,8 @@ from dtfehydro.core.cpu import usable_cores
 
 PARALLEL_MIN = 2048   # particles per thread below which the update runs in one thread
 
-K_B = float(_c.k_B.cgs.value)                   # erg / K (exact, SI 2019)
-M_H = float((1.008 * _c.u).cgs.value)           # g: standard atomic weight of H, 1.008 u
-SEC_PER_MYR = float((1e6 * 365.25 * 86400.0))   # Julian Myr in s
-
-HE_PER_H = 0.085                                 # He/H by number (solar mix)
-X_DEFAULT = 1.0 / (1.0 + 4.0 * HE_PER_H)         # 0.74627
-MU_DEFAULT = (1.0 + 4.0 * HE_PER_H) / (1.0 + HE_PER_H)   # 1.23502 (neutral)
+from dtfehydro.core.constants import (HE_PER_H, K_B, M_H, MU_DEFAULT,  # noqa: F401,E402
+                                      SEC_PER_MYR, X_DEFAULT)
 
 COOLING = {"none": 0, "gi97": 1, "ki02": 2}
 HEATING = {"none": 0, "pe_const": 1, "pe_bt94": 2, "ki02": 3}

@@ -4,7 +4,7 @@ sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]
 import validation as V
 from dtfehydro.analysis.exact import sedov_radius, sedov_taylor
 from dtfehydro.config import load_config
-from dtfehydro.problems import REGISTRY
+from dtfehydro.ics.deck import initial_state
 from dtfehydro.driver.simulation import Simulation
 G = 5/3
 RATIO = V.ke_weighted_radius_ratio(G)
@@ -35,7 +35,7 @@ def run(n, t_end, overrides=(), state=None, times=None, E=1.0, quiet=False):
                                              f"run.t_end={t_end}"]+list(overrides))
     set_inj(n)
     if state is None:
-        state = REGISTRY["sedov"].make_ic(dict(cfg.problem.params), cfg.hydro.gamma)
+        state = initial_state(cfg)
     sim = Simulation(cfg, state, None)
     times = list(times or [])
     rows = []

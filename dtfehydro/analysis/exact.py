@@ -16,7 +16,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy import integrate
 
 # --------------------------------------------------------------------------------------
 # Riemann problem
@@ -268,6 +267,10 @@ def sedov_xi0(gamma: float) -> float:
         xi, V, G, P, dl = _sedov_of_q(q, g)
         # dI = (G xi^2 V^2/2 + P/(g-1)) xi^2 dxi, dxi = xi dlnxi/dq dq
         return (0.5 * G * xi * xi * V * V + P / (g - 1)) * xi ** 3 * dl
+
+    # scipy is imported here, not at the top: the problem modules import this module, and the
+    # config (which reads the problems' parameters) must stay free of scipy
+    from scipy import integrate
 
     # split the range: most of the contribution comes from near the shock
     pts = np.linspace(q_lo, q_s, 9)

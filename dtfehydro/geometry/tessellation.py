@@ -30,7 +30,6 @@ Method (docs/method.md, section 1):
 from __future__ import annotations
 
 import logging
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -41,16 +40,13 @@ from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
 from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
                                periodic_volume, rows_sorted, sorted_rows4, unique_edges)
 from dtfehydro.core.cpu import usable_cores
+from dtfehydro.geometry.keys import BACKENDS, DEFAULT_BACKEND  # noqa: F401
 from dtfehydro.core.state import as_box
 
 log = logging.getLogger("dtfehydro")
 
 JITTER = 1e-6          # relative to the mean spacing
 MAX_TRIES = 8
-BACKENDS = ("numba", "qhull")
-# the default backend; the environment variable lets the whole test suite run on another one
-# (DTFEHYDRO_TESSELLATION_BACKEND=qhull python -m pytest)
-DEFAULT_BACKEND = os.environ.get("DTFEHYDRO_TESSELLATION_BACKEND", "numba")
 PARALLEL_MIN = 4096    # fewer particles: one thread (the slabs' extra ghosts do not pay)
 
 

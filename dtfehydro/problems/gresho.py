@@ -54,7 +54,7 @@ def _fields(pos):
     return vel, p
 
 
-def make_ic(params: dict, gamma: float):
+def make_ic(params: dict, gamma: float, config=None):
     g = check_gamma(gamma)
     n, n_z = _check(params)
     box = box_of(params)

@@ -17,8 +17,12 @@ from __future__ import annotations
 import astropy.units as u
 import numpy as np
 
+from dtfehydro.core.constants import K_B, M_H
+from dtfehydro.core.units import UnitError, UnitSystem, parse_quantity
 from dtfehydro.problems._common import check_gamma, make_state, positive_int
-from dtfehydro.core.units import UnitError, parse_quantity
+
+# the [thermo] composition defaults (dtfehydro/config/thermo.py), for a call without a config
+THERMO_X, THERMO_MU = 0.7462686567164178, 1.2350230414746546
 
 NAME = "ism"
 T_END = "15 Myr"
@@ -69,20 +73,18 @@ def physical(params: dict) -> dict:
 
 
 def make_ic(params: dict, gamma: float, config=None):
-    from dtfehydro.config import ThermoConfig
-    from dtfehydro.cooling import K_B, M_H
-    from dtfehydro.core.units import UnitSystem
-
+    """The glass scaled to the box, in the config's code units with its [thermo] composition
+    (without a config: cgs code units and the default composition)."""
     g = check_gamma(gamma)
     n = positive_int(params, "n", NAME, minimum=8)
     seed = positive_int(params, "glass_seed", NAME, minimum=0)
     steps = positive_int(params, "glass_steps", NAME)
     ph = physical(params)
     units = config.units if config is not None else UnitSystem()
-    thermo = config.thermo if config is not None else ThermoConfig()
+    X, mu = (config.thermo.X, config.thermo.mu) if config is not None else (THERMO_X, THERMO_MU)
     L = ph["box"] / units.length_cgs
-    rho = ph["n_H"] * M_H / thermo.X / units.cgs_factor("density")
-    u_code = K_B * ph["T"] / ((g - 1.0) * thermo.mu * M_H) / units.cgs_factor("specific energy")
+    rho = ph["n_H"] * M_H / X / units.cgs_factor("density")
+    u_code = K_B * ph["T"] / ((g - 1.0) * mu * M_H) / units.cgs_factor("specific energy")
     from dtfehydro.ics.glass import make_glass  # lazy: the relaxation is costly
     glass, _stats = make_glass(n, [1.0, 1.0, 1.0], seed=seed, steps=steps)
     pos = np.asarray(glass.pos, dtype=np.float64) * L

@@ -49,7 +49,7 @@ def _check(params):
     return n, lattice, int(seed), steps, float(amp)
 
 
-def make_ic(params: dict, gamma: float):
+def make_ic(params: dict, gamma: float, config=None):
     g = check_gamma(gamma)
     n, lattice, seed, steps, amp = _check(params)
     npart = 2 * n ** 3

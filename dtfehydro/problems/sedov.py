@@ -50,7 +50,7 @@ def _check(params):
     return n, E, r_cells, p_bg
 
 
-def make_ic(params: dict, gamma: float):
+def make_ic(params: dict, gamma: float, config=None):
     g = check_gamma(gamma)
     n, E, r_cells, p_bg = _check(params)
     a = BOX[0] / n

@@ -48,7 +48,7 @@ def box_of(params) -> np.ndarray:
     return np.array([2.0, ly, ly])
 
 
-def make_ic(params: dict, gamma: float):
+def make_ic(params: dict, gamma: float, config=None):
     g = check_gamma(gamma)
     n_x, n_yz, rho_l, p_l, rho_r, p_r = _check(params)
     box = box_of(params)

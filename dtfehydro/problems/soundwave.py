@@ -46,7 +46,7 @@ def box_of(params) -> np.ndarray:
     return np.array([1.0, n_yz * a, n_yz * a])
 
 
-def make_ic(params: dict, gamma: float):
+def make_ic(params: dict, gamma: float, config=None):
     g = check_gamma(gamma)
     n_x, n_yz, amp, nw = _check(params)
     box = box_of(params)

@@ -85,12 +85,7 @@ def reference(tmp_path_factory):
     return get
 
 
-def _sph_available():
-    return "sph" in getattr(config_mod, "HYDRO_METHODS", ())
-
-
-@pytest.mark.parametrize("visc", ["tess", "none", pytest.param("sph", marks=pytest.mark.skipif(
-    not _sph_available(), reason="SPH mode (hydro.method = 'sph') not in this tree yet"))])
+@pytest.mark.parametrize("visc", ["tess", "none", "sph"])
 def test_restart_is_bitwise(visc, tmp_path, reference, caplog):
     ref = reference(visc)
     out = tmp_path / "run"

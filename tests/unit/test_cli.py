@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from dtfehydro import cli
-from dtfehydro import config as config_mod
+import dtfehydro.config.core as config_mod
 from dtfehydro.io.snapshot import read_snapshot, write_snapshot
 from dtfehydro.core.state import ParticleState
 
 
-def _make_ic(params, gamma):
+def _make_ic(params, gamma, config=None):
     n = params["n"]
     return ParticleState(np.zeros((n, 3)), 0.0, 1.0, 1.0 / (gamma - 1), np.arange(n), 1.0)
 
@@ -24,7 +24,8 @@ FAKE = types.SimpleNamespace(__doc__="Fake.", PARAMS={"n": 4, "rho": 1.0}, make_
 @pytest.fixture
 def fake(monkeypatch):
     monkeypatch.setattr(config_mod, "problem_registry", lambda: {"fake": FAKE})
-    monkeypatch.setattr(cli, "problem_registry", lambda: {"fake": FAKE})
+    import dtfehydro.ics.deck as deck
+    monkeypatch.setattr(deck, "problem_registry", lambda: {"fake": FAKE})
     calls = []
 
     class FakeSimulation:

@@ -6,7 +6,7 @@ import types
 
 import pytest
 
-from dtfehydro import config as config_mod
+import dtfehydro.config.core as config_mod
 from dtfehydro.config import (ConfigError, check_config, config_from_dict, config_to_toml,
                               default_deck, load_config, output_dir, parse_override)
 

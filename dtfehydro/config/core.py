@@ -6,47 +6,32 @@ converted once here with astropy (see :mod:`dtfehydro.core.units`).  The resolve
 default filled in) is :meth:`Config.to_dict`; :func:`config_to_toml` gives its TOML text and
 :func:`config_from_dict` rebuilds a Config from it (e.g. from a snapshot).
 
-The sections, keys, types and defaults are the dataclasses below (one per section); the
-documentation of each key lives in its field metadata and in docs/config.md.
+The keys are declared next to their consumers (``keys.py`` modules, core/params.py) and
+assembled into one frozen dataclass per section here; docs/config.md's key tables are
+generated from the declarations (dtfehydro/config/docs.py).  This package imports nothing
+heavy (no numba, no scipy): loading a deck is cheap.
 """
 import copy
 import difflib
+import importlib
 import json
 import math
 import os
 import re
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from dtfehydro.geometry.tessellation import BACKENDS as TESSELLATION_BACKENDS
-from dtfehydro.geometry.tessellation import DEFAULT_BACKEND
-
+from dtfehydro.core.params import TEMPERATURE, WALL, Key  # noqa: F401
 from dtfehydro.core.registry import RegistryError, lookup
 from dtfehydro.core.units import UnitError, UnitSystem
-
-HYDRO_METHODS = ("dtfe", "sph")
-VISCOSITY_MODELS = ("none", "tess", "edge", "sph")
-VISCOSITY_SWITCHES = ("none", "cd")
-FLIP_REMAPS = ("pressure", "none")
+from dtfehydro.hydro import catalog
+from dtfehydro import problems as _problems
 
 
 class ConfigError(Exception):
     """Invalid deck or override; the message names file, section and key."""
-
-
-_REQUIRED = object()
-
-
-def _key(type_, default, doc, *, dim=None, check=None, choices=None, elem=None):
-    """A config key: field with its type, doc, expected dimension, range check and choices.
-
-    ``check`` is ``(predicate, message)``; for lists it applies to each element.
-    """
-    meta = {"type": type_, "elem": elem, "doc": doc, "dim": dim, "check": check,
-            "choices": choices, "required": default is _REQUIRED}
-    return field(default=None if default is _REQUIRED else default, metadata=meta)
 
 
 class _Section:
@@ -54,159 +39,68 @@ class _Section:
         return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
 
 
-WALL = "wall-clock time"   # a dimension of its own: seconds, never code units
-TEMPERATURE = "temperature"  # K, never code units
-_nonneg_wall = (lambda v: v >= 0, "must be >= 0")
+# ----------------------------------------------------------------------------- the sections
+# Every key is declared once, next to its consumer (a keys.py module: core/params.py); the
+# sections are assembled from those declarations here.  A scheme's keys module is
+# <package>.keys of its catalog entry (hydro/catalog.py).
+
+_ENGINE_KEY_MODULES = ("dtfehydro.driver.keys", "dtfehydro.hydro.keys",
+                       "dtfehydro.hydro.viscosity.keys", "dtfehydro.geometry.keys",
+                       "dtfehydro.config.thermo")
+SECTION_ORDER = ("run", "output", "ic", "problem", "hydro", "viscosity", "tessellation",
+                 "checkpoint", "thermo", "units")
+_UNITS_DOC = {"length": "code length unit", "mass": "code mass unit", "time": "code time unit"}
 
 
-@dataclass(frozen=True)
-class RunConfig(_Section):
-    name: str = _key(str, "", "run name; output goes to runs/<name>/ (default: the deck's file stem)")
-    t_end: float = _key(float, _REQUIRED, "end time (required)", dim="time",
-                        check=(lambda v: v > 0, "must be > 0"))
-    cfl: float = _key(float, 0.3, "Courant factor", dim="dimensionless",
-                      check=(lambda v: 0 < v <= 1, "must be in (0, 1]"))
-    max_steps: int = _key(int, 10 ** 9, "stop after this many steps",
-                          check=(lambda v: v >= 0, "must be >= 0"))
-    dt_max: float = _key(float, math.inf, "largest allowed time step", dim="time",
-                         check=(lambda v: v > 0, "must be > 0"))
-    log_every: int = _key(int, 10, "progress line every this many steps",
-                          check=(lambda v: v >= 1, "must be >= 1"))
-    log_seconds: float = _key(float, 30.0, "and at least every this many wall-clock seconds "
-                              "(0 = only by steps)", dim=WALL, check=_nonneg_wall)
-    wall_limit: float = _key(float, 0.0, "wall-clock limit of one run segment: seconds or a "
-                             "string like \"12 h\"; the run checkpoints and exits 0 before it "
-                             "(0 = none)", dim=WALL, check=_nonneg_wall)
-
-
-@dataclass(frozen=True)
-class OutputConfig(_Section):
-    dir: str = _key(str, "", "run directory (empty: runs/<run.name> in the current directory)")
-    snapshot_dt: float = _key(float, 0.0, "time between snapshots (0: only the first and last)",
-                              dim="time", check=(lambda v: v >= 0, "must be >= 0"))
-    snapshot_times: tuple = _key(list, (), "extra exact output times", elem=float, dim="time",
-                                 check=(lambda v: v >= 0, "must be >= 0"))
-
-
-@dataclass(frozen=True)
-class ICConfig(_Section):
-    file: str = _key(str, "", "initial conditions from an HDF5 snapshot (empty: the problem's "
-                     "make_ic); relative to the deck's folder")
-
-
-@dataclass(frozen=True)
-class HydroConfig(_Section):
-    method: str = _key(str, "dtfe", "hydro scheme", choices=HYDRO_METHODS)
-    n_neighbours: int = _key(int, 40, "SPH: neighbours inside the kernel support 2h (SPH "
-                             "mode, SPH-kernel viscosity and `compare`)",
-                             check=(lambda v: v >= 1, "must be >= 1"))
-    gamma: float = _key(float, 5.0 / 3.0, "adiabatic index", dim="dimensionless",
-                        check=(lambda v: v > 1, "must be > 1"))
-    flip_remap: str = _key(str, "pressure", "what a flip of the tessellation keeps continuous: "
-                           "'pressure' (u rescaled by V_new/V_old, energy-conserving) or 'none' "
-                           "(u kept; the pressure jumps)", choices=FLIP_REMAPS)
-    remap_fraction: float = _key(float, 1.0, "fraction f of a flip's pressure jump that the "
-                                 "remap removes (u *= (V_new/V_old)^f); 1 keeps P continuous",
-                                 dim="dimensionless", check=(lambda v: 0 <= v <= 1,
-                                                             "must be in [0, 1]"))
-    conduction: float = _key(float, 0.0, "artificial conduction coefficient inside every "
-                             "tetrahedron (rate conduction * c / l; 0 = off)",
-                             dim="dimensionless", check=(lambda v: v >= 0, "must be >= 0"))
-    regularise: float = _key(float, 0.5, "drift of every particle towards the centroid of its "
-                             "contiguous Voronoi cell, at the rate regularise * c / l (0 = off)",
-                             dim="dimensionless", check=(lambda v: v >= 0, "must be >= 0"))
-
-
-_nonneg = (lambda v: v >= 0, "must be >= 0")
-
-
-@dataclass(frozen=True)
-class ViscosityConfig(_Section):
-    model: str = _key(str, "tess", "artificial viscosity", choices=VISCOSITY_MODELS)
-    balsara: bool = _key(bool, True, "SPH-kernel viscosity: Balsara (1995) shear factor")
-    heating: str = _key(str, "equal", "tess viscosity: how a tetrahedron's viscous heat is shared "
-                        "by its vertices: 'equal' (a quarter each) or 'work' (in proportion to "
-                        "the compression each vertex drives)", choices=("equal", "work"))
-    alpha: float = _key(float, 1.0, "linear viscosity coefficient (maximum with a switch)",
-                        dim="dimensionless", check=_nonneg)
-    beta: float = _key(float, 2.0, "quadratic viscosity coefficient", dim="dimensionless",
-                       check=_nonneg)
-    switch: str = _key(str, "cd", "viscosity switch (cd: Cullen & Dehnen)",
-                       choices=VISCOSITY_SWITCHES)
-    alpha_min: float = _key(float, 0.0, "floor of the switched alpha", dim="dimensionless",
-                            check=_nonneg)
-    decay: float = _key(float, 0.2, "decay-time coefficient of the switch",
-                        dim="dimensionless", check=(lambda v: v > 0, "must be > 0"))
-
-
-@dataclass(frozen=True)
-class TessellationConfig(_Section):
-    margin: float = _key(float, 3.0, "periodic image margin in mean interparticle spacings",
-                         dim="dimensionless", check=(lambda v: v >= 1, "must be >= 1"))
-    backend: str = _key(str, DEFAULT_BACKEND, "Delaunay backend: 'numba' (the project's own "
-                        "Bowyer-Watson kernel) or 'qhull' (scipy, the reference); identical "
-                        "tessellations", choices=TESSELLATION_BACKENDS)
-    threads: int = _key(int, 0, "threads of the numba backend (parallel slabs; the result is "
-                        "identical for any number): 0 = every usable core",
-                        check=(lambda v: v >= 0, "must be >= 0"))
-
-
-@dataclass(frozen=True)
-class CheckpointConfig(_Section):
-    every_steps: int = _key(int, 0, "checkpoint every this many steps (0 = off)",
-                            check=(lambda v: v >= 0, "must be >= 0"))
-    every_time: float = _key(float, 0.0, "checkpoint every this much simulation time (0 = off)",
-                             dim="time", check=(lambda v: v >= 0, "must be >= 0"))
-    every_wall: float = _key(float, 3600.0, "checkpoint every this much wall-clock time: "
-                             "seconds or a string like \"30 min\" (0 = off)", dim=WALL,
-                             check=_nonneg_wall)
-    keep: int = _key(int, 3, "keep the newest this many checkpoints",
-                     check=(lambda v: v >= 1, "must be >= 1"))
-    at_end: bool = _key(bool, True, "write a checkpoint when the run ends (t_end or max_steps)")
-
-
-COOLING_MODELS = ("none", "gi97", "ki02")
-HEATING_MODELS = ("auto", "none", "pe_const", "pe_bt94", "ki02")
-_pos = (lambda v: v > 0 and math.isfinite(v), "must be positive and finite")
-
-
-@dataclass(frozen=True)
-class ThermoConfig(_Section):
-    """``[thermo]``: radiative cooling and heating (dtfehydro.cooling, docs/thermodynamics.md).
-    Temperatures are in K and n_H in cm^-3 whatever the code units."""
-    cooling: str = _key(str, "none", "radiative cooling model: 'none' (adiabatic), 'gi97' "
-                        "(Gerritsen & Icke 1997 fit to Dalgarno & McCray 1972) or 'ki02' "
-                        "(Koyama & Inutsuka 2002, Vazquez-Semadeni et al. 2007)",
-                        choices=COOLING_MODELS)
-    heating: str = _key(str, "auto", "heating model: 'auto' (gi97 -> pe_const, ki02 -> ki02, "
-                        "none -> none), 'none', 'pe_const' (eps = 0.05), 'pe_bt94' (Bakes & "
-                        "Tielens 1994) or 'ki02' (2e-26 erg/s per H)", choices=HEATING_MODELS)
-    G0: float = _key(float, 1.7, "FUV field in Habing units", dim="dimensionless", check=_pos)
-    T_floor: float = _key(float, 10.0, "temperature floor of the radiative update: K, or a "
-                          "string like \"10 K\"", dim=TEMPERATURE, check=_pos)
-    x_e: float = _key(float, 0.1, "electron fraction n_e/n_H (pe_bt94 heating)",
-                      dim="dimensionless", check=_pos)
-    gi97_exponent: float = _key(float, 2.0, "exponent p of the low-temperature gi97 term (2: "
-                                "published; 3: an unpublished variant)", dim="dimensionless",
-                                check=_pos)
-    X: float = _key(float, 0.7462686567164178, "hydrogen mass fraction (He/H = 0.085 by "
-                    "number)", dim="dimensionless",
-                    check=(lambda v: 0 < v <= 1, "must be in (0, 1]"))
-    mu: float = _key(float, 1.2350230414746546, "mean molecular weight (neutral H + He)",
-                     dim="dimensionless", check=_pos)
-    eta: float = _key(float, 1e-3, "relative error allowed in the implicit radiative update",
-                      dim="dimensionless", check=(lambda v: 0 < v < 1, "must be in (0, 1)"))
-
-    def model(self, gamma: float):
-        """The :class:`dtfehydro.cooling.RadiativeModel` of this section (None: adiabatic)."""
-        if self.cooling == "none" and self.heating in ("auto", "none"):
+def _keys_module(name: str):
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name == name:        # a scheme without keys of its own
             return None
-        from dtfehydro.cooling import RadiativeModel
-        return RadiativeModel(cooling=self.cooling,
-                              heating=None if self.heating == "auto" else self.heating,
-                              G0=self.G0, T_floor=self.T_floor, x_e=self.x_e,
-                              gi97_exponent=self.gi97_exponent, X=self.X, mu=self.mu,
-                              gamma=gamma, eta=self.eta)
+        raise
+
+
+def scheme_keys_module(method: str):
+    """The keys module of a registered scheme (None if it has none)."""
+    pkg = catalog.SCHEMES.get(method)
+    return _keys_module(f"{pkg}.keys") if pkg else None
+
+
+def declarations() -> dict[str, list[Key]]:
+    """section -> its Keys, in declaration order (engine first, then each scheme's)."""
+    out: dict[str, list[Key]] = {}
+    mods = [_keys_module(m) for m in _ENGINE_KEY_MODULES]
+    mods += [scheme_keys_module(m) for m in catalog.SCHEMES]
+    for mod in mods:
+        for section, keys in getattr(mod, "KEYS", {}).items():
+            have = {k.name for k in out.setdefault(section, [])}
+            for k in keys:
+                if k.name in have:
+                    raise RuntimeError(f"[{section}] {k.name} is declared twice "
+                                       f"({mod.__name__})")
+                out[section].append(k)
+    return out
+
+
+def _make_section(name: str, keys: list[Key], base=None):
+    from dtfehydro.config.thermo import ThermoSection
+    base = base or (ThermoSection if name == "thermo" else None)
+    flds = []
+    for k in keys:
+        meta = {"type": k.type, "elem": k.elem, "doc": k.doc, "dim": k.dim, "check": k.check,
+                "choices": k.choices, "required": k.required, "key": k}
+        flds.append((k.name, Any, field(default=None if k.required else k.default,
+                                        metadata=meta)))
+    bases = (_Section, base) if base is not None else (_Section,)
+    return make_dataclass(f"{name.capitalize()}Config", flds, bases=bases, frozen=True)
+
+
+_SECTIONS = {name: _make_section(name, keys) for name, keys in declarations().items()}
+RunConfig, OutputConfig, ICConfig = _SECTIONS["run"], _SECTIONS["output"], _SECTIONS["ic"]
+HydroConfig, ViscosityConfig = _SECTIONS["hydro"], _SECTIONS["viscosity"]
+TessellationConfig, CheckpointConfig = _SECTIONS["tessellation"], _SECTIONS["checkpoint"]
+ThermoConfig = _SECTIONS["thermo"]
 
 
 @dataclass(frozen=True)
@@ -244,28 +138,16 @@ class Config:
     thermo: ThermoConfig = ThermoConfig()
     units: UnitSystem = UnitSystem()
     source: str = "<dict>"
+    warnings: tuple = ()     # keys the deck sets that the selected scheme does not use
 
     def to_dict(self) -> dict:
         """The resolved config: every section and key, defaults filled in, code units."""
         return {name: getattr(self, name).to_dict() for name in SECTION_ORDER}
 
 
-_SECTIONS = {"run": RunConfig, "output": OutputConfig, "ic": ICConfig, "hydro": HydroConfig,
-             "viscosity": ViscosityConfig, "tessellation": TessellationConfig,
-             "checkpoint": CheckpointConfig, "thermo": ThermoConfig}
-SECTION_ORDER = ("run", "output", "ic", "problem", "hydro", "viscosity", "tessellation",
-                 "checkpoint", "thermo", "units")
-_UNITS_DOC = {"length": "code length unit", "mass": "code mass unit", "time": "code time unit"}
-
-
 def problem_registry() -> dict:
     """``dtfehydro.problems.REGISTRY`` (name -> module with PARAMS and make_ic)."""
-    try:
-        from dtfehydro import problems
-        return problems.REGISTRY
-    except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"the problem registry dtfehydro.problems.REGISTRY is unavailable: "
-                          f"{exc}") from None
+    return _problems.REGISTRY
 
 
 # ----------------------------------------------------------------------------- validation
@@ -379,6 +261,8 @@ def _wall_seconds(value) -> float:
 
 def _check_value(section, key, value, meta, ctx):
     choices = meta.get("choices")
+    if callable(choices):
+        choices = tuple(choices())
     if choices is not None and value not in choices:
         close = difflib.get_close_matches(str(value), choices, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
@@ -398,7 +282,10 @@ def _unknown_key(section, key, valid, ctx) -> ConfigError:
     return ctx.error(section, None, f" unknown key {key!r}{hint}")
 
 
-def _build_section(name, cls, table, ctx, units):
+def _build_section(name, cls, table, ctx, units, defaults=None):
+    """The section ``name`` from the deck's ``table``; ``defaults``: key -> default that
+    replaces the declared one (a scheme's own defaults)."""
+    defaults = defaults or {}
     valid = [f.name for f in fields(cls)]
     for key in table:
         if key not in valid:
@@ -416,9 +303,53 @@ def _build_section(name, cls, table, ctx, units):
         elif m["required"]:
             raise ctx.error(name, None, f" missing required key {f.name!r}")
         else:
-            v = f.default
+            v = defaults.get(f.name, f.default)
         values[f.name] = v
     return cls(**values)
+
+
+def scheme_defaults(method) -> dict:
+    """section -> {key: default} of the scheme ``method`` (its keys module's DEFAULTS)."""
+    out: dict = {}
+    mod = scheme_keys_module(method) if isinstance(method, str) else None
+    for dotted, v in getattr(mod, "DEFAULTS", {}).items():
+        section, key = dotted.split(".", 1)
+        out.setdefault(section, {})[key] = v
+    return out
+
+
+def _build_physics(raw: dict, ctx, units, names=None) -> dict:
+    """The sections (``names``, default all); the hydro section first: the scheme it selects
+    may change other sections' defaults."""
+    hydro = _build_section("hydro", _SECTIONS["hydro"], raw.get("hydro", {}), ctx, units)
+    defaults = scheme_defaults(hydro.method)
+    built = {"hydro": hydro}
+    for name, cls in _SECTIONS.items():
+        if name != "hydro" and (names is None or name in names):
+            built[name] = _build_section(name, cls, raw.get(name, {}), ctx, units,
+                                         defaults.get(name))
+    return built
+
+
+def unused_keys(raw: dict, built: dict, ctx) -> list[str]:
+    """Warnings for the keys the deck sets that neither the selected scheme nor the selected
+    viscosity model reads (Key.used_by)."""
+    method, model = built["hydro"].method, built["viscosity"].model
+    active = {method, f"viscosity:{model}"}
+    out = []
+    for name, cls in _SECTIONS.items():
+        table = raw.get(name, {})
+        if not isinstance(table, dict):
+            continue
+        for f in fields(cls):
+            k = f.metadata["key"]
+            if f.name in table and k.used_by and not active & set(k.used_by):
+                users = ", ".join(u.replace("viscosity:", "viscosity.model = ") if ":" in u
+                                  else f"hydro.method = {u}" for u in k.used_by)
+                out.append(f"{ctx.where(name, f.name)}: [{name}] {f.name} is set but not used "
+                           f"with hydro.method = {method!r} and viscosity.model = {model!r} "
+                           f"(it is read with {users})")
+    return out
 
 
 def _param_type(default):
@@ -484,7 +415,8 @@ def _build_units(table, ctx) -> UnitSystem:
     return UnitSystem(**table)
 
 
-def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str) -> Config:
+def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str,
+           warn: bool = False) -> Config:
     known = list(SECTION_ORDER)
     for name, value in raw.items():
         if not isinstance(value, dict):
@@ -497,8 +429,7 @@ def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str) -> Co
             raise ConfigError(f"{ctx.where(name)}: unknown section [{name}]{hint}; "
                               f"valid: {', '.join(known)}")
     units = _build_units(raw.get("units", {}), ctx)
-    built = {name: _build_section(name, cls, raw.get(name, {}), ctx, units)
-             for name, cls in _SECTIONS.items()}
+    built = _build_physics(raw, ctx, units)
     if "problem" not in raw:
         raise ConfigError(f"{ctx.source}: missing section [problem] (with its 'type')")
     problem = _build_problem(raw["problem"], ctx, units)
@@ -526,7 +457,8 @@ def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str) -> Co
     if visc.alpha_min > visc.alpha:
         raise ctx.error("viscosity", "alpha_min",
                         f" = {_fmt(visc.alpha_min)}: must be <= alpha ({_fmt(visc.alpha)})")
-    return Config(problem=problem, units=units, source=ctx.source, **built)
+    warnings = tuple(unused_keys(raw, built, ctx)) if warn else ()
+    return Config(problem=problem, units=units, source=ctx.source, warnings=warnings, **built)
 
 
 # ----------------------------------------------------------------------------- public API
@@ -577,9 +509,15 @@ def load_config(path, overrides=()) -> Config:
         raise ConfigError(f"{path}: TOML syntax error: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not a UTF-8 text file ({exc})") from None
+    deck_method = raw.get("hydro", {}).get("method", "dtfe") if isinstance(raw.get("hydro"),
+                                                                          dict) else None
     origin = _apply_overrides(raw, overrides)
     ctx = _Ctx(str(path), origin)
-    return _build(raw, ctx, base_dir=path.resolve().parent, default_name=path.stem)
+    name = path.stem
+    method = raw.get("hydro", {}).get("method") if isinstance(raw.get("hydro"), dict) else None
+    if ("hydro", "method") in origin and isinstance(method, str) and method != deck_method:
+        name = f"{name}_{method}"     # the twin of a deck in another scheme: its own run dir
+    return _build(raw, ctx, base_dir=path.resolve().parent, default_name=name, warn=True)
 
 
 def config_from_dict(d: dict, source: str = "<snapshot>", overrides=()) -> Config:
@@ -595,7 +533,7 @@ def check_config(path, overrides=()) -> tuple[Config, list[str]]:
     """Validate a deck as ``dtfehydro check`` does: load it and check what loading cannot
     (the ``[ic] file`` exists).  Returns the Config and a list of warnings."""
     cfg = load_config(path, overrides)
-    warnings = []
+    warnings = list(cfg.warnings)
     if cfg.ic.file and not os.path.isfile(cfg.ic.file):
         raise ConfigError(f"{cfg.source}: [ic] file = {cfg.ic.file!r}: no such file")
     late = [t for t in cfg.output.snapshot_times if t > cfg.run.t_end]
@@ -704,8 +642,9 @@ def default_deck(problem: str) -> str:
         for f in fields(_SECTIONS[section]):
             m = f.metadata
             comment = m["doc"]
-            if m["choices"]:
-                comment += f"; one of {', '.join(m['choices'])}"
+            choices = m["key"].valid_choices()
+            if choices:
+                comment += f"; one of {', '.join(choices)}"
             if section == "run" and f.name == "name":
                 add(f"# name = {_toml_value(problem)}", comment)
             elif m["required"]:
@@ -732,11 +671,11 @@ class Physics:
 
 def physics(hydro: dict | None = None, viscosity: dict | None = None,
             tessellation: dict | None = None, thermo: dict | None = None) -> Physics:
-    """Validated physics sections from plain dicts (code units; every default filled in), e.g.
-    ``make_scheme(physics(hydro={"method": "sph"}))``."""
+    """Validated physics sections from plain dicts (code units; every default filled in, the
+    selected scheme's own defaults included), e.g. ``make_scheme(physics(hydro={"method":
+    "sph"}))``."""
     ctx, units = _Ctx("<physics>"), UnitSystem()
-    tables = {"hydro": hydro or {}, "viscosity": viscosity or {},
-              "tessellation": tessellation or {}, "thermo": thermo or {}}
-    built = {name: _build_section(name, _SECTIONS[name], table, ctx, units)
-             for name, table in tables.items()}
-    return Physics(**built)
+    raw = {"hydro": hydro or {}, "viscosity": viscosity or {},
+           "tessellation": tessellation or {}, "thermo": thermo or {}}
+    built = _build_physics(raw, ctx, units, names=("viscosity", "tessellation", "thermo"))
+    return Physics(**{k: built[k] for k in ("hydro", "viscosity", "tessellation", "thermo")})

@@ -1,0 +1,26 @@
+"""Deck keys of the periodic tessellation: [tessellation]."""
+import os
+
+from dtfehydro.core.params import Key
+
+BACKENDS = ("numba", "qhull")
+# the default backend; the environment variable lets the whole test suite run on another one
+# (DTFEHYDRO_TESSELLATION_BACKEND=qhull python -m pytest)
+DEFAULT_BACKEND = os.environ.get("DTFEHYDRO_TESSELLATION_BACKEND", "numba")
+
+_USERS = ("dtfe", "viscosity:tess", "viscosity:edge")
+KEYS = {
+    "tessellation": [
+        Key("margin", float, 3.0, "periodic image margin in mean interparticle spacings",
+            dim="dimensionless", check=(lambda v: v >= 1, "must be >= 1"), used_by=_USERS),
+        Key("backend", str, DEFAULT_BACKEND, "Delaunay backend: 'numba' (the project's own "
+            "Bowyer-Watson kernel) or 'qhull' (scipy, the reference); identical tessellations",
+            choices=BACKENDS, used_by=_USERS,
+            details="numba: dtfehydro/kernels/delaunay.py, exact predicates; both give bitwise "
+                    "the same tessellation (docs/performance.md)"),
+        Key("threads", int, 0, "threads of the numba backend (parallel slabs; the result is "
+            "identical for any number): 0 = every usable core",
+            check=(lambda v: v >= 0, "must be >= 0"), used_by=_USERS,
+            details="sets of fewer than 4,096 particles use one"),
+    ],
+}

@@ -1,0 +1,22 @@
+"""Deck keys of the DTFE scheme."""
+from dtfehydro.core.params import NONNEG, Key
+
+_DTFE = ("dtfe",)
+KEYS = {
+    "hydro": [
+        Key("flip_remap", str, "pressure", "what a flip of the tessellation keeps continuous: "
+            "'pressure' (u rescaled by V_new/V_old, energy-conserving) or 'none' (u kept; the "
+            "pressure jumps)", choices=("pressure", "none"), used_by=_DTFE,
+            details="docs/method.md section 4; `none` is the plain scheme"),
+        Key("remap_fraction", float, 1.0, "fraction f of a flip's pressure jump that the remap "
+            "removes (u *= (V_new/V_old)^f); 1 keeps P continuous", dim="dimensionless",
+            check=(lambda v: 0 <= v <= 1, "must be in [0, 1]"), used_by=_DTFE),
+        Key("conduction", float, 0.0, "artificial conduction coefficient inside every "
+            "tetrahedron (rate conduction * c / l; 0 = off)", dim="dimensionless", check=NONNEG,
+            used_by=_DTFE, details="measured not to help the noise; off"),
+        Key("regularise", float, 0.5, "drift of every particle towards the centroid of its "
+            "contiguous Voronoi cell, at the rate regularise * c / l (0 = off)",
+            dim="dimensionless", check=NONNEG, used_by=_DTFE,
+            details="momentum and energy exact"),
+    ],
+}

@@ -1,0 +1,34 @@
+"""Deck keys of the viscosity models: [viscosity]."""
+from dtfehydro.core.params import NONNEG, Key
+from dtfehydro.hydro import catalog
+
+_ALL = ("viscosity:tess", "viscosity:edge", "viscosity:sph")
+_SWITCHED = ("viscosity:tess", "viscosity:edge")
+KEYS = {
+    "viscosity": [
+        Key("model", str, "tess", "artificial viscosity",
+            choices=lambda: tuple(catalog.VISCOSITY_MODELS),
+            details="`none`, `tess` (a viscous pressure per compressing tetrahedron, with "
+                    "`switch`), `edge` (pairwise Monaghan-type viscosity on the Delaunay edges, "
+                    "with `switch`; docs/method.md section 4, item 4) or `sph` (Monaghan 1992 "
+                    "Pi_ij on the SPH pairs, constant alpha, beta times the Balsara factor); "
+                    "every model works with both hydro methods; the default depends on the "
+                    "method (SPH: `sph`)"),
+        Key("balsara", bool, True, "SPH-kernel viscosity: Balsara (1995) shear factor",
+            used_by=("sph", "viscosity:sph")),
+        Key("heating", str, "equal", "tess viscosity: how a tetrahedron's viscous heat is shared "
+            "by its vertices: 'equal' (a quarter each) or 'work' (in proportion to the "
+            "compression each vertex drives)", choices=("equal", "work"),
+            used_by=("viscosity:tess",)),
+        Key("alpha", float, 1.0, "linear viscosity coefficient (maximum with a switch)",
+            dim="dimensionless", check=NONNEG, used_by=_ALL),
+        Key("beta", float, 2.0, "quadratic viscosity coefficient", dim="dimensionless",
+            check=NONNEG, used_by=_ALL),
+        Key("switch", str, "cd", "viscosity switch (cd: Cullen & Dehnen)", choices=("none", "cd"),
+            used_by=_SWITCHED),
+        Key("alpha_min", float, 0.0, "floor of the switched alpha", dim="dimensionless",
+            check=NONNEG, used_by=_SWITCHED, details="<= alpha"),
+        Key("decay", float, 0.2, "decay-time coefficient of the switch", dim="dimensionless",
+            check=(lambda v: v > 0, "must be > 0"), used_by=_SWITCHED),
+    ],
+}
