@@ -27,7 +27,7 @@ import numpy as np
 from dtfehydro.config import config_from_dict
 from dtfehydro.core.cpu import usable_cores
 from dtfehydro.core.state import ParticleState
-from dtfehydro.driver.simulation import Simulation
+from dtfehydro.driver import simulation as _simulation
 from dtfehydro.geometry.tessellation import periodic_delaunay
 from dtfehydro.ics.lattice import bcc_lattice
 
@@ -51,17 +51,17 @@ def _time(f, reps):
     return float(np.median(out))
 
 
-def simulation(state: ParticleState, overrides=()) -> Simulation:
+def simulation(state: ParticleState, overrides=()):
     """A Simulation (no run directory) of ``state`` with the default physics (or
     ``overrides``, "section.key=value"), initialised: its steps are the real steps of a run."""
     cfg = config_from_dict({"run": {"t_end": 1e3, "name": "bench"}, "problem": {"type": "noise"}},
                            source="<bench>", overrides=list(overrides))
-    sim = Simulation(cfg, state)
+    sim = _simulation.Simulation(cfg, state)
     sim.initialise()
     return sim
 
 
-def advance(sim: Simulation) -> dict:
+def advance(sim) -> dict:
     """One real step (time step, KDK, flip count); returns its timers."""
     dt, _ = sim._timestep()
     sim.step(dt)
