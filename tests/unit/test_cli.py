@@ -35,8 +35,8 @@ def fake(monkeypatch):
         def run(self):
             calls.append("run")
 
-    monkeypatch.setitem(sys.modules, "dtfehydro.driver.simulation",
-                        types.SimpleNamespace(Simulation=FakeSimulation))
+    import dtfehydro.driver.simulation as simulation
+    monkeypatch.setattr(simulation, "Simulation", FakeSimulation)
     return calls
 
 
