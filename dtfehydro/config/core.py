@@ -416,7 +416,9 @@ def _build_units(table, ctx) -> UnitSystem:
 
 
 def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str,
-           warn: bool = False) -> Config:
+           warn: bool = False, twin_suffix: str = "") -> Config:
+    """``twin_suffix``: appended to the run name (the twin of a deck in another scheme,
+    ``--set hydro.method=...``, gets its own run directory)."""
     known = list(SECTION_ORDER)
     for name, value in raw.items():
         if not isinstance(value, dict):
@@ -437,6 +439,8 @@ def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str,
     run = built["run"]
     if not run.name:
         run = replace(run, name=default_name)
+    if twin_suffix:
+        run = replace(run, name=run.name + twin_suffix)
     if "/" in run.name or "\\" in run.name or run.name in (".", ".."):
         raise ctx.error("run", "name", f" = {run.name!r}: must be a plain name, not a path")
     built["run"] = run
@@ -513,11 +517,11 @@ def load_config(path, overrides=()) -> Config:
                                                                           dict) else None
     origin = _apply_overrides(raw, overrides)
     ctx = _Ctx(str(path), origin)
-    name = path.stem
     method = raw.get("hydro", {}).get("method") if isinstance(raw.get("hydro"), dict) else None
-    if ("hydro", "method") in origin and isinstance(method, str) and method != deck_method:
-        name = f"{name}_{method}"     # the twin of a deck in another scheme: its own run dir
-    return _build(raw, ctx, base_dir=path.resolve().parent, default_name=name, warn=True)
+    twin = (("hydro", "method") in origin and ("run", "name") not in origin
+            and isinstance(method, str) and method != deck_method)
+    return _build(raw, ctx, base_dir=path.resolve().parent, default_name=path.stem, warn=True,
+                  twin_suffix=f"_{method}" if twin else "")
 
 
 def config_from_dict(d: dict, source: str = "<snapshot>", overrides=()) -> Config:

@@ -6,7 +6,7 @@ from dtfehydro.core.params import NONNEG, POSITIVE, REQUIRED, WALL, Key
 KEYS = {
     "run": [
         Key("name", str, "", "run name; output goes to runs/<name>/ (default: the deck's file "
-            "stem, with _<method> appended when --set hydro.method picks another scheme)",
+            "stem); --set hydro.method=M on a deck of another scheme appends _M",
             details="no `/`"),
         Key("t_end", float, REQUIRED, "end time (required)", dim="time", check=POSITIVE),
         Key("cfl", float, 0.3, "Courant factor", dim="dimensionless",

@@ -7,9 +7,9 @@ models say which folding a scheme may do for them (a tetrahedron pressure, SPH p
 coefficients) and add the rest themselves, so one implementation of each model serves every
 scheme that supports it.
 
-Registries: ``SCHEMES`` and ``VISCOSITY_MODELS`` map a name to the module that defines it
-(imported only when the name is used, so that the config stays light);
-:func:`register_scheme` / :func:`register_viscosity` add one at run time (plugins, tests).
+Registries: hydro/catalog.py maps a scheme's name to its package (its ``scheme`` module
+defines the class, decorated with :func:`register_scheme`) and a viscosity model's name to its
+module; they are imported only when the name is used, so that the config stays light.
 docs/architecture.md, "Adding a scheme", is the worked example.
 """
 from __future__ import annotations
@@ -21,18 +21,8 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from dtfehydro.core.registry import lookup
+from dtfehydro.hydro.catalog import SCHEMES, VISCOSITY_MODELS
 
-# The one registration line per scheme / model: name -> module (which defines SCHEME or MODEL).
-SCHEMES: dict[str, str] = {
-    "dtfe": "dtfehydro.hydro.dtfe.scheme",
-    "sph": "dtfehydro.hydro.sph.scheme",
-}
-VISCOSITY_MODELS: dict[str, str] = {
-    "none": "dtfehydro.hydro.viscosity.none",
-    "tess": "dtfehydro.hydro.viscosity.tess",
-    "edge": "dtfehydro.hydro.viscosity.edge",
-    "sph": "dtfehydro.hydro.viscosity.sph",
-}
 _LOADED_SCHEMES: dict[str, type] = {}
 _LOADED_MODELS: dict[str, type] = {}
 
@@ -135,21 +125,23 @@ class ViscosityContext:
 
 
 def register_scheme(cls: type) -> type:
-    """Register a scheme class under ``cls.name`` (a decorator; plugins and tests)."""
+    """Register a scheme class under ``cls.name`` (a decorator at the class definition)."""
     _LOADED_SCHEMES[cls.name] = cls
-    SCHEMES.setdefault(cls.name, cls.__module__)
     return cls
 
 
 def register_viscosity(cls: type) -> type:
+    """Register a viscosity model class under ``cls.name`` (a decorator)."""
     _LOADED_MODELS[cls.name] = cls
-    VISCOSITY_MODELS.setdefault(cls.name, cls.__module__)
     return cls
 
 
 def scheme_class(name: str) -> type:
     if name not in _LOADED_SCHEMES:
-        importlib.import_module(lookup("hydro scheme", name, SCHEMES))
+        importlib.import_module(lookup("hydro scheme", name, SCHEMES) + ".scheme")
+        if name not in _LOADED_SCHEMES:
+            raise RuntimeError(f"{SCHEMES[name]}.scheme does not register a scheme {name!r} "
+                               "(@register_scheme on a class with name = ...)")
     return _LOADED_SCHEMES[name]
 
 

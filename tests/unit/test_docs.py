@@ -20,6 +20,15 @@ def test_every_config_key_is_documented(section):
         assert f"`{f.name}`" in m.group(1), f"[{section}] {f.name} missing from docs/config.md"
 
 
+def test_config_tables_are_generated_from_the_declarations():
+    """docs/config.md's key tables are what dtfehydro.config.docs generates (run
+    ``python -m dtfehydro.config.docs docs/config.md`` after changing a key)."""
+    from dtfehydro.config.docs import render
+    text = (DOCS / "config.md").read_text()
+    assert render(text) == text, "docs/config.md is stale: python -m dtfehydro.config.docs " \
+                                 "docs/config.md"
+
+
 def test_every_problem_parameter_is_documented():
     text = (DOCS / "config.md").read_text()
     for name, mod in REGISTRY.items():
