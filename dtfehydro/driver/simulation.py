@@ -133,12 +133,7 @@ class Simulation:
         return path
 
     def _time_unit(self) -> str:
-        """" Myr" where the deck set [units] (e.g. the ISM), "" for code units."""
-        u = self.cfg.units
-        if u == UnitSystem():
-            return ""
-        t = u.time.strip()
-        return " " + (t[2:] if t.startswith("1 ") else f"x {t}")
+        return _unit_label(self.cfg.units, "time")
 
     def _record(self, row: dict) -> None:
         self.history.append(row)
@@ -222,14 +217,7 @@ class Simulation:
 
     def _box_text(self) -> str:
         b = self.state.box
-        return "[" + ", ".join(f"{x:.6g}" for x in b) + "]" + self._length_unit()
-
-    def _length_unit(self) -> str:
-        u = self.cfg.units
-        if u == UnitSystem():
-            return ""
-        length = u.length.strip()
-        return " " + (length[2:] if length.startswith("1 ") else f"x {length}")
+        return "[" + ", ".join(f"{x:.6g}" for x in b) + "]" + _unit_label(self.cfg.units, "length")
 
     # -- failures --------------------------------------------------------------------------
     def _timestep(self):
@@ -333,6 +321,15 @@ class Simulation:
         nxt = None if schedule_changed else float(r.get("next_checkpoint_t", float("inf")))
         self.checkpoints = CheckpointSchedule(self.cfg, self.state.t, nxt)
         self.checkpoints.last_step = self.state.step
+
+
+def _unit_label(units: UnitSystem, which: str) -> str:
+    """" Myr" for a code unit of "1 Myr", " x 3 pc" for "3 pc"; "" where the deck set no
+    [units] (dimensionless code units)."""
+    if units == UnitSystem():
+        return ""
+    text = getattr(units, which).strip()
+    return " " + (text[2:] if text.startswith("1 ") else f"x {text}")
 
 
 def _flat(d: dict, prefix: str = "") -> dict:

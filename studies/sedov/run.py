@@ -1,6 +1,6 @@
 """Sedov study (docs/sedov.md): one blast with time series of R_KE, R_half, KE fraction.
 
-    python benchmarks/sedov_study/run.py N T_END [--exact T0] [--save FILE] [overrides...]
+    python studies/sedov/run.py N T_END [--exact T0] [--save FILE] [overrides...]
 
 --exact T0: start from the exact Sedov solution at T0 (exact_ic.py, Lagrangian map of the
 lattice); overrides as for the CLI (problem.r_inj_cells=1.0, problem.lattice=glass, ...).

@@ -1,6 +1,6 @@
 import sys, time, json
 import numpy as np
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2] / "benchmarks"))
 import validation as V
 from dtfehydro.analysis.exact import sedov_radius, sedov_taylor
 from dtfehydro.config import load_config

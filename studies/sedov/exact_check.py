@@ -1,5 +1,5 @@
 import numpy as np, sys
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2] / "benchmarks"))
 from dtfehydro.analysis.exact import sedov_taylor, sedov_radius, sedov_similarity
 import validation as V
 g = 5/3
