@@ -25,6 +25,7 @@ import numpy as np
 from dtfehydro.geometry.volumes import dtfe_density, dtfe_interpolate
 from dtfehydro.hydro.sph.kernel import sph_density, sph_field
 from dtfehydro.core.state import as_box
+from dtfehydro.geometry.keys import MARGIN, N_NEIGHBOURS
 
 SECTORS = {1: "rho_SPH/<rho> < 1",
            2: "1 <= rho_SPH/<rho> <= 10, DTFE below SPH",
@@ -35,7 +36,7 @@ TABLE_COLUMNS = ["sector", "definition", "count", "fraction", "median_ratio", "p
                  "p84_ratio", "median_rho_sph_over_mean"]
 
 
-def densities(pos, mass, box, n_neighbours: int = 40, margin: float = 3.0) -> dict:
+def densities(pos, mass, box, n_neighbours: int = N_NEIGHBOURS, margin: float = MARGIN) -> dict:
     """rho_dtfe, rho_sph, h (SPH smoothing lengths) and rho_mean (total mass / box volume)."""
     box = as_box(box)
     mass = np.broadcast_to(np.asarray(mass, dtype=np.float64), (np.shape(pos)[0],))
@@ -88,7 +89,7 @@ def slice_points(box, axis: int = 2, at: float | None = None, n_grid: int = 128)
 
 
 def density_slices(pos, mass, box, h, axis: int = 2, at: float | None = None,
-                   n_grid: int = 128, margin: float = 3.0) -> dict:
+                   n_grid: int = 128, margin: float = MARGIN) -> dict:
     """Zero-thickness density slices: DTFE linear interpolation and the SPH kernel estimate
     sum_j m_j W(|x - x_j|, h_j), on the same grid.  Returns dtfe, sph (2D arrays), extent, axes."""
     pts, shape, ab, extent = slice_points(box, axis, at, n_grid)
@@ -97,8 +98,8 @@ def density_slices(pos, mass, box, h, axis: int = 2, at: float | None = None,
             "axes": ab}
 
 
-def compare(pos, mass, box, n_neighbours: int = 40, axis: int = 2, at: float | None = None,
-            n_grid: int = 128, margin: float = 3.0) -> dict:
+def compare(pos, mass, box, n_neighbours: int = N_NEIGHBOURS, axis: int = 2, at: float | None = None,
+            n_grid: int = 128, margin: float = MARGIN) -> dict:
     """Everything ``dtfehydro compare`` writes, as arrays: densities, sectors, table, slices."""
     d = densities(pos, mass, box, n_neighbours, margin)
     d["sector"] = sectors(d["rho_dtfe"], d["rho_sph"], d["rho_mean"])

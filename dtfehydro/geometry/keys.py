@@ -8,10 +8,13 @@ BACKENDS = ("numba", "qhull")
 # (DTFEHYDRO_TESSELLATION_BACKEND=qhull python -m pytest)
 DEFAULT_BACKEND = os.environ.get("DTFEHYDRO_TESSELLATION_BACKEND", "numba")
 
+MARGIN = 3.0          # the default margin, in mean spacings (also of the public functions)
+N_NEIGHBOURS = 40     # the default SPH neighbour number (hydro.n_neighbours, compare, ...)
+
 _USERS = ("dtfe", "viscosity:tess", "viscosity:edge")
 KEYS = {
     "tessellation": [
-        Key("margin", float, 3.0, "periodic image margin in mean interparticle spacings",
+        Key("margin", float, MARGIN, "periodic image margin in mean interparticle spacings",
             dim="dimensionless", check=(lambda v: v >= 1, "must be >= 1"), used_by=_USERS),
         Key("backend", str, DEFAULT_BACKEND, "Delaunay backend: 'numba' (the project's own "
             "Bowyer-Watson kernel) or 'qhull' (scipy, the reference); identical tessellations",

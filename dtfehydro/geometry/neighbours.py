@@ -29,6 +29,7 @@ from dtfehydro.kernels.neighbours import image_distances as _image_distances
 from dtfehydro.kernels.neighbours import pair_buckets as _pair_buckets
 from dtfehydro.kernels.neighbours import pair_compact as _pair_compact
 from dtfehydro.kernels.neighbours import pair_dx as _pair_dx
+from dtfehydro.geometry.keys import N_NEIGHBOURS
 
 MAX_TRIES = 12
 FAST_TOL = 1e-12      # bound on |tree distance - recomputed distance| / max(L) (rounding only)
@@ -49,7 +50,7 @@ class Neighbours:
     r: np.ndarray        # (P,) |dx|
 
 
-def neighbours(pos, box, n_neighbours: int = 40) -> Neighbours:
+def neighbours(pos, box, n_neighbours: int = N_NEIGHBOURS) -> Neighbours:
     """h_i (exactly ``n_neighbours`` other particles, periodic images included, inside 2 h_i)
     and the symmetric pair list.  ``pos`` must already lie in [0, L).
 
@@ -66,7 +67,7 @@ def _box3(box) -> np.ndarray:
     return np.broadcast_to(np.asarray(box, dtype=np.float64), (3,)).copy()
 
 
-def _neighbours_fast(pos, box, n_neighbours: int = 40, grid: bool | None = None):
+def _neighbours_fast(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | None = None):
     """The minimum-image search, or None where it does not apply (then the caller uses the
     reference).  Every distance is computed the reference's way (kernels/neighbours.py), so
     2 h_i and the pair list are bitwise the reference's.
@@ -187,7 +188,7 @@ def pair_union(lo, hi, n: int):
     return pi, pj
 
 
-def _neighbours_reference(pos, box, n_neighbours: int = 40) -> Neighbours:
+def _neighbours_reference(pos, box, n_neighbours: int = N_NEIGHBOURS) -> Neighbours:
     """The reference search (NumPy/scipy; the fast path of :func:`neighbours` gives bitwise
     the same result, tests/unit/test_sph.py) and the general one, used where 2h may reach half
     the box.  ``pos`` must already lie in [0, L).

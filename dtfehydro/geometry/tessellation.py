@@ -40,7 +40,7 @@ from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
 from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
                                periodic_volume, rows_sorted, sorted_rows4, unique_edges)
 from dtfehydro.core.cpu import usable_cores
-from dtfehydro.geometry.keys import BACKENDS, DEFAULT_BACKEND  # noqa: F401
+from dtfehydro.geometry.keys import BACKENDS, DEFAULT_BACKEND, MARGIN  # noqa: F401
 from dtfehydro.core.state import as_box
 
 log = logging.getLogger("dtfehydro")
@@ -342,7 +342,7 @@ def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
     return vid, vsh, 0
 
 
-def periodic_delaunay(pos, box, ids=None, margin: float = 3.0, keep_qhull: bool = False,
+def periodic_delaunay(pos, box, ids=None, margin: float = MARGIN, keep_qhull: bool = False,
                       backend: str = DEFAULT_BACKEND,
                       threads: int | None = None) -> Tessellation:  # noqa: C901
     """Tessellate the periodic box.  ``margin`` is in mean interparticle spacings.

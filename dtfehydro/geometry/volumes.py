@@ -9,6 +9,7 @@ from dtfehydro.kernels.geometry import star_sum, tet_geometry
 from dtfehydro.core.state import as_box
 from dtfehydro.core.cpu import usable_cores
 from dtfehydro.geometry.tessellation import Tessellation, periodic_delaunay
+from dtfehydro.geometry.keys import MARGIN
 
 DIM_FACTOR = 4.0   # D + 1 for D = 3
 PARALLEL_MIN_TETS = 100_000   # tetrahedra per thread below which tet_volumes uses one thread
@@ -56,7 +57,7 @@ def wrapped_positions(state) -> np.ndarray:
     return state.pos
 
 
-def dtfe_density(pos, mass, box, margin: float = 3.0) -> np.ndarray:
+def dtfe_density(pos, mass, box, margin: float = MARGIN) -> np.ndarray:
     """DTFE density rho_i = 4 m_i / V_i of every particle in a periodic box.
 
     pos (N,3) positions (wrapped into the box); mass scalar or (N,); box a float or 3 floats.
@@ -67,7 +68,7 @@ def dtfe_density(pos, mass, box, margin: float = 3.0) -> np.ndarray:
     return DIM_FACTOR * mass / star_volumes(tess, vol)
 
 
-def dtfe_interpolate(pos, mass, box, points, margin: float = 3.0) -> np.ndarray:
+def dtfe_interpolate(pos, mass, box, points, margin: float = MARGIN) -> np.ndarray:
     """The DTFE density field, linear inside each Delaunay tetrahedron, at arbitrary points.
 
     points (K,3) are wrapped into the box.  The field is continuous and equals rho_i at the
@@ -80,7 +81,7 @@ def dtfe_interpolate(pos, mass, box, points, margin: float = 3.0) -> np.ndarray:
     return _interpolate(tess, pos, rho, points)
 
 
-def interpolate_values(pos, box, values, points, margin: float = 3.0) -> np.ndarray:
+def interpolate_values(pos, box, values, points, margin: float = MARGIN) -> np.ndarray:
     """Linear (barycentric) interpolation of per-particle ``values`` on the periodic Delaunay
     tessellation of ``pos``, at ``points``.  Exact for values linear in position."""
     pos, _, box = _prepare(pos, 1.0, box)

@@ -21,6 +21,7 @@ import numpy as np
 from dtfehydro.config import physics
 from dtfehydro.hydro.base import make_scheme
 from dtfehydro.core.state import ParticleState, as_box
+from dtfehydro.geometry.keys import MARGIN
 
 log = logging.getLogger("dtfehydro")
 
@@ -44,7 +45,7 @@ def low_k_power(pos: np.ndarray, box, kmax: int = 2) -> dict:
     return out
 
 
-def glass_stats(state: ParticleState, margin: float = 3.0) -> dict:
+def glass_stats(state: ParticleState, margin: float = MARGIN) -> dict:
     d = make_scheme(physics(viscosity={"model": "none"},
                             tessellation={"margin": margin})).evaluate(state)
     return {"n": state.n, "scatter": float(np.std(d.rho) / np.mean(d.rho)),

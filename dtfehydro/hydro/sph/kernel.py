@@ -10,11 +10,12 @@ from dtfehydro.geometry.tessellation import periodic_images
 from dtfehydro.geometry.volumes import _prepare
 from dtfehydro.kernels.sph import sph_density as _sph_density_kernel
 from dtfehydro.kernels.sph import sph_velocity_derivatives
+from dtfehydro.geometry.keys import N_NEIGHBOURS
 
 BALSARA_EPS = 1e-4
 
 
-def sph_density(pos, mass, box, n_neighbours: int = 40, return_h: bool = False):
+def sph_density(pos, mass, box, n_neighbours: int = N_NEIGHBOURS, return_h: bool = False):
     """SPH density (Hernquist & Katz 1989, M4 cubic spline) of every particle in a periodic box.
 
     h_i is such that exactly ``n_neighbours`` other particles lie within 2 h_i (see the module
