@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from dtfehydro import Tessellation
-from dtfehydro.density import _dtfe_interpolate_qhull, dtfe_interpolate
+from dtfehydro.geometry.volumes import _dtfe_interpolate_qhull, dtfe_interpolate
 from dtfehydro.ics.glass import _cache_path
 
 ap = argparse.ArgumentParser()

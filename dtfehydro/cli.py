@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from dtfehydro.config import (ConfigError, check_config, config_to_toml, default_deck,
-                              dumps_toml, load_config, output_dir, problem_registry)
+                              dumps_toml, load_config, output_dir)
 from dtfehydro.io.checkpoint import CheckpointError
-from dtfehydro.io.snapshot import SnapshotError, read_snapshot, state_from_snapshot, write_snapshot
-from dtfehydro.registry import RegistryError, lookup
-from dtfehydro.state import StateError
+from dtfehydro.io.snapshot import SnapshotError, read_snapshot, write_snapshot
+from dtfehydro.core.registry import RegistryError
+from dtfehydro.core.state import StateError
+from dtfehydro.ics.deck import initial_state
 
 log = logging.getLogger("dtfehydro")
 
@@ -88,7 +89,7 @@ def _parser() -> argparse.ArgumentParser:
 
     be = sub.add_parser("bench", help="median per-step cost split by part, DTFE and SPH, peak "
                         "memory (docs/performance.md)")
-    from dtfehydro.bench import add_arguments as _bench_arguments
+    from dtfehydro.driver.bench import add_arguments as _bench_arguments
     _bench_arguments(be)
 
     th = sub.add_parser("thermo", help="thermal equilibrium curve, stability and cooling "
@@ -138,19 +139,6 @@ def _deck_overrides(args) -> list[str]:
     return overrides
 
 
-def _initial_state(cfg):
-    if cfg.ic.file:
-        log.info("initial conditions from %s", cfg.ic.file)
-        return state_from_snapshot(cfg.ic.file)
-    module = lookup("problem", cfg.problem.type, problem_registry())
-    import inspect
-    kw = {"config": cfg} if "config" in inspect.signature(module.make_ic).parameters else {}
-    try:
-        return module.make_ic(cfg.problem.params, cfg.hydro.gamma, **kw)
-    except ValueError as exc:   # the problem's own parameter checks: bad input
-        raise ConfigError(f"{cfg.source}: {exc}") from None
-
-
 def cmd_run(args) -> int:
     overrides = _deck_overrides(args)
     if args.ic:
@@ -158,9 +146,11 @@ def cmd_run(args) -> int:
     if args.output:
         overrides.append(f"output.dir={os.path.abspath(args.output)!s}")
     cfg = load_config(args.deck, overrides)
+    for w in cfg.warnings:
+        log.warning(w)
     outdir = output_dir(cfg)
-    state = _initial_state(cfg)
-    from dtfehydro.simulation import Simulation
+    state = initial_state(cfg)
+    from dtfehydro.driver.simulation import Simulation
     log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
              cfg.run.t_end, outdir)
     sim = Simulation(cfg, state, outdir)
@@ -170,7 +160,7 @@ def cmd_run(args) -> int:
 
 def cmd_restart(args) -> int:
     from dtfehydro.io.checkpoint import latest_checkpoint, read_checkpoint
-    from dtfehydro.simulation import Simulation
+    from dtfehydro.driver.simulation import Simulation
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: no such run directory")
@@ -336,7 +326,7 @@ COMMANDS["compare"] = cmd_compare
 
 
 def cmd_bench(args) -> int:
-    from dtfehydro.bench import run
+    from dtfehydro.driver.bench import run
     return run(args)
 
 

@@ -21,7 +21,7 @@ What it holds (seed paper, Pelupessy et al. 2003, eqs. 5.3-5.5):
   uniform grid of tetrahedra (kernels/locate.py), about a second for 65k points in a 64k set.
 * ``edges`` (the unique periodic Delaunay edges) and ``neighbours(i)``.
 
-The tessellation is the one a run uses (dtfehydro/tessellation.py: the numba Bowyer-Watson
+The tessellation is the one a run uses (dtfehydro/geometry/tessellation.py: the numba Bowyer-Watson
 kernel with exact predicates, periodic images, margin and volume checks).  Periodic boxes
 only; positions are wrapped into [0, L).
 """
@@ -31,9 +31,11 @@ import numpy as np
 
 from concurrent.futures import ThreadPoolExecutor
 
-from .kernels import locate as _k
-from .tessellation import (DEFAULT_BACKEND, delaunay_edges, mean_spacing, periodic_delaunay,
-                           usable_cores)
+from dtfehydro.core.cpu import usable_cores
+from dtfehydro.geometry.keys import MARGIN
+from dtfehydro.geometry.tessellation import (DEFAULT_BACKEND, delaunay_edges, mean_spacing,
+                                             periodic_delaunay)
+from dtfehydro.kernels import locate as _k
 
 __all__ = ["Tessellation"]
 
@@ -93,7 +95,7 @@ class Tessellation:
     backend, threads : the Delaunay backend ("numba" or "qhull") and its threads.
     """
 
-    def __init__(self, pos, mass=1.0, box=1.0, *, ids=None, margin: float = 3.0,
+    def __init__(self, pos, mass=1.0, box=1.0, *, ids=None, margin: float = MARGIN,
                  backend: str = DEFAULT_BACKEND, threads: int | None = None):
         self.box = _as_box(box)
         p = _as_points(pos, "pos")
@@ -121,7 +123,7 @@ class Tessellation:
             raise ValueError(f"margin must be >= 1 (mean spacings), got {margin!r}")
         self._tess = periodic_delaunay(self.pos, self.box, ids=ids, margin=margin,
                                        backend=backend, threads=threads)
-        from .density import star_volumes, tet_volumes
+        from dtfehydro.geometry.volumes import star_volumes, tet_volumes
         self.tet_volumes, self._vgrad = tet_volumes(self._tess, self.pos)
         self.star_volumes = star_volumes(self._tess, self.tet_volumes)
         self.density = DIM_FACTOR * self.mass / self.star_volumes

@@ -93,7 +93,7 @@ class Units:
     """Labels and factors for a snapshot's or run's code units (from its [units] config)."""
 
     def __init__(self, config: dict):
-        from dtfehydro.units import UnitSystem
+        from dtfehydro.core.units import UnitSystem
         u = dict(DEFAULT_UNITS)
         u.update((config or {}).get("units", {}) or {})
         self.system = UnitSystem(**{k: u[k] for k in ("length", "mass", "time")})

@@ -6,7 +6,7 @@ A problem module provides (docs/architecture.md, "Problems"; docs/howto-own-prob
 * ``PARAMS``: dict of the ``[problem]`` keys with their defaults (the default's type is the
   accepted type);
 * ``make_ic(params, gamma)`` (or ``make_ic(params, gamma, config=None)``) returning a
-  :class:`dtfehydro.state.ParticleState`;
+  :class:`dtfehydro.core.state.ParticleState`;
 * optionally ``NAME`` (the deck's ``[problem] type``; default: the file's stem), ``T_END``,
   ``PARAM_DOCS`` (else the ``# comments`` after the PARAMS entries), ``exact(params, gamma,
   t, pos)``, and per-section deck defaults for ``dtfehydro init`` (``OUTPUT = {...}``, ...).
@@ -90,6 +90,18 @@ def check_problem_module(module, source: str) -> None:
     if not callable(getattr(module, "make_ic", None)):
         raise _error(f"{source}: a problem module needs make_ic(params, gamma) returning a "
                      f"ParticleState")
+    import inspect
+    try:
+        takes_config = "config" in inspect.signature(module.make_ic).parameters
+    except (TypeError, ValueError):
+        takes_config = True
+    if not takes_config:            # make_ic(params, gamma): the deck path passes config=
+        plain = module.make_ic
+
+        def make_ic(params, gamma, config=None):
+            return plain(params, gamma)
+        make_ic.__doc__ = plain.__doc__
+        module.make_ic = make_ic
     if not hasattr(module, "PARAM_DOCS") and getattr(module, "__file__", None):
         from dtfehydro.problems._common import inline_param_docs
         try:

@@ -4,9 +4,10 @@ import logging
 import numpy as np
 import pytest
 
-from dtfehydro.forces import HydroParams, evaluate
+from dtfehydro.config import physics
+from dtfehydro.hydro.base import make_scheme
 from dtfehydro.ics import glass as G
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 
 def _reference_glass(n, box, seed, steps, damping=0.8):
@@ -14,9 +15,9 @@ def _reference_glass(n, box, seed, steps, damping=0.8):
     box = np.asarray(box, dtype=np.float64) * np.ones(3)
     rng = np.random.default_rng(seed)
     state = ParticleState(rng.random((n, 3)) * box, 0.0, 1.0 / n, 1.0, np.arange(n), box)
-    params = HydroParams(viscosity="none")
+    scheme = make_scheme(physics(viscosity={"model": "none"}))
     for _ in range(steps):
-        d = evaluate(state, params)
+        d = scheme.evaluate(state)
         dt = 0.3 * float(np.min(d.spacing / d.cs))
         state.vel = damping * state.vel + dt * d.acc
         disp = dt * state.vel
@@ -39,32 +40,44 @@ def test_glass_bitwise_as_before_and_eta_logged(tmp_path, monkeypatch, caplog):
     assert not list(tmp_path.glob("*.partial.npz"))        # removed once done
 
 
+class _Wrapped:
+    """A scheme whose evaluate() calls ``hook`` first (counts calls, raises Ctrl-C)."""
+
+    def __init__(self, scheme, hook):
+        self.scheme, self.hook = scheme, hook
+
+    def evaluate(self, state, *a, **k):
+        self.hook()
+        return self.scheme.evaluate(state, *a, **k)
+
+
+def _patch_scheme(monkeypatch, hook):
+    real = make_scheme
+    monkeypatch.setattr(G, "make_scheme", lambda *a, **k: _Wrapped(real(*a, **k), hook))
+
+
 def test_interrupted_glass_resumes_bitwise(tmp_path, monkeypatch, caplog):
     monkeypatch.setenv("DTFEHYDRO_CACHE", str(tmp_path))
-    real = G.evaluate
     calls = {"n": 0}
 
-    def interrupting(state, params):
+    def interrupting():
         calls["n"] += 1
         if calls["n"] == 8:       # Ctrl-C inside step 8
             raise KeyboardInterrupt
-        return real(state, params)
 
-    monkeypatch.setattr(G, "evaluate", interrupting)
+    _patch_scheme(monkeypatch, interrupting)
     with caplog.at_level(logging.INFO, logger="dtfehydro"):
         with pytest.raises(KeyboardInterrupt):
             G.make_glass(N, 1.0, seed=3, steps=STEPS, checkpoint_s=1e9)
     partial = list(tmp_path.glob("*.partial.npz"))
     assert len(partial) == 1 and int(np.load(partial[0])["step"]) == 7
     assert "resumes" in caplog.text
-    monkeypatch.setattr(G, "evaluate", real)
     counted = {"n": 0}
 
-    def counting(state, params):
+    def counting():
         counted["n"] += 1
-        return real(state, params)
 
-    monkeypatch.setattr(G, "evaluate", counting)
+    _patch_scheme(monkeypatch, counting)
     with caplog.at_level(logging.INFO, logger="dtfehydro"):
         state, _ = G.make_glass(N, 1.0, seed=3, steps=STEPS)
     assert "resuming from its checkpoint" in caplog.text

@@ -4,10 +4,10 @@ import pytest
 
 import dtfehydro
 from dtfehydro import Tessellation, dtfe_density, dtfe_interpolate, interpolate_values
-from dtfehydro.density import _dtfe_interpolate_qhull
+from dtfehydro.geometry.volumes import _dtfe_interpolate_qhull
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.mesh import _grid_numpy, _locate_numpy
-from dtfehydro.tessellation import delaunay_edges, periodic_delaunay
+from dtfehydro.geometry.tessellation import delaunay_edges, periodic_delaunay
 
 BOX = np.array([1.0, 0.8, 1.2])
 

@@ -10,7 +10,7 @@ from dtfehydro.config import ConfigError, load_config
 from dtfehydro.ics.lattice import bcc_lattice
 from dtfehydro.io.snapshot import write_snapshot
 from dtfehydro.problems import REGISTRY
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 SOD = Path(__file__).resolve().parents[2] / "problems" / "sod.toml"
 

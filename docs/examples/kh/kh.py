@@ -12,7 +12,7 @@ Use it with ``dtfehydro run kh.toml --problem kh.py`` (docs/howto-own-problem.md
 import numpy as np
 
 from dtfehydro.ics.lattice import bcc_lattice
-from dtfehydro.state import ParticleState
+from dtfehydro.core.state import ParticleState
 
 NAME = "kh"                 # the deck's [problem] type
 T_END = 1.5                 # the default t_end of `dtfehydro init --problem kh.py`
@@ -47,7 +47,7 @@ def profile(y, p):
     return rho, vx
 
 
-def make_ic(params, gamma):
+def make_ic(params, gamma, config=None):
     n, n_z = int(params["n"]), int(params["n_z"])
     if n < 4 or n_z < 1:
         raise ValueError(f"[problem] kh: need n >= 4 and n_z >= 1, got n = {n}, n_z = {n_z}")

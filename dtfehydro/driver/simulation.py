@@ -1,0 +1,348 @@
+"""Simulation: owns the particle state and the scheme's derivatives, and composes the small
+parts of a run (driver/): the output and checkpoint schedules, diagnostics and run files, stop
+and signal handling, failure forensics, timers.  The engine never asks which scheme it runs
+(hydro/base.py)."""
+from __future__ import annotations
+
+import logging
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from dtfehydro import __version__
+from dtfehydro.config import config_from_dict, config_to_toml
+from dtfehydro.core.state import ParticleState, StateError, validate_state
+from dtfehydro.core.units import UnitSystem, units_cgs
+from dtfehydro.driver.control import StopControl
+from dtfehydro.driver.diagnostics import (DIAG_COLUMNS, Progress, RunFiles,  # noqa: F401
+                                          diagnostics_row, radiated_energy, total_energy)
+from dtfehydro.driver.forensics import (SimulationError, failure, first_bad_particle,  # noqa: F401
+                                        limiting_particle)
+from dtfehydro.driver.integrator import kdk_step, timestep
+from dtfehydro.driver.schedule import CheckpointSchedule, OutputSchedule, schedule_key
+from dtfehydro.core.timers import Timers
+from dtfehydro.geometry.tessellation import TessellationError
+from dtfehydro.hydro.base import make_scheme
+from dtfehydro.io.checkpoint import (Checkpoint, checkpoint_name, list_checkpoints,
+                                     prune_checkpoints, read_checkpoint, write_checkpoint)
+from dtfehydro.io.snapshot import snapshot_name, write_snapshot
+
+log = logging.getLogger("dtfehydro")
+
+DT_COLLAPSE = 1e-10   # a time step below this fraction of t_end is a collapse: the run fails
+
+
+class Simulation:
+    """A run: configuration, particle state, the scheme and its derivatives, the run directory.
+
+    ``run()`` advances to run.t_end; ``step(dt)`` one step; :meth:`from_checkpoint` continues
+    a checkpoint bit for bit.  ``on_step`` (optional callback(sim)) runs after every step."""
+
+    def __init__(self, config, state: ParticleState, outdir: Path | str | None = None):
+        self.cfg = config
+        self.state = state
+        self.outdir = Path(outdir) if outdir is not None else None
+        self.scheme = make_scheme(config)
+        self.timers = Timers()
+        self.scheme.timers = self.timers
+        thermo = getattr(config, "thermo", None)
+        self.radiative = thermo.model(config.hydro.gamma) if thermo is not None else None
+        self._radiate = None
+        if self.radiative is not None:
+            model, units = self.radiative, config.units
+            self._radiate = lambda u, rho, dudt, dt: model.update_u_code(u, rho, dudt, dt, units)
+        self.deriv = None
+        self.e0 = None
+        self.history: list[dict] = []
+        self.on_step = None
+        self.stop_reason = None
+        self.control = StopControl(self.outdir, config.run.wall_limit)
+        self.outputs: OutputSchedule | None = None
+        self.checkpoints: CheckpointSchedule | None = None
+        self._snap_index = 0
+        self._last_snapshot_t = None
+        self._restored = None             # the Checkpoint this run continues (from_checkpoint)
+        self._files: RunFiles | None = None
+        self._wall0 = time.perf_counter()
+
+    @property
+    def exit_code(self) -> int:
+        return self.control.exit_code
+
+    # -- physics -----------------------------------------------------------------
+    def initialise(self) -> None:
+        """Validate the initial conditions (StateError: bad input) and evaluate the first
+        derivatives."""
+        cfg = self.cfg
+        source = cfg.ic.file or f"{cfg.source}: [problem] type = {cfg.problem.type!r}"
+        for w in validate_state(self.state, source):
+            log.warning(w)
+        try:
+            self.deriv = self.scheme.evaluate(self.state)
+        except TessellationError as exc:
+            raise StateError(f"{source}: {self.state.n} particles in the box "
+                             f"{self.state.box.tolist()} cannot be tessellated with a margin of "
+                             f"{cfg.tessellation.margin:g} spacings ({exc})") from None
+        self.scheme.viscosity.begin(self.state, self.deriv)
+        if self.radiative is not None and "e_rad" not in self.state.extra:
+            self.state.extra["e_rad"] = np.zeros(self.state.n)
+        self.scheme.observe(self.deriv, first=True)
+        self.e0 = self.total_energy()
+
+    def radiated_energy(self) -> float:
+        return radiated_energy(self.state)
+
+    def total_energy(self) -> float:
+        return total_energy(self.state)
+
+    def step(self, dt: float) -> None:
+        with self.timers("step"):
+            self.deriv = kdk_step(self.state, self.deriv, self.scheme, dt, self._radiate,
+                                  self.timers)
+            self.scheme.observe(self.deriv)
+        self.timers.end_step()
+
+    def diagnostics(self, dt: float = 0.0, criterion: str = "") -> dict:
+        return diagnostics_row(self.state, self.deriv, self.scheme, self.e0,
+                               time.perf_counter() - self._wall0, dt, criterion)
+
+    # -- outputs ---------------------------------------------------------------------
+    def snapshot_fields(self) -> dict:
+        f = self.scheme.snapshot_fields(self.state, self.deriv)
+        if "alpha" in self.state.extra:
+            f["ViscosityAlpha"] = self.state.extra["alpha"]
+        if self.radiative is not None:
+            fu = self.cfg.units.cgs_factor("specific energy")
+            f["Temperature"] = self.radiative.temperature(self.state.u * fu)
+            f["RadiatedEnergy"] = self.state.extra["e_rad"]
+        return f
+
+    def write_snapshot(self) -> Path | None:
+        if self.outdir is None:
+            return None
+        path = self.outdir / snapshot_name(self._snap_index)
+        with self.timers("io"):
+            write_snapshot(path, self.state, self.snapshot_fields(), self.cfg.to_dict(),
+                           units_cgs(self.cfg))
+        log.info("snapshot %s at t = %.6g%s (step %d)", path.name, self.state.t,
+                 self._time_unit(), self.state.step)
+        self._snap_index += 1
+        self._last_snapshot_t = self.state.t
+        return path
+
+    def _time_unit(self) -> str:
+        return _unit_label(self.cfg.units, "time")
+
+    def _record(self, row: dict) -> None:
+        self.history.append(row)
+        if self._files is not None:
+            self._files.write_row(row)
+
+    # -- the run loop -------------------------------------------------------------------
+    def run(self) -> ParticleState:
+        """Run to run.t_end, hitting every output time exactly.
+
+        Checkpoints at the [checkpoint] intervals and at the end; stops early (after a
+        checkpoint) on a ``stop`` file in the run directory, at run.wall_limit, on SIGTERM or
+        SIGINT.  ``self.stop_reason`` says why it stopped early (None: it finished) and
+        ``self.exit_code`` is the exit code the CLI returns (0; 128 + signal number after a
+        signal).  A Simulation made by :meth:`from_checkpoint` continues its checkpoint."""
+        cfg = self.cfg
+        self.history = []
+        restart = self._restored is not None
+        self.stop_reason = None
+        if self.outdir is not None:
+            self._files = RunFiles(self.outdir, config_to_toml(cfg),
+                                   resume_step=self.state.step if restart else None)
+        self.control.install()
+        try:
+            log.info("dtfehydro %s: %d particles, box %s, method %s, viscosity %s",
+                     __version__, self.state.n, self._box_text(), cfg.hydro.method,
+                     cfg.viscosity.model)
+            t_end = cfg.run.t_end
+            if restart:
+                log.info("restart from %s at t = %.6g%s, step %d", self._restored.path,
+                         self.state.t, self._time_unit(), self.state.step)
+            else:
+                self.initialise()
+                self._remove_old_checkpoints()
+                self._record(self.diagnostics())
+                self.write_snapshot()
+                self.outputs = OutputSchedule(cfg, self.state.t)
+                self.checkpoints = CheckpointSchedule(cfg, self.state.t)
+            self.checkpoints.last_wall = time.perf_counter()
+            progress = Progress(cfg.run, self._time_unit().strip())
+            while self.state.t < t_end and self.state.step < cfg.run.max_steps:
+                wall_step0 = time.perf_counter()
+                dt, crit = self._timestep()
+                dt, crit, hit = self.outputs.clip(self.state.t, dt, crit)
+                t_next = self.outputs.next()
+                self._advance(dt)
+                if hit:
+                    self.state.t = t_next            # exact, free of round-off accumulation
+                row = self.diagnostics(dt, crit)
+                self._record(row)
+                if self.on_step is not None:
+                    self.on_step(self)
+                progress.maybe(row, t_end, hit)
+                if hit:
+                    self.write_snapshot()
+                    self.outputs.pop()
+                reason = self.control.requested(time.perf_counter() - wall_step0)
+                if reason is not None or self.checkpoints.due(self.state.step, self.state.t):
+                    self.write_checkpoint(reason or "interval")
+                if reason is not None:
+                    self.stop_reason = reason
+                    log.warning("stopping at t = %.6g, step %d (%s); continue with "
+                                "`dtfehydro restart %s`", self.state.t, self.state.step, reason,
+                                self.outdir if self.outdir is not None else "RUN_DIR")
+                    break
+            if self.stop_reason is None and cfg.checkpoint.at_end:
+                self.write_checkpoint("end")
+            if self._last_snapshot_t != self.state.t:
+                # the end state (max_steps or a stop): provisional, the checkpoint holds the
+                # snapshot index before it, so a restart overwrites it with the next output
+                self.write_snapshot()
+            log.info("done: t = %.6g%s after %d steps, energy error %.3e, wall %.1f s",
+                     self.state.t, self._time_unit(), self.state.step,
+                     self.diagnostics()["rel_e_err"], time.perf_counter() - self._wall0)
+        finally:
+            self.control.restore()
+            if self._files is not None:
+                self._files.close()
+                self._files = None
+        return self.state
+
+    def _box_text(self) -> str:
+        b = self.state.box
+        return "[" + ", ".join(f"{x:.6g}" for x in b) + "]" + _unit_label(self.cfg.units, "length")
+
+    # -- failures --------------------------------------------------------------------------
+    def _timestep(self):
+        cfg = self.cfg
+        try:
+            dt, crit = timestep(self.state, self.deriv, self.scheme, cfg.run.cfl, cfg.run.dt_max)
+        except FloatingPointError as exc:
+            raise self._failure(str(exc)) from None
+        if dt < DT_COLLAPSE * cfg.run.t_end:
+            raise self._failure(f"the time step collapsed to {dt:.3g} (< {DT_COLLAPSE:g} t_end; "
+                                f"criterion {crit}); "
+                                f"{limiting_particle(self.state, self.deriv, crit)}")
+        return dt, crit
+
+    def _advance(self, dt: float) -> None:
+        try:
+            self.step(dt)
+        except (FloatingPointError, ArithmeticError, TessellationError, ValueError) as exc:
+            bad = first_bad_particle(self.state)
+            raise self._failure(bad or f"{type(exc).__name__}: {exc}") from None
+        bad = first_bad_particle(self.state, self.deriv)
+        if bad:
+            raise self._failure(bad)
+
+    def _failure(self, what: str) -> SimulationError:
+        return failure(self.state, what, self.outdir, self.cfg.to_dict(), units_cgs(self.cfg))
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    @property
+    def checkpoint_dir(self) -> Path | None:
+        return self.outdir / "checkpoints" if self.outdir is not None else None
+
+    def checkpoint_state(self) -> Checkpoint:
+        """Everything the next step consumes: the state (with ``extra``), the derivatives the
+        scheme says it needs (scheme.checkpoint_arrays), and the run's bookkeeping."""
+        arrays, scalars = self.scheme.checkpoint_arrays(self.deriv)
+        run = {"e0": float(self.e0), "snap_index": int(self._snap_index),
+               "last_snapshot_t": self._last_snapshot_t,
+               "changed_tets": int(self.scheme.memory().get("changed_tets", 0)),
+               "wall_elapsed": time.perf_counter() - self._wall0,
+               "next_checkpoint_t": float(self.checkpoints.next_t),
+               "schedule": schedule_key(self.cfg), "method": self.cfg.hydro.method}
+        return Checkpoint(self.state, config_to_toml(self.cfg), arrays, scalars, run,
+                          np.asarray(self.outputs.times, dtype=np.float64), __version__)
+
+    def write_checkpoint(self, reason: str = "") -> Path | None:
+        """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
+        if self.outdir is None or self.checkpoints.last_step == self.state.step:
+            return None
+        with self.timers("io"):
+            path = write_checkpoint(self.checkpoint_dir / checkpoint_name(self.state.step),
+                                    self.checkpoint_state())
+            prune_checkpoints(self.checkpoint_dir, self.cfg.checkpoint.keep)
+        self.checkpoints.written(self.state.step)
+        log.info("checkpoint %s at t = %.6g%s, step %d (%s)", path.name, self.state.t,
+                 self._time_unit(), self.state.step, reason)
+        return path
+
+    def _remove_old_checkpoints(self) -> None:
+        """A fresh run in a used run directory: the old run's checkpoints must not be taken
+        for this run's."""
+        old = list_checkpoints(self.checkpoint_dir) if self.outdir is not None else []
+        if old:
+            log.warning("removing %d checkpoints of an earlier run in %s", len(old),
+                        self.checkpoint_dir)
+            for p in old:
+                p.unlink(missing_ok=True)
+
+    @classmethod
+    def from_checkpoint(cls, source, outdir=None, overrides=()) -> "Simulation":
+        """A Simulation that continues a checkpoint (a path or a Checkpoint) bit for bit.
+
+        ``overrides`` ("section.key=value") change the checkpoint's config; each changed key is
+        logged (a changed physics key ends the bitwise identity with the uninterrupted run).
+        """
+        ckpt = source if isinstance(source, Checkpoint) else read_checkpoint(source)
+        saved = tomllib.loads(ckpt.config_toml)
+        cfg = config_from_dict(saved, source=str(ckpt.path or "<checkpoint>"),
+                               overrides=overrides)
+        for line in _config_changes(saved, cfg.to_dict()):
+            log.warning("restart: %s", line)
+        sim = cls(cfg, ckpt.state, outdir)
+        sim._restore(ckpt, schedule_changed=ckpt.run.get("schedule") != schedule_key(cfg))
+        return sim
+
+    def _restore(self, ckpt, schedule_changed: bool = False) -> None:
+        d = self.scheme.restore(self.state, ckpt.deriv, ckpt.deriv_scalars)
+        self.deriv = d
+        self.scheme.viscosity.begin(self.state, d)    # a viscosity switched on at restart
+        self.scheme.observe(d, first=True)
+        r = ckpt.run
+        self.scheme.recall({"changed_tets": int(r.get("changed_tets", 0))})
+        self.e0 = float(r["e0"])
+        self._snap_index = int(r["snap_index"])
+        self._last_snapshot_t = r["last_snapshot_t"]
+        self._wall0 = time.perf_counter() - float(r.get("wall_elapsed", 0.0))
+        self._restored = ckpt
+        pending = None if schedule_changed or len(ckpt.pending_outputs) == 0 else \
+            [float(t) for t in ckpt.pending_outputs]
+        self.outputs = OutputSchedule(self.cfg, self.state.t, pending)
+        nxt = None if schedule_changed else float(r.get("next_checkpoint_t", float("inf")))
+        self.checkpoints = CheckpointSchedule(self.cfg, self.state.t, nxt)
+        self.checkpoints.last_step = self.state.step
+
+
+def _unit_label(units: UnitSystem, which: str) -> str:
+    """" Myr" for a code unit of "1 Myr", " x 3 pc" for "3 pc"; "" where the deck set no
+    [units] (dimensionless code units)."""
+    if units == UnitSystem():
+        return ""
+    text = getattr(units, which).strip()
+    return " " + (text[2:] if text.startswith("1 ") else f"x {text}")
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _config_changes(old: dict, new: dict) -> list[str]:
+    a, b = _flat(old), _flat(new)
+    return [f"{k} changed from {a.get(k, '(unset)')!r} to {b.get(k, '(unset)')!r}"
+            for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]

@@ -1,0 +1,471 @@
+"""Periodic 3D Delaunay tessellation with periodic images and a margin check.
+
+Method (docs/method.md, section 1):
+
+* Particles at x_i in [0, L)^3 (L = (Lx, Ly, Lz)).  Every particle within a margin d of a face
+  gets periodic images (faces, edges, corners; several shifts per axis when d > L).
+* Qhull tessellates primaries + images.  Before that, every point gets a tiny deterministic
+  displacement ("jitter", 1e-6 of the mean spacing, a hash of its particle id, the same for all
+  images of a particle).  This is a symbolic perturbation: on exactly cospherical input (a
+  simple-cubic or FCC lattice) it picks one triangulation deterministically, and Qhull never sees
+  a degenerate set.  The jittered coordinates serve *only* to choose the connectivity and its
+  orientation; every volume and gradient is computed from the true positions.  A tetrahedron
+  that is flat in the true positions then has V_T = 0 with a well-defined orientation, and the
+  signed volumes of the periodic triangulation sum to the box volume exactly (a topological
+  identity), so sum_i V_i = 4 V_box whatever the degeneracy.
+* Each physical (periodic) tetrahedron is kept once: the copy whose vertex with the smallest
+  particle id is a primary point.  Vertices are stored as particle ids plus integer box shifts,
+  in a canonical order (vertices by ascending id, then the last two swapped for a positive
+  orientation; tetrahedra by their sorted ids), so the result is the same whatever the margin
+  that passed or the order of the input: a run may start each step from the last margin that
+  passed (``margin_hint``) and stay bitwise reproducible.
+* The margin check: the circumsphere of every kept tetrahedron must lie inside the padded box
+  [-d, L + d]^3; otherwise a point outside the padding could violate the empty-sphere property.
+  On failure the margin grows by 1.5x and the box is tessellated again (logged).
+* The volume check: the kept signed volumes must sum to the box volume (1e-8 relative); a
+  deficit means a periodic tetrahedron was missed (seen next to large voids, where the padded
+  triangulation covers primary space with copies whose smallest-id vertex is an image), and the
+  margin grows by 1.5x as above.  A wrong tessellation is never returned.
+"""
+from __future__ import annotations
+
+import logging
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
+from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
+                               periodic_volume, rows_sorted, sorted_rows4, unique_edges)
+from dtfehydro.core.cpu import usable_cores
+from dtfehydro.geometry.keys import BACKENDS, DEFAULT_BACKEND, MARGIN  # noqa: F401
+from dtfehydro.core.state import as_box
+
+log = logging.getLogger("dtfehydro")
+
+JITTER = 1e-6          # relative to the mean spacing
+MAX_TRIES = 8
+PARALLEL_MIN = 4096    # fewer particles: one thread (the slabs' extra ghosts do not pay)
+
+
+_DUP_MSG = ("a tetrahedron joins a particle to its own image: the box is too small for the "
+            "particle number (need several particles per box side)")
+
+
+class TessellationError(RuntimeError):
+    """The periodic tessellation could not be built correctly."""
+
+
+@dataclass
+class Tessellation:
+    """A periodic Delaunay tessellation.
+
+    tets   (M, 4) int64   particle indices of the vertices (positively oriented)
+    shifts (M, 4, 3) int8 box shifts: vertex k of tet t sits at pos[tets[t,k]] + shifts[t,k]*box
+    margin float          the margin d (code length) that passed the check
+    n_images int          number of image points used
+    """
+
+    tets: np.ndarray
+    shifts: np.ndarray
+    box: np.ndarray
+    n_particles: int
+    margin: float
+    n_images: int
+    retries: int = 0
+    qhull: object = None          # the scipy Delaunay object (only with keep_qhull=True)
+    image_orig: np.ndarray = None  # particle index of every Qhull point (only with keep_qhull)
+    image_pos: np.ndarray = None   # true (unjittered) coordinates of every Qhull point
+    _edges: object = None          # cache of delaunay_edges(self)
+
+    @property
+    def n_tets(self) -> int:
+        return self.tets.shape[0]
+
+
+@dataclass
+class Edges:
+    """The Delaunay edges of a periodic tessellation, each periodic edge once.
+
+    pi, pj   (E,) int64    the two particles, pi < pj
+    shift    (E,3) int64   box shift of pj: the edge runs from x[pi] to x[pj] + shift * box
+    tet_edge (M,6) int64   edge index of the 6 edges of every tetrahedron, in the order
+                           (0,1) (0,2) (0,3) (1,2) (1,3) (2,3) of its vertices
+    """
+
+    pi: np.ndarray
+    pj: np.ndarray
+    shift: np.ndarray
+    tet_edge: np.ndarray
+
+    @property
+    def n_edges(self) -> int:
+        return self.pi.shape[0]
+
+
+TET_EDGES = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+
+
+def delaunay_edges(tess: Tessellation) -> Edges:
+    """Unique periodic Delaunay edges (cached on the tessellation).  Two tetrahedra share an
+    edge when they join the same two particles with the same relative box shift; an edge and
+    its reverse (pj -> pi, -shift) are the same edge.  Edges sorted by (pi, pj, shift); a
+    numba kernel (kernels/periodic.unique_edges), :func:`_delaunay_edges_numpy` its twin."""
+    if tess._edges is not None:
+        return tess._edges
+    m = tess.n_tets
+    pi, pj = np.empty(6 * m, dtype=np.int64), np.empty(6 * m, dtype=np.int64)
+    sh = np.empty((6 * m, 3), dtype=np.int64)
+    tet_edge = np.empty((m, 6), dtype=np.int64)
+    ne = unique_edges(tess.tets, tess.shifts, tess.n_particles, pi, pj, sh, tet_edge)
+    if ne < 0:
+        raise ValueError("delaunay_edges: box shift out of range")
+    tess._edges = Edges(pi[:ne].copy(), pj[:ne].copy(), sh[:ne].copy(), tet_edge)
+    return tess._edges
+
+
+def _delaunay_edges_numpy(tess: Tessellation) -> Edges:
+    """NumPy twin of :func:`delaunay_edges` (not cached)."""
+    n = tess.n_particles
+    if n >= 1 << 21:
+        raise ValueError("delaunay_edges: more than 2^21 particles are not supported")
+    a = np.array([e[0] for e in TET_EDGES])
+    b = np.array([e[1] for e in TET_EDGES])
+    i = tess.tets[:, a].reshape(-1)                        # (6M,)
+    j = tess.tets[:, b].reshape(-1)
+    s = (tess.shifts[:, b].astype(np.int64) - tess.shifts[:, a]).reshape(-1, 3)
+    swap = i > j
+    i, j = np.where(swap, j, i), np.where(swap, i, j)
+    s[swap] = -s[swap]
+    if np.any(np.abs(s) > 60):
+        raise ValueError("delaunay_edges: box shift out of range")
+    code = ((s[:, 0] + 64) << 14) | ((s[:, 1] + 64) << 7) | (s[:, 2] + 64)
+    key = ((i * n + j) << 21) | code
+    uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    return Edges(np.ascontiguousarray(i[first]), np.ascontiguousarray(j[first]),
+                 np.ascontiguousarray(s[first]),
+                 np.ascontiguousarray(inv.reshape(-1, 6).astype(np.int64)))
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    """Vectorised splitmix64 hash of uint64 values (deterministic across platforms)."""
+    with np.errstate(over="ignore"):
+        z = x.astype(np.uint64) + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return z
+
+
+def jitter(ids: np.ndarray) -> np.ndarray:
+    """Deterministic pseudo-random offsets in [-1, 1)^3, a function of the particle id only."""
+    ids = np.asarray(ids, dtype=np.int64).astype(np.uint64)
+    out = np.empty((ids.size, 3))
+    for k in range(3):
+        h = _splitmix64(ids * np.uint64(3) + np.uint64(k))
+        out[:, k] = (h >> np.uint64(11)).astype(np.float64) / float(1 << 53) * 2.0 - 1.0
+    return out
+
+
+def mean_spacing(n: int, box) -> float:
+    box = as_box(box)
+    return float((np.prod(box) / n) ** (1.0 / 3.0))
+
+
+def periodic_images(pos, box, reach):
+    """Every periodic image x_j + s L (s integer, (3,)) within ``reach`` of the box [0, L)^3,
+    the primaries (s = 0) first, in order.  Returns (points (M,3), orig (M,), shifts (M,3)).
+    Several shifts per axis when reach > L.  Shared by the tessellation and the SPH search.
+    A numba kernel (kernels/periodic.image_points); :func:`_periodic_images_numpy` is its twin."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    kmax = np.ceil(reach / box).astype(np.int64)
+    reach = float(reach)
+    # the count of images of a slab of width `reach` on each face, edges and corners, plus
+    # slack; a second pass with the exact count if that is too few
+    n = pos.shape[0]
+    guess = int(n * np.prod(1.0 + 2.0 * reach / box) * 1.1) + 64
+    for _ in range(2):
+        pts = np.empty((guess, 3))
+        orig = np.empty(guess, dtype=np.int64)
+        shf = np.empty((guess, 3), dtype=np.int64)
+        m = image_points(pos, box, reach, kmax, pts, orig, shf)
+        if m <= guess:
+            return pts[:m], orig[:m], shf[:m]
+        guess = m
+    raise AssertionError("image count changed between passes")
+
+
+def _periodic_images_numpy(pos, box, reach):
+    """NumPy twin of :func:`periodic_images`."""
+    box = np.asarray(box, dtype=np.float64)
+    kmax = np.ceil(reach / box).astype(np.int64)
+    pts, orig, shifts = [pos], [np.arange(pos.shape[0])], [np.zeros((pos.shape[0], 3), np.int64)]
+    for sx in range(-kmax[0], kmax[0] + 1):
+        for sy in range(-kmax[1], kmax[1] + 1):
+            for sz in range(-kmax[2], kmax[2] + 1):
+                if sx == 0 and sy == 0 and sz == 0:
+                    continue
+                sh = np.array([sx, sy, sz])
+                x = pos + sh * box
+                keep = np.all((x >= -reach) & (x < box + reach), axis=1)
+                if np.any(keep):
+                    pts.append(x[keep])
+                    orig.append(np.nonzero(keep)[0])
+                    shifts.append(np.broadcast_to(sh, (int(keep.sum()), 3)))
+    return np.concatenate(pts), np.concatenate(orig), np.concatenate(shifts).astype(np.int64)
+
+
+def _signed_volumes(x: np.ndarray) -> np.ndarray:
+    """x: (M, 4, 3) vertex coordinates -> signed volumes (M,)."""
+    a = x[:, 1] - x[:, 0]
+    b = x[:, 2] - x[:, 0]
+    c = x[:, 3] - x[:, 0]
+    return np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+
+
+def circumspheres(x: np.ndarray):
+    """Circumcentres and radii of tetrahedra x (M, 4, 3)."""
+    a = x[:, 1:] - x[:, :1]                     # (M,3,3) edge vectors from vertex 0
+    rhs = 0.5 * np.einsum("mij,mij->mi", a, a)
+    cen = np.linalg.solve(a, rhs[..., None])[..., 0]
+    return cen + x[:, 0], np.sqrt(np.einsum("ij,ij->i", cen, cen))
+
+
+def _qhull(pts: np.ndarray):
+    """Tetrahedra (M,4) of the (jittered) points by Qhull, and the Qhull object."""
+    try:
+        tri = Delaunay(pts)
+    except Exception as exc:   # Qhull errors
+        raise TessellationError(f"Qhull failed on {pts.shape[0]} points: {exc}") from exc
+    return tri.simplices.astype(np.int64), tri
+
+
+def _select_numpy(simp, orig, shf, ids, n, pts_j, lo, hi):
+    """The periodic tetrahedra of a padded tessellation, in NumPy (the reference; the numba
+    twins are kernels/periodic.keep_periodic and canonical_order).  lo, hi (3,): the region
+    the circumspheres must stay in.  Returns (vid (K,4), vsh (K,4,3), 0), or (None, None,
+    number of circumspheres leaving the region)."""
+    vid = orig[simp]                          # particle ids of vertices
+    vsh = shf[simp]                           # (M,4,3) shifts
+    # keep the copy whose smallest-id vertex is a primary point (shift 0)
+    kmin = np.argmin(ids[vid], axis=1)
+    rows = np.arange(simp.shape[0])
+    prim = simp[rows, kmin] < n
+    simp, vid, vsh, kmin = simp[prim], vid[prim], vsh[prim], kmin[prim]
+    # a periodic tetrahedron must have four distinct particles
+    sv = np.sort(vid, axis=1)
+    if np.any(sv[:, 1:] == sv[:, :-1]):
+        raise TessellationError(_DUP_MSG)
+    # canonical vertex order (ascending particle id; ids are distinct within a tet), so that
+    # the result does not depend on Qhull's input order or on the margin (more or fewer
+    # images): vertex 0 is then the smallest-id vertex, the primary copy (shift 0)
+    o = np.argsort(ids[vid], axis=1, kind="stable")
+    vid = np.take_along_axis(vid, o, axis=1)
+    vsh = np.take_along_axis(vsh, o[:, :, None], axis=1)
+    simp = np.take_along_axis(simp, o, axis=1)
+    xj = pts_j[simp]
+    cen, rad = circumspheres(xj)
+    ok = np.all((cen - rad[:, None] >= lo) & (cen + rad[:, None] <= hi), axis=1)
+    if not np.all(ok):
+        return None, None, int(np.count_nonzero(~ok))
+    # canonical tetrahedron order: by the sorted ids, ties (the same four particles through
+    # different images, in small boxes) by the shifts
+    sid = ids[vid]
+    code = np.zeros(vid.shape[0], dtype=np.int64)
+    for k in range(1, 4):
+        for a in range(3):
+            code = code * 16 + (vsh[:, k, a].astype(np.int64) + 8)
+    order = np.lexsort((code, sid[:, 3], sid[:, 2], sid[:, 1], sid[:, 0]))
+    vid, vsh, xj = vid[order], vsh[order], xj[order]
+    # orientation from the jittered (non-degenerate) coordinates
+    neg = _signed_volumes(xj) < 0
+    vid[neg, 2], vid[neg, 3] = vid[neg, 3].copy(), vid[neg, 2].copy()
+    vsh[neg, 2], vsh[neg, 3] = vsh[neg, 3].copy(), vsh[neg, 2].copy()
+    return vid, vsh, 0
+
+
+def _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi, threads):
+    """The numba path: the Bowyer-Watson kernel on the padded set, or on ``threads`` slabs of
+    it in parallel threads (the kernels release the GIL), then the selection and the canonical
+    order.  A slab [a, b) along the longest box side holds every point with a - d <= x <= b + d;
+    it keeps the tetrahedra whose primary (smallest-id) vertex lies in [a, b) and whose
+    circumsphere stays inside its own padded region, so the slabs together keep every periodic
+    tetrahedron once, and the canonical order makes the result identical to the serial one."""
+    ax = int(np.argmax(box))
+    nslab = 1
+    if threads > 1 and n >= PARALLEL_MIN:
+        nslab = int(min(threads, box[ax] // (2.0 * d)))
+        nslab = max(nslab, 1)
+    edges = [box[ax] * k / nslab for k in range(nslab + 1)]
+
+    def work(k):
+        if nslab == 1:
+            idx, pk, own = None, pts_j, -1
+            lo_k, hi_k = lo, hi
+        else:
+            a, b = edges[k], edges[k + 1]
+            idx = np.nonzero((pts[:, ax] >= a - d) & (pts[:, ax] <= b + d))[0]
+            pk, own = pts_j[idx], ax
+            lo_k, hi_k = lo.copy(), hi.copy()
+            lo_k[ax], hi_k[ax] = lo[ax] + a, hi[ax] - (box[ax] - b)
+        try:
+            simp, _ = _numba_delaunay(pk)
+        except RuntimeError as exc:     # the kernel's safety net (a walk that does not end)
+            raise TessellationError(f"numba Delaunay kernel: {exc}") from exc
+        simp = simp.astype(np.int64) if idx is None else idx[simp]
+        m = simp.shape[0]
+        sv, sid = np.empty((m, 4), dtype=np.int64), np.empty((m, 4), dtype=np.int64)
+        code, neg = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.uint8)
+        own_lo = -np.inf if k == 0 else edges[k]
+        own_hi = np.inf if k == nslab - 1 else edges[k + 1]
+        nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo_k, hi_k, own,
+                                      own_lo, own_hi, sv, sid, code, neg)
+        return (sv[:nk], sid[:nk], code[:nk], neg[:nk]), nbad, dup
+
+    with ThreadPoolExecutor(max_workers=max(nslab, 1)) as pool:
+        parts = [work(0)] if nslab == 1 else list(pool.map(work, range(nslab)))
+        if any(p[2] for p in parts):
+            raise TessellationError(_DUP_MSG)
+        nbad = sum(p[1] for p in parts)
+        if nbad:
+            return None, None, int(nbad)
+        kept = [np.concatenate([p[0][i] for p in parts]) if nslab > 1 else parts[0][0][i]
+                for i in range(4)]
+        rank = np.empty(n, dtype=np.int64)
+        rank[np.argsort(ids, kind="stable")] = np.arange(n)
+        vid = np.empty((kept[0].shape[0], 4), dtype=np.int64)
+        vsh = np.empty((kept[0].shape[0], 4, 3), dtype=np.int8)
+        canonical_order(*kept, orig, shf, rank, n, vid, vsh, threads=nslab, pool=pool)
+    return vid, vsh, 0
+
+
+def periodic_delaunay(pos, box, ids=None, margin: float = MARGIN, keep_qhull: bool = False,
+                      backend: str = DEFAULT_BACKEND,
+                      threads: int | None = None) -> Tessellation:  # noqa: C901
+    """Tessellate the periodic box.  ``margin`` is in mean interparticle spacings.
+
+    ``ids`` (default: arange) seed the deterministic jitter; pass the particle ids so that the
+    tessellation of a reordered particle set is the same.  ``backend``: "numba" (the project's
+    own Bowyer-Watson kernel, kernels/delaunay.py) or "qhull" (scipy, the reference); both give
+    the identical tessellation (the Delaunay tessellation of the jittered points is unique).
+    ``keep_qhull`` (for point location in dtfe_interpolate) implies the qhull backend.
+    ``threads`` (numba backend; default: the usable cores): parallel slabs, the same result.
+    """
+    if keep_qhull:
+        backend = "qhull"
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown tessellation backend {backend!r} (use one of {BACKENDS})")
+    box = as_box(box)
+    pos = np.asarray(pos, dtype=np.float64)
+    n = pos.shape[0]
+    if n < 5:
+        raise TessellationError(f"need at least 5 particles for a 3D tessellation, got {n}")
+    if not np.all(np.isfinite(pos)):
+        bad = int(np.argmax(~np.all(np.isfinite(pos), axis=1)))
+        raise TessellationError(f"particle {bad} has a non-finite position {pos[bad].tolist()}")
+    if ids is None:
+        ids = np.arange(n)
+    ids = np.ascontiguousarray(ids, dtype=np.int64)
+    if threads is None or threads < 1:
+        threads = usable_cores()
+    s = mean_spacing(n, box)
+    jit = jitter(ids) * (JITTER * s)
+    d = margin * s
+    for attempt in range(MAX_TRIES):
+        pts, orig, shf = periodic_images(pos, box, d)
+        pts_j = pts + jit[orig]
+        # the region where every point is present, less the jitter (a point that the jitter
+        # moves inside it may lie just outside it unjittered, and be missing)
+        lo = np.full(3, -d + JITTER * s)
+        hi = box + d - JITTER * s
+        if backend == "numba":
+            tri = None
+            vid, vsh, nbad = _periodic_numba(pts, pts_j, orig, shf, ids, n, box, d, lo, hi,
+                                             threads)
+        else:
+            simp, tri = _qhull(pts_j)
+            vid, vsh, nbad = _select_numpy(simp, orig, shf, ids, n, pts_j, lo, hi)
+        if nbad:
+            log.info("tessellation margin %.3g spacings too thin (%d circumspheres leave the "
+                     "padded box); retrying with %.3g", d / s, nbad, 1.5 * d / s)
+            d *= 1.5
+            continue
+        # shifts relative to the primary copy of the smallest-id vertex (already shift 0)
+        tess = Tessellation(np.ascontiguousarray(vid), np.ascontiguousarray(vsh, dtype=np.int8),
+                            box, n, d, pts.shape[0] - n, attempt)
+        if keep_qhull:
+            tess.qhull, tess.image_orig, tess.image_pos = tri, orig, pts
+        try:
+            _check_volume(tess, pos)
+        except TessellationError as exc:
+            # a periodic tetrahedron was missed although every kept one passed the margin
+            # check: near a large void the padded triangulation can cover a primary region with
+            # copies kept elsewhere (their smallest-id vertex is an image).  A thicker margin
+            # repairs it (measured on a two-phase ISM set: 3 spacings short by 6e-4 of the box,
+            # 4.5 exact)
+            log.info("%s; retrying with a margin of %.3g spacings", exc, 1.5 * d / s)
+            d *= 1.5
+            continue
+        return tess
+    raise TessellationError(f"the tessellation margin or volume check failed {MAX_TRIES} times "
+                            f"(last margin {d / s:.3g} spacings)")
+
+
+def _check_volume(tess: Tessellation, pos: np.ndarray) -> None:
+    vol = periodic_volume(pos, np.asarray(tess.box, dtype=np.float64), tess.tets, tess.shifts)
+    vbox = float(np.prod(tess.box))
+    if abs(vol - vbox) > 1e-8 * vbox:
+        raise TessellationError(f"periodic tetrahedra cover {vol:.15g} of a box of volume "
+                                f"{vbox:.15g}: the tessellation is incomplete")
+
+
+def tet_keys(tess: Tessellation) -> np.ndarray:
+    """The vertex sets of the tetrahedra, (M,4) int64: every row sorted, rows in lexicographic
+    order (for counting changes with :func:`changed_tets`).  The canonical tetrahedron order
+    already sorts the rows when particle ids increase with the index (the usual case); otherwise
+    they are sorted here."""
+    sv = np.empty(tess.tets.shape, dtype=np.int64)
+    sorted_rows4(tess.tets, sv)
+    if not rows_sorted(sv):
+        sv = sv[np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))]
+    return np.ascontiguousarray(sv)
+
+
+def changed_tets(old_keys: np.ndarray, new_keys: np.ndarray) -> int:
+    """Number of tetrahedra in the new tessellation that were not in the old one (keys from
+    :func:`tet_keys`; a merge of the two sorted lists, each old tetrahedron matching one new)."""
+    return int(count_unmatched(old_keys, new_keys))
+
+
+def _changed_tets_numpy(old_tess: Tessellation, new_tess: Tessellation) -> int:
+    """NumPy twin of changed_tets(tet_keys(old), tet_keys(new)) (the multiset difference)."""
+    def rows(t):
+        sv = np.sort(t.tets, axis=1)
+        return sv.view([("a", np.int64), ("b", np.int64), ("c", np.int64), ("d", np.int64)])[:, 0]
+    old, new = rows(old_tess), rows(new_tess)
+    vo, co = np.unique(old, return_counts=True)
+    vn, cn = np.unique(new, return_counts=True)
+    common, io, jn = np.intersect1d(vo, vn, assume_unique=True, return_indices=True)
+    return int(new.size - np.minimum(co[io], cn[jn]).sum())
+
+
+class FlipCounter:
+    """The number of tetrahedra of each new tessellation that the previous one did not have
+    (the flips of a step; diagnostics.csv ``changed_tets``)."""
+
+    def __init__(self):
+        self.keys = None
+        self.changed = 0
+
+    def observe(self, tess: Tessellation | None, first: bool = False) -> None:
+        """Record ``tess`` (None: no tessellation); ``first``: a start or restart, which
+        counts nothing."""
+        keys = tet_keys(tess) if tess is not None else None
+        if not first and self.keys is not None and keys is not None:
+            self.changed = changed_tets(self.keys, keys)
+        elif not first:
+            self.changed = 0
+        self.keys = keys

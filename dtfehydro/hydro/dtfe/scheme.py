@@ -1,0 +1,272 @@
+"""The DTFE scheme (``hydro.method = "dtfe"``): density, pressure, accelerations and du/dt
+from the periodic Delaunay tessellation.
+
+Equations (docs/method.md section 3), from L = sum_i m_i (v_i^2/2 - u_i(rho_i, s_i)) with
+rho_i = 4 m_i / V_i:
+
+    m_i dv_i/dt = sum_{T containing i} (P_T / 4 + q_T) dV_T/dx_i,   P_T = sum of the 4 pressures
+    m_i du_i/dt = -(P_i / 4) sum_{T containing i} dV_T/dt  +  viscous heating
+    dV_T/dt     = sum_k dV_T/dx_k . v_k
+
+with q_T the viscous pressure a tetrahedron viscosity model folds into the tetrahedron
+pressures (hydro/viscosity/tess.py); other models add their forces themselves.  Around the
+drift (``after_drift``): the flip remap's reference volumes and the regularisation.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from dtfehydro.core.state import ParticleState
+from dtfehydro.core.timers import NO_TIMERS
+from dtfehydro.geometry.stars import StarGeometry, star_geometry
+from dtfehydro.geometry.tessellation import (FlipCounter, Tessellation, mean_spacing,
+                                             periodic_delaunay)
+from dtfehydro.geometry.volumes import DIM_FACTOR, star_volumes, tet_volumes, wrapped_positions
+from dtfehydro.hydro import eos
+from dtfehydro.hydro.base import (Derivatives, ViscosityContext, dataclass_arrays,
+                                  register_scheme)
+from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_pressure_sum,
+                                        tet_signal_timestep)
+from dtfehydro.kernels.viscosity import tet_conduction
+
+log = logging.getLogger("dtfehydro")
+
+
+@dataclass
+class DTFEDerivatives(Derivatives):
+    mesh: StarGeometry = None
+    q: np.ndarray = None        # (M,) tetrahedron viscous pressure (zeros without one)
+    n_remapped: int = 0         # particles whose u the flip remap changed this evaluation
+    q_edge: np.ndarray = None   # (E,) edge viscous pressures ("edge" viscosity), else None
+
+    # the tessellation quantities under their historical names
+    @property
+    def tess(self) -> Tessellation:
+        return self.mesh.tess
+
+    @property
+    def vol(self):
+        return self.mesh.vol
+
+    @property
+    def grad(self):
+        return self.mesh.grad
+
+    @property
+    def vstar(self):
+        return self.mesh.vstar
+
+    @property
+    def nstar(self):
+        return self.mesh.nstar
+
+    @property
+    def dvdt_tet(self):
+        return self.mesh.dvdt_tet
+
+
+@dataclass
+class DriftCarry:
+    vstar_old: np.ndarray | None   # the old connectivity's star volumes at the new positions
+
+
+# the derivative arrays a checkpoint keeps: not functions of the positions (mid-step u, the
+# predicted velocity); the tessellation geometry (vol, grad) is recomputed
+_MESH_ARRAYS = ("vstar", "nstar", "dvdt_tet")
+_ARRAYS = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "q", "q_edge")
+
+
+def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarray,
+               mode: str, fraction: float = 1.0) -> int:
+    """Make a re-tessellation keep the pressure of every particle continuous.
+
+    When the Delaunay tessellation flips, the star volume V_i of the particles involved jumps
+    (by a fraction of a tetrahedron volume, a few per cent), while u_i does not: the pressure
+    P_i = 4 (gamma - 1) m_i u_i / V_i would jump and kick the particles (flip noise).  With
+    mode "pressure", u_i is rescaled by V_new / V_old (V_old: the old connectivity evaluated at
+    the new positions, so only the flip part of the change counts), which keeps P_i continuous.
+    The thermal energy this moves, sum_i P_i dV_i / (4 (gamma - 1)), vanishes for uniform P
+    (sum_i dV_i = 0); the residual is returned to the flipped particles in proportion to m_i u_i,
+    so total energy is unchanged to round-off.  Returns the number of particles remapped.
+    """
+    if mode == "none":
+        return 0
+    if mode != "pressure":
+        raise ValueError(f"unknown flip_remap {mode!r} (use 'pressure' or 'none')")
+    dv = vstar_new - vstar_old
+    flipped = np.abs(dv) > 1e-12 * vstar_new
+    if not np.any(flipped):
+        return 0
+    idx = np.nonzero(flipped)[0]
+    m, u = state.mass[idx], state.u[idx]
+    ratio = np.clip(vstar_new[idx] / vstar_old[idx], 0.5, 2.0)
+    if fraction != 1.0:
+        ratio = ratio ** fraction
+    u_new = u * ratio
+    de = np.sum(m * (u_new - u))
+    e_flip = np.sum(m * u_new)
+    u_new *= 1.0 - de / e_flip
+    state.u[idx] = u_new
+    return int(idx.size)
+
+
+@register_scheme
+class DTFEScheme:
+    name = "dtfe"
+    viscosities = ("none", "tess", "edge", "sph")
+    timers = NO_TIMERS       # the run's core.timers.Timers when in a Simulation
+
+    def __init__(self, cfg, viscosity):
+        self.gamma = cfg.hydro.gamma
+        self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
+        self.conduction, self.regularise = cfg.hydro.conduction, cfg.hydro.regularise
+        self.n_neighbours = cfg.hydro.n_neighbours
+        self.tcfg = cfg.tessellation
+        self.viscosity = viscosity
+        self.flips = FlipCounter()
+
+    # -- geometry ---------------------------------------------------------------------
+    def tessellate(self, state: ParticleState) -> Tessellation:
+        """The periodic Delaunay tessellation of the state.  Starts from the margin that passed
+        last time for this state (``state.margin_hint``, in spacings, not checkpointed), so that
+        a clumpy set does not fail the margin check at every step; the canonical tetrahedron
+        order makes the result independent of the margin used."""
+        hint = max(self.tcfg.margin, getattr(state, "margin_hint", 0.0))
+        tess = periodic_delaunay(state.pos, state.box, ids=state.ids, margin=hint,
+                                 backend=self.tcfg.backend, threads=self.tcfg.threads)
+        state.margin_hint = tess.margin / mean_spacing(state.n, state.box)
+        return tess
+
+    # -- the scheme interface ---------------------------------------------------------------
+    def evaluate(self, state: ParticleState, vel=None, carry: DriftCarry | None = None
+                 ) -> DTFEDerivatives:
+        tm = self.timers
+        with tm("tessellation"):
+            tess = self.tessellate(state)
+        if vel is None:
+            vel = state.vel
+        with tm("density"):
+            mesh = star_geometry(tess, state.pos, vel)
+            n_remapped = 0
+            if carry is not None and carry.vstar_old is not None:
+                n_remapped = flip_remap(state, carry.vstar_old, mesh.vstar, self.flip_mode,
+                                        self.remap_fraction)
+            vstar = mesh.vstar
+            rho = DIM_FACTOR * state.mass / vstar
+            P = eos.pressure(rho, state.u, self.gamma)
+            cs = eos.sound_speed(state.u, self.gamma)
+            spacing = (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+        ctx = ViscosityContext(state, wrapped_positions(state), vel, rho, cs, None, None, mesh,
+                               out={})
+        with tm("viscosity"):
+            q = self.viscosity.tet_pressure(ctx)
+        with tm("forces"):
+            coef = np.empty(tess.n_tets)
+            tet_pressure_sum(tess.tets, P, coef)
+            coef *= 0.25
+            if q is not None:
+                coef += q
+            force = np.empty((state.n, 3))
+            dtfe_forces(tess.tets, mesh.grad, coef, force)
+            ctx.acc = force / state.mass[:, None]
+            ctx.dudt = -(P / DIM_FACTOR) * mesh.dvstar / state.mass
+        ctx.q = q
+        with tm("viscosity"):
+            self.viscosity.apply(ctx, folded=q is not None)
+            if self.conduction > 0:
+                tet_conduction(tess.tets, state.u, state.mass, cs, vstar, self.conduction,
+                               ctx.dudt)
+        return DTFEDerivatives(rho, P, cs, spacing, ctx.acc, ctx.dudt, mesh.div, mesh=mesh,
+                               q=q if q is not None else np.zeros(tess.n_tets),
+                               n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
+
+    def after_drift(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> DriftCarry:
+        vstar_old = None
+        if self.flip_mode != "none":
+            # the old connectivity at the new (unwrapped) positions: its star volumes differ
+            # from the new tessellation's only where the tessellation flipped
+            vol_old, _ = tet_volumes(d.tess, state.pos)
+            vstar_old = star_volumes(d.tess, vol_old)
+        if self.regularise > 0:
+            self._regularise(state, d, dt)
+        return DriftCarry(vstar_old)
+
+    def _regularise(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> None:
+        """Move every particle a little towards the centroid of its star (its contiguous
+        Voronoi cell, from the previous tessellation): x_i += lam_i (c_i - x_i), lam_i =
+        min(1, regularise * c_s,i dt / l_i).  Velocities are untouched (momentum and energy
+        exact); the flip remap then keeps the pressures continuous across the change of
+        volumes.  Regularises the particle arrangement (a Lloyd-like relaxation, after AREPO's
+        mesh regularisation, Springel 2010) and so bounds the DTFE density noise."""
+        off = np.empty((state.n, 3))
+        star_centroid_offset(state.pos - dt * state.vel, state.box, d.tess.tets, d.tess.shifts,
+                             d.vol, d.vstar, off)
+        lam = np.minimum(1.0, self.regularise * d.cs * dt / d.spacing)
+        state.pos += lam[:, None] * off
+
+    def courant(self, state: ParticleState, d: DTFEDerivatives, cfl: float) -> float:
+        """cfl * min over tetrahedra of l_T / v_sig,T (kernels.geometry.tet_signal_timestep:
+        v_sig,T = c_T (1 + alpha_T) + (2 + beta_T) l_T w_T, the largest vertex sound speed and
+        the viscous signal speed of a tetrahedron viscosity), and the viscosity model's own
+        criterion (the edge viscosity: over the Delaunay edges)."""
+        alpha, boa = self.viscosity.tet_signal(state)
+        m = d.mesh
+        dt = cfl * float(tet_signal_timestep(m.tess.tets, d.spacing, d.cs, m.dvdt_tet, m.vstar,
+                                             m.nstar.astype(np.float64), alpha, boa))
+        return min(dt, cfl * float(self.viscosity.courant(state, m, d.cs, d.spacing)))
+
+    def snapshot_fields(self, state: ParticleState, d: DTFEDerivatives) -> dict:
+        # SmoothingLength is a kernel support radius (the Gadget/yt convention): the radius of
+        # the sphere that holds n_neighbours particles at the DTFE density (docs/snapshots.md)
+        k = self.n_neighbours
+        h = (3.0 * k * d.vstar / (4.0 * DIM_FACTOR * np.pi)) ** (1.0 / 3.0)
+        return {
+            "Density": (d.rho, "density", "DTFE density: 4 m / (volume of the star of Delaunay "
+                        "tetrahedra)"),
+            "SmoothingLength": (h, "length", f"radius of the sphere holding {k} particles at "
+                                "the DTFE density (for SPH-kernel tools such as yt)"),
+            "StarVolume": (d.vstar, "volume", "volume of the star (all Delaunay tetrahedra "
+                           "sharing the particle)"),
+            "Pressure": (d.P, "pressure", "thermal pressure (gamma - 1) rho u"),
+            "VelocityDivergence": (d.div, "frequency", "velocity divergence of the star, "
+                                   "(dV/dt) / V"),
+        }
+
+    def memory(self) -> dict:
+        return {"changed_tets": int(self.flips.changed)}
+
+    def recall(self, memory: dict) -> None:
+        self.flips.changed = int(memory.get("changed_tets", 0))
+
+    def observe(self, d: DTFEDerivatives, first: bool = False) -> None:
+        self.flips.observe(d.tess, first)
+
+    def diagnostics(self, state: ParticleState, d: DTFEDerivatives) -> dict:
+        return {"n_tets": d.tess.n_tets, "changed_tets": self.flips.changed,
+                "margin": d.tess.margin}
+
+    def checkpoint_arrays(self, d: DTFEDerivatives):
+        arrays, scalars = dataclass_arrays(d, skip=("mesh",))
+        arrays.update({k: getattr(d.mesh, k) for k in _MESH_ARRAYS})
+        return arrays, scalars
+
+    def restore(self, state: ParticleState, arrays: dict, scalars: dict) -> DTFEDerivatives:
+        # the tessellation of the checkpointed positions is deterministic (evaluated on a copy:
+        # the margin hint of the running state starts afresh, as after any restart)
+        d = self.evaluate(state.copy())
+        if "vstar" in arrays and not np.array_equal(arrays["vstar"], d.vstar):
+            log.warning(
+                "restart: the re-tessellation differs from the checkpointed one; the "
+                "continuation will not be bitwise identical")
+        for k in _MESH_ARRAYS:
+            if k in arrays:
+                setattr(d.mesh, k, arrays[k])
+        for k in _ARRAYS:
+            if k in arrays:
+                setattr(d, k, arrays[k])
+        if "n_remapped" in scalars:
+            d.n_remapped = int(scalars["n_remapped"])
+        return d
