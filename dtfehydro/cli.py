@@ -19,6 +19,9 @@ import numpy as np
 from dtfehydro.config import (ConfigError, check_config, config_to_toml, default_deck,
                               dumps_toml, load_config, output_dir, problem_registry)
 from dtfehydro.io.checkpoint import CheckpointError
+from dtfehydro.io.lock import RunDirLock, RunDirLocked
+from dtfehydro.io.rundir import RunDirError
+from dtfehydro.io.safewrite import OutputWriteError
 from dtfehydro.io.snapshot import SnapshotError, read_snapshot, state_from_snapshot, write_snapshot
 from dtfehydro.registry import RegistryError, lookup
 from dtfehydro.state import StateError
@@ -26,7 +29,7 @@ from dtfehydro.state import StateError
 log = logging.getLogger("dtfehydro")
 
 BAD_INPUT = (ConfigError, SnapshotError, FileNotFoundError, RegistryError, StateError,
-             CheckpointError)
+             CheckpointError, RunDirError, RunDirLocked)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -42,6 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="SECTION.KEY=VALUE", help="override a deck value (repeatable)")
     r.add_argument("--output", metavar="DIR", help="run directory (sets output.dir)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace a run already in the run directory (its files are deleted)")
 
     rs = sub.add_parser("restart", help="continue a run from its newest valid checkpoint")
     rs.add_argument("run_dir", metavar="RUN_DIR", help="run directory (with checkpoints/)")
@@ -96,7 +101,7 @@ def _parser() -> argparse.ArgumentParser:
 def _initial_state(cfg):
     if cfg.ic.file:
         log.info("initial conditions from %s", cfg.ic.file)
-        return state_from_snapshot(cfg.ic.file)
+        return state_from_snapshot(cfg.ic.file, cfg.units)    # /Units converted to the run's
     module = lookup("problem", cfg.problem.type, problem_registry())
     import inspect
     kw = {"config": cfg} if "config" in inspect.signature(module.make_ic).parameters else {}
@@ -104,6 +109,9 @@ def _initial_state(cfg):
         return module.make_ic(cfg.problem.params, cfg.hydro.gamma, **kw)
     except ValueError as exc:   # the problem's own parameter checks: bad input
         raise ConfigError(f"{cfg.source}: {exc}") from None
+    except MemoryError:         # (sizes are checked up front: dtfehydro.io.limits)
+        raise ConfigError(f"{cfg.source}: [problem] {cfg.problem.type}: the initial conditions "
+                          f"do not fit in memory") from None
 
 
 def cmd_run(args) -> int:
@@ -113,14 +121,32 @@ def cmd_run(args) -> int:
     if args.output:
         overrides.append(f"output.dir={os.path.abspath(args.output)!s}")
     cfg = load_config(args.deck, overrides)
-    outdir = output_dir(cfg)
-    state = _initial_state(cfg)
-    from dtfehydro.simulation import Simulation
-    log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
-             cfg.run.t_end, outdir)
-    sim = Simulation(cfg, state, outdir)
-    sim.run()
+    outdir = _run_dir(cfg, args)
+    # hook (dtfehydro.io.lock, .rundir): lock the run directory and apply the fresh-run
+    # policy before the initial conditions are made; Simulation.run takes the lock again
+    with RunDirLock(outdir):
+        from dtfehydro.io.rundir import prepare_fresh
+        prepare_fresh(outdir, getattr(args, "overwrite", False))
+        state = _initial_state(cfg)
+        from dtfehydro.simulation import Simulation
+        log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
+                 cfg.run.t_end, outdir)
+        sim = Simulation(cfg, state, outdir)
+        sim.overwrite = getattr(args, "overwrite", False)
+        sim.run()
     return getattr(sim, "exit_code", 0)
+
+
+def _run_dir(cfg, args) -> Path:
+    """output_dir(cfg), "_sph" appended for an SPH twin of a deck whose run name and
+    directory were not chosen (dtfehydro.io.rundir.default_dir_suffix); must not be a file."""
+    from dtfehydro.io.rundir import check_path, default_dir_suffix
+    outdir = output_dir(cfg)
+    suffix = default_dir_suffix(cfg, args.deck, args.overrides) if not args.output else ""
+    if suffix:
+        outdir = outdir.with_name(outdir.name + suffix)
+        log.info("an SPH run of the deck: run directory %s", outdir)
+    return check_path(outdir)
 
 
 def cmd_restart(args) -> int:
@@ -129,15 +155,21 @@ def cmd_restart(args) -> int:
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: no such run directory")
-    ckpt = read_checkpoint(args.checkpoint) if args.checkpoint else \
-        latest_checkpoint(run_dir / "checkpoints")
-    if (run_dir / "stop").exists():
-        (run_dir / "stop").unlink()
-        log.info("removed the stop file left in %s", run_dir)
-    sim = Simulation.from_checkpoint(ckpt, run_dir, args.overrides)
-    log.info("restart %r from %s (t = %g, step %d)", sim.cfg.run.name, ckpt.path,
-             ckpt.state.t, ckpt.state.step)
-    sim.run()
+    # hook: the lock is taken before the checkpoints are looked at (dtfehydro.io.lock); the
+    # choice is by validity and lineage, each file validated in a child process first
+    with RunDirLock(run_dir):
+        if args.checkpoint:
+            ckpt = read_checkpoint(args.checkpoint, isolated=True)
+        else:
+            ckpt = latest_checkpoint(run_dir / "checkpoints")
+        if (run_dir / "stop").exists():
+            (run_dir / "stop").unlink()
+            log.info("removed the stop file left in %s", run_dir)
+        # ckpt.reapply: the --set changes of a branch whose own checkpoints are all damaged
+        sim = Simulation.from_checkpoint(ckpt, run_dir, list(ckpt.reapply) + list(args.overrides))
+        log.info("restart %r from %s (t = %g, step %d)", sim.cfg.run.name, ckpt.path,
+                 ckpt.state.t, ckpt.state.step)
+        sim.run()
     return sim.exit_code
 
 
@@ -305,6 +337,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dtfehydro: interrupted", file=sys.stderr)
         return 130
+    except OutputWriteError as exc:   # disk full and the like: one line, the file and why
+        print(f"dtfehydro: error: {exc}; the checkpoints written before are intact",
+              file=sys.stderr)
+        if os.environ.get("DTFEHYDRO_DEBUG") == "1":
+            traceback.print_exc()
+        return 1
     except BrokenPipeError:       # output piped into `head` and the like: not an error
         try:
             sys.stdout = open(os.devnull, "w")

@@ -63,7 +63,7 @@ _nonneg_wall = (lambda v: v >= 0, "must be >= 0")
 class RunConfig(_Section):
     name: str = _key(str, "", "run name; output goes to runs/<name>/ (default: the deck's file stem)")
     t_end: float = _key(float, _REQUIRED, "end time (required)", dim="time",
-                        check=(lambda v: v > 0, "must be > 0"))
+                        check=(lambda v: v > 0 and math.isfinite(v), "must be > 0 and finite"))
     cfl: float = _key(float, 0.3, "Courant factor", dim="dimensionless",
                       check=(lambda v: 0 < v <= 1, "must be in (0, 1]"))
     max_steps: int = _key(int, 10 ** 9, "stop after this many steps",

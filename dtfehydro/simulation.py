@@ -1,7 +1,6 @@
 """Simulation: the only owner of mutable run state.  step(), run(), diagnostics, outputs."""
 from __future__ import annotations
 
-import csv
 import dataclasses
 import logging
 import math
@@ -74,6 +73,12 @@ class Simulation:
         self.stop_reason = None
         self.exit_code = 0
         self._signal = None
+        # reliability hooks (docs/running.md; dtfehydro.io.lock, .rundir, .checkpoint):
+        self.overwrite = False            # a fresh run may replace a run in outdir (--overwrite)
+        self._overrides = []              # the --set changes of a restart (recorded in lineage)
+        self._lock = None                 # the run directory's lock while run() runs
+        self._series = None               # CheckpointSeries: lineage-aware writing and pruning
+        self._interrupted = False         # a second Ctrl-C: whatever it breaks means "interrupted"
 
     # -- physics -----------------------------------------------------------------
     def initialise(self) -> None:
@@ -173,27 +178,20 @@ class Simulation:
 
     def _open_outputs(self, resume_step: int | None = None) -> None:
         """Open run.log and diagnostics.csv; ``resume_step``: a restart, which keeps the rows
-        up to that step (later ones were written after the checkpoint) and appends."""
-        self.outdir.mkdir(parents=True, exist_ok=True)
+        up to that step (later ones were written after the checkpoint) and appends.
+        diagnostics.csv is only appended to, and rebuilt at a restart by a temporary file and
+        an atomic rename (dtfehydro.io.diagnostics); config.toml is written atomically."""
         from .config import config_to_toml
-        (self.outdir / "config.toml").write_text(config_to_toml(self.cfg))
-        self._log_handler = logging.FileHandler(self.outdir / "run.log", mode="a")
+        from .io.diagnostics import DiagnosticsWriter, RunLogHandler
+        from .io.safewrite import atomic_write_bytes
+        atomic_write_bytes(self.outdir / "config.toml", config_to_toml(self.cfg).encode())
+        self._log_handler = RunLogHandler(self.outdir / "run.log")
         self._log_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         log.addHandler(self._log_handler)
         if log.level == logging.NOTSET or log.level > logging.INFO:
             log.setLevel(logging.INFO)
-        diag = self.outdir / "diagnostics.csv"
-        kept = []
-        if resume_step is not None and diag.exists():
-            with open(diag, newline="") as f:
-                kept = [r for r in csv.DictReader(f)
-                        if r.get("step", "").isdigit() and int(r["step"]) <= resume_step]
-        self._diag_file = open(diag, "w", newline="")
-        self._diag_writer = csv.DictWriter(self._diag_file, fieldnames=DIAG_COLUMNS,
-                                           restval="", extrasaction="ignore")
-        self._diag_writer.writeheader()
-        self._diag_writer.writerows(kept)
-        self._diag_file.flush()
+        self._diag_file = DiagnosticsWriter(self.outdir / "diagnostics.csv", DIAG_COLUMNS,
+                                            resume_step)
 
     def _close_outputs(self) -> None:
         if self._diag_file is not None:
@@ -207,9 +205,8 @@ class Simulation:
     def _record(self, row: dict) -> None:
         self.history.append(row)
         if self._diag_file is not None:
-            self._diag_writer.writerow({k: (f"{v:.17g}" if isinstance(v, float) else v)
-                                        for k, v in row.items()})
-            self._diag_file.flush()
+            self._diag_file.write({k: (f"{v:.17g}" if isinstance(v, float) else v)
+                                   for k, v in row.items()})
 
     # -- the run loop -------------------------------------------------------------------
     def run(self) -> ParticleState:
@@ -225,10 +222,13 @@ class Simulation:
         restart = self._restored is not None
         self.stop_reason, self.exit_code, self._signal = None, 0, None
         self._segment0 = time.perf_counter()
-        if self.outdir is not None:
-            self._open_outputs(resume_step=self.state.step if restart else None)
-        old_handlers = self._install_signal_handlers()
+        old_handlers = None
         try:
+            self._check_times(restart)                 # hook: Time vs t_end, before any output
+            if self.outdir is not None:
+                self._enter_run_dir(restart)           # hook: lock, fresh-run policy, lineage
+                self._open_outputs(resume_step=self.state.step if restart else None)
+            old_handlers = self._install_signal_handlers()
             log.info("dtfehydro %s: %d particles, box %s, method %s, viscosity %s",
                      __version__, self.state.n, self.state.box.tolist(), cfg.hydro.method,
                      self.params.viscosity)
@@ -238,7 +238,6 @@ class Simulation:
                          self.state.t, self.state.step)
             else:
                 self.initialise()
-                self._remove_old_checkpoints()
                 self._record(self.diagnostics())
                 self.write_snapshot()
                 self._outs = output_times(self.state.t, t_end, cfg.output.snapshot_dt,
@@ -246,9 +245,13 @@ class Simulation:
                 self._next_ckpt_t = self._next_checkpoint_time()
             self._last_ckpt_wall = time.perf_counter()
             self._last_progress_wall = time.perf_counter()
+            first = True
             while self.state.t < t_end and self.state.step < cfg.run.max_steps:
                 wall_step0 = time.perf_counter()
                 dt, crit = self._timestep()
+                if first:
+                    self._warn_dense_outputs(dt)      # hook: snapshot_dt below the time step
+                    first = False
                 t_next = self._outs[0]
                 hit = False
                 if self.state.t + dt >= t_next * (1 - 1e-12):
@@ -290,10 +293,64 @@ class Simulation:
                      self.state.t, self.state.step,
                      self.diagnostics()["rel_e_err"],
                      time.perf_counter() - self._wall0)
+        except BaseException:
+            if self._interrupted:     # a second Ctrl-C, whatever error it surfaced as (numba
+                raise KeyboardInterrupt from None   # object mode turns it into a TypeError)
+            raise
         finally:
             self._restore_signal_handlers(old_handlers)
             self._close_outputs()
+            self._leave_run_dir()
         return self.state
+
+    # -- reliability hooks (docs/running.md; the logic lives in dtfehydro.io) ---------------
+    def _check_times(self, restart: bool) -> None:
+        """Refuse a run with nothing to do: a fresh run whose IC time is at or after t_end,
+        a restart whose checkpoint time is after t_end (a restart at t_end is a finished run:
+        said so, and nothing is written)."""
+        t, t_end = self.state.t, self.cfg.run.t_end
+        if not math.isfinite(t) or t < 0:
+            raise StateError(f"initial time {t!r} is not a finite number >= 0")
+        if not restart and t >= t_end:
+            raise StateError(f"{self.cfg.ic.file or self.cfg.source}: the initial time "
+                             f"t = {t:.6g} is at or after run.t_end = {t_end:.6g}: nothing to "
+                             f"run (set run.t_end > {t:.6g})")
+        if restart and t > t_end:
+            raise StateError(f"{getattr(self._restored, 'path', 'the checkpoint')}: its time "
+                             f"t = {t:.6g} is after run.t_end = {t_end:.6g}: nothing to run "
+                             f"(restart with --set run.t_end=... > {t:.6g})")
+        if restart and t == t_end:
+            log.warning("the run is already at run.t_end = %.6g: nothing to do (extend it with "
+                        "--set run.t_end=...)", t_end)
+
+    def _enter_run_dir(self, restart: bool) -> None:
+        """Take the run directory's lock (dtfehydro.io.lock; re-entrant, so the CLI may hold
+        it already), apply the fresh-run policy (dtfehydro.io.rundir.prepare_fresh: refuse a
+        directory that holds a run unless self.overwrite) and start this segment's lineage
+        (dtfehydro.io.checkpoint.CheckpointSeries)."""
+        from .io.checkpoint import CheckpointSeries
+        from .io.lock import RunDirLock
+        from .io.rundir import check_path, prepare_fresh
+        check_path(self.outdir)
+        self._lock = RunDirLock(self.outdir).acquire()
+        if not restart:
+            prepare_fresh(self.outdir, self.overwrite)
+        self._series = CheckpointSeries(self.checkpoint_dir, self._restored if restart else None,
+                                        self._overrides)
+        self._series.start()
+
+    def _leave_run_dir(self) -> None:
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def _warn_dense_outputs(self, dt: float) -> None:
+        sdt = self.cfg.output.snapshot_dt
+        if sdt > 0 and dt > sdt:
+            n = (self.cfg.run.t_end - self.state.t) / sdt
+            log.warning("output.snapshot_dt = %.3g is shorter than the time step (%.3g): every "
+                        "step is cut to write a snapshot (about %.3g snapshots to t_end)",
+                        sdt, dt, n)
 
     def _progress(self, row: dict, t_end: float) -> None:
         wall = row["wall_s"]
@@ -351,11 +408,42 @@ class Simulation:
             else:
                 est = l / (d.cs + np.abs(getattr(d, "div", 0.0)) * l)
         i = int(np.nanargmin(est))
+        if crit.startswith("courant") and getattr(d, "tess", None) is not None \
+                and getattr(d, "dvdt_tet", None) is not None:
+            i = self._courant_particle(i)
         return (f"limited by particle id {int(s.ids[i])} (index {i}): spacing {l[i]:.3g}, "
                 f"sound speed {d.cs[i]:.3g}, |a| {float(np.linalg.norm(d.acc[i])):.3g}, "
                 f"u {s.u[i]:.3g}, du/dt {d.dudt[i]:.3g}")
 
+    def _courant_particle(self, fallback: int) -> int:
+        """The particle that sets the tessellation Courant step: in the tetrahedron with the
+        smallest l_T / v_sig,T (the criterion of kernels.geometry.tet_signal_timestep), the
+        vertex with the largest sound speed plus speed relative to the tetrahedron (the hot
+        or fast particle itself, not a neighbour it compresses)."""
+        d, s, p = self.deriv, self.state, self.params
+        try:
+            tets = np.asarray(d.tess.tets) % s.n
+            alpha = s.extra.get("alpha", np.full(s.n, getattr(p, "alpha", 0.0)))
+            if p.viscosity != "tess":
+                alpha = np.zeros(s.n)
+            boa = p.beta / p.alpha if p.viscosity == "tess" and p.alpha > 0 else 0.0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lt = d.spacing[tets].min(axis=1)
+                ct = d.cs[tets].max(axis=1)
+                at = alpha[tets].max(axis=1)
+                vc = (d.vstar / d.nstar.astype(np.float64))[tets].sum(axis=1)
+                w = np.maximum(0.0, -d.dvdt_tet / (0.25 * vc))
+                dtt = lt / (ct * (1.0 + at) + (2.0 + boa * at) * lt * w)
+            t = int(np.nanargmin(dtt))
+            verts = tets[t]
+            rel = np.linalg.norm(s.vel[verts] - s.vel[verts].mean(axis=0), axis=1)
+            return int(verts[int(np.argmax(d.cs[verts] + rel))])
+        except Exception:      # a diagnostic: never let it hide the failure itself
+            return fallback
+
     def _failure(self, what: str) -> "SimulationError":
+        if self._interrupted:
+            raise KeyboardInterrupt        # the "failure" is the second Ctrl-C's doing
         s = self.state
         path = None
         if self.outdir is not None:
@@ -390,7 +478,8 @@ class Simulation:
 
     def _on_signal(self, signum, frame) -> None:
         if self._signal is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt          # a second Ctrl-C: stop now, no checkpoint
+            self._interrupted = True         # run() turns any error this causes into
+            raise KeyboardInterrupt          # KeyboardInterrupt: a second Ctrl-C stops now
         self._signal = signum
         log.warning("%s received: checkpointing and stopping after this step",
                     signal.Signals(signum).name)
@@ -455,26 +544,17 @@ class Simulation:
         """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
         if self.outdir is None or self._last_ckpt_step == self.state.step:
             return None
-        from .io.checkpoint import checkpoint_name, prune_checkpoints, write_checkpoint
-        path = write_checkpoint(self.checkpoint_dir / checkpoint_name(self.state.step),
-                                self.checkpoint_state())
-        prune_checkpoints(self.checkpoint_dir, self.cfg.checkpoint.keep)
+        if self._series is None:         # run() not entered (direct use): a series of its own
+            from .io.checkpoint import CheckpointSeries
+            self._series = CheckpointSeries(self.checkpoint_dir, self._restored, self._overrides)
+        # hook: lineage-aware write (atomic; OutputWriteError on a full disk) and pruning
+        path = self._series.write(self.checkpoint_state())
+        self._series.prune(self.cfg.checkpoint.keep)
         self._last_ckpt_step = self.state.step
         self._last_ckpt_wall = time.perf_counter()
         log.info("checkpoint %s at t = %.6g, step %d (%s)", path.name, self.state.t,
                  self.state.step, reason)
         return path
-
-    def _remove_old_checkpoints(self) -> None:
-        """A fresh run in a used run directory: the old run's checkpoints must not be taken
-        for this run's."""
-        from .io.checkpoint import list_checkpoints
-        old = list_checkpoints(self.checkpoint_dir) if self.outdir is not None else []
-        if old:
-            log.warning("removing %d checkpoints of an earlier run in %s", len(old),
-                        self.checkpoint_dir)
-            for p in old:
-                p.unlink(missing_ok=True)
 
     @classmethod
     def from_checkpoint(cls, source, outdir=None, overrides=()) -> "Simulation":
@@ -492,6 +572,7 @@ class Simulation:
         for line in _config_changes(saved, cfg.to_dict()):
             log.warning("restart: %s", line)
         sim = cls(cfg, ckpt.state, outdir)
+        sim._overrides = [str(o) for o in overrides]     # recorded in the new lineage
         sim._restore(ckpt, schedule_changed=ckpt.run.get("schedule") != _schedule_key(cfg))
         return sim
 

@@ -66,6 +66,8 @@ def make_glass(n: int, box, seed: int = 0, steps: int | None = None, cache: bool
     n = int(n)
     if n < 8:
         raise ValueError(f"a glass needs at least 8 particles, got {n}")
+    from dtfehydro.io.limits import check_particle_count   # before allocating anything
+    check_particle_count(n, "a glass")
     steps = 200 if steps is None else int(steps)
     path = _cache_path(n, box, seed, steps)
     if cache and path.exists():

@@ -39,6 +39,9 @@ def bcc_lattice(n_cells, box, offset: float = 0.25) -> np.ndarray:
     (i, j, k) (k fastest).
     """
     n = _as_counts(n_cells)
+    from dtfehydro.io.limits import check_particle_count   # before allocating anything
+    check_particle_count(2 * int(n[0]) * int(n[1]) * int(n[2]), f"a BCC lattice of "
+                         f"{int(n[0])} x {int(n[1])} x {int(n[2])} cells")
     b = as_box(box)
     a = bcc_cell_size(n, b)
     if not np.isfinite(offset):

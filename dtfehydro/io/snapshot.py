@@ -9,7 +9,8 @@ readers).  The layout, every dataset and attribute: docs/snapshots.md.
                    field passed in (Density, SmoothingLength, ...), each with ``units`` and
                    ``description`` attributes; float64.
 
-Files are written atomically (``path.tmp``, fsync, rename).  Every dataset carries a
+Files are built in memory and written atomically (``path.tmp``, fsync, rename;
+:mod:`dtfehydro.io.safewrite`).  Every dataset carries a
 ``sha256`` attribute of its bytes; reading checks it, so a damaged file raises
 :class:`SnapshotError` naming the file and the dataset.
 """
@@ -23,6 +24,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from dtfehydro.io.safewrite import write_hdf5
 from dtfehydro.state import ParticleState
 from dtfehydro.units import DIMENSIONS, UnitSystem
 
@@ -172,93 +174,75 @@ def write_snapshot(path, state: ParticleState, fields: dict | None = None,
     highword = np.zeros(6, dtype=np.uint32)
     highword[0] = n >> 32
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(str(path) + ".tmp")
-    try:
-        with h5py.File(tmp, "w") as f:
-            h = f.create_group("Header").attrs
-            h["NumPart_ThisFile"] = numpart
-            h["NumPart_Total"] = numpart
-            h["NumPart_Total_HighWord"] = highword
-            h["MassTable"] = np.zeros(6, dtype=np.float64)
-            h["Time"] = float(state.t)
-            h["Redshift"] = 0.0
-            h["BoxSize"] = float(box.max())
-            h["BoxSizeXYZ"] = box
-            h["NumFilesPerSnapshot"] = np.int32(1)
-            h["Omega0"] = 0.0
-            h["OmegaLambda"] = 0.0
-            h["HubbleParam"] = 1.0
-            for flag in ("Flag_Sfr", "Flag_Cooling", "Flag_Feedback", "Flag_StellarAge",
-                         "Flag_Metals", "Flag_Entropy_ICs"):
-                h[flag] = np.int32(0)
-            cooling = (config_dict or {}).get("thermo", {}).get("cooling", "none")
-            h["Flag_Cooling"] = np.int32(cooling not in ("none", None))
-            h["Flag_DoublePrecision"] = np.int32(1)
-            h["Dimension"] = np.int32(3)
-            h["Code"] = np.bytes_(b"dtfehydro")  # fixed-length: yt calls .decode()
-            h["Version"] = np.bytes_(_version().encode())
-            h["Step"] = np.int64(state.step)
-            h["TimeStepLast"] = float(state.dt_last)
+    def fill(f):
+        h = f.create_group("Header").attrs
+        h["NumPart_ThisFile"] = numpart
+        h["NumPart_Total"] = numpart
+        h["NumPart_Total_HighWord"] = highword
+        h["MassTable"] = np.zeros(6, dtype=np.float64)
+        h["Time"] = float(state.t)
+        h["Redshift"] = 0.0
+        h["BoxSize"] = float(box.max())
+        h["BoxSizeXYZ"] = box
+        h["NumFilesPerSnapshot"] = np.int32(1)
+        h["Omega0"] = 0.0
+        h["OmegaLambda"] = 0.0
+        h["HubbleParam"] = 1.0
+        for flag in ("Flag_Sfr", "Flag_Cooling", "Flag_Feedback", "Flag_StellarAge",
+                     "Flag_Metals", "Flag_Entropy_ICs"):
+            h[flag] = np.int32(0)
+        cooling = (config_dict or {}).get("thermo", {}).get("cooling", "none")
+        h["Flag_Cooling"] = np.int32(cooling not in ("none", None))
+        h["Flag_DoublePrecision"] = np.int32(1)
+        h["Dimension"] = np.int32(3)
+        h["Code"] = np.bytes_(b"dtfehydro")  # fixed-length: yt calls .decode()
+        h["Version"] = np.bytes_(_version().encode())
+        h["Step"] = np.int64(state.step)
+        h["TimeStepLast"] = float(state.dt_last)
 
-            ua = f.create_group("Units").attrs
-            for k, v in units.items():
-                ua[k] = float(v)
+        ua = f.create_group("Units").attrs
+        for k, v in units.items():
+            ua[k] = float(v)
 
-            pa = f.create_group("Parameters").attrs
-            if config_dict is not None:
-                from dtfehydro.config import dumps_toml
-                for k, v in _flatten(config_dict).items():
-                    pa[k] = _attr_value(v)
-                pa["config_toml"] = dumps_toml(config_dict)
-            else:
-                pa["config_toml"] = ""
+        pa = f.create_group("Parameters").attrs
+        if config_dict is not None:
+            from dtfehydro.config import dumps_toml
+            for k, v in _flatten(config_dict).items():
+                pa[k] = _attr_value(v)
+            pa["config_toml"] = dumps_toml(config_dict)
+        else:
+            pa["config_toml"] = ""
 
-            g = f.create_group(PART)
-            ul, um, ut = (units["Unit length in cgs (U_L)"], units["Unit mass in cgs (U_M)"],
-                          units["Unit time in cgs (U_t)"])
-            for name, arr in data.items():
-                arr = np.asarray(arr)
-                dtype = np.int64 if name == "ParticleIDs" else (
-                    arr.dtype if arr.dtype.kind in "iub" else np.float64)
-                arr = np.ascontiguousarray(arr, dtype=dtype)
-                ds = g.create_dataset(name, data=arr)
-                ds.attrs["sha256"] = _sha256(arr)
-                dim, desc = info.get(name, ("unknown", ""))
-                ds.attrs["description"] = desc
-                ds.attrs["units"] = "unknown" if dim == "unknown" else _units_string(dim)
-                if dim in DIMENSIONS:
-                    el, em, et = DIMENSIONS[dim]
-                    ds.attrs["U_L exponent"] = float(el)
-                    ds.attrs["U_M exponent"] = float(em)
-                    ds.attrs["U_t exponent"] = float(et)
-                    ds.attrs["U_I exponent"] = 0.0
-                    ds.attrs["U_T exponent"] = 0.0
-                    ds.attrs["h-scale exponent"] = 0.0
-                    ds.attrs["a-scale exponent"] = 0.0
-                    ds.attrs["Conversion factor to CGS (not including cosmological corrections)"] = \
-                        float(ul ** el * um ** em * ut ** et)
-                if name in extra_names:
-                    ds.attrs["state_extra"] = np.int32(1)
-            f.flush()
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        if tmp.exists():
-            tmp.unlink()
-        raise
-    try:  # make the rename durable
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+        g = f.create_group(PART)
+        ul, um, ut = (units["Unit length in cgs (U_L)"], units["Unit mass in cgs (U_M)"],
+                      units["Unit time in cgs (U_t)"])
+        for name, arr in data.items():
+            arr = np.asarray(arr)
+            dtype = np.int64 if name == "ParticleIDs" else (
+                arr.dtype if arr.dtype.kind in "iub" else np.float64)
+            arr = np.ascontiguousarray(arr, dtype=dtype)
+            ds = g.create_dataset(name, data=arr)
+            ds.attrs["sha256"] = _sha256(arr)
+            dim, desc = info.get(name, ("unknown", ""))
+            ds.attrs["description"] = desc
+            ds.attrs["units"] = "unknown" if dim == "unknown" else _units_string(dim)
+            if dim in DIMENSIONS:
+                el, em, et = DIMENSIONS[dim]
+                ds.attrs["U_L exponent"] = float(el)
+                ds.attrs["U_M exponent"] = float(em)
+                ds.attrs["U_t exponent"] = float(et)
+                ds.attrs["U_I exponent"] = 0.0
+                ds.attrs["U_T exponent"] = 0.0
+                ds.attrs["h-scale exponent"] = 0.0
+                ds.attrs["a-scale exponent"] = 0.0
+                ds.attrs["Conversion factor to CGS (not including cosmological corrections)"] = \
+                    float(ul ** el * um ** em * ut ** et)
+            if name in extra_names:
+                ds.attrs["state_extra"] = np.int32(1)
+
+    # built in memory and written atomically: a full disk is an OutputWriteError naming
+    # the file, never an HDF5 crash (dtfehydro.io.safewrite)
+    write_hdf5(path, fill)
     return path
 
 
@@ -365,10 +349,116 @@ def _read_snapshot(path) -> dict:
     return out
 
 
-def state_from_snapshot(path) -> ParticleState:
+def state_from_snapshot(path, units: UnitSystem | None = None) -> ParticleState:
     """Initial conditions from a snapshot (see :func:`_state_from_snapshot`).  A truncated or
-    damaged file raises :class:`SnapshotError` naming it."""
-    return _damage_is_snapshot_error(_state_from_snapshot)(path)
+    damaged file raises :class:`SnapshotError` naming it.  ``units``: the run's code units;
+    a file whose /Units differ is converted to them (see :func:`_convert_units`)."""
+    state = _damage_is_snapshot_error(_state_from_snapshot)(path)
+    if units is not None:
+        _convert_units(path, state, units)
+    return state
+
+
+_UNIT_KEYS = (("Unit length in cgs (U_L)", "UnitLength_in_cm"),
+              ("Unit mass in cgs (U_M)", "UnitMass_in_g"),
+              ("Unit time in cgs (U_t)", "UnitTime_in_s"))
+
+
+def _file_units(path) -> tuple[float, float, float] | None:
+    """(L, M, t) in cgs from /Units (SWIFT or Gadget names), None without /Units."""
+    with _open(path) as f:
+        if "Units" not in f:
+            return None
+        u = {k: _attr(v) for k, v in f["Units"].attrs.items()}
+    out = []
+    for swift, gadget in _UNIT_KEYS:
+        v = u.get(swift, u.get(gadget))
+        try:
+            v = float(np.asarray(v).reshape(-1)[0])
+        except (TypeError, ValueError, IndexError):
+            raise SnapshotError(f"{path}: /Units has no usable {swift!r} (or {gadget!r}): "
+                                f"{v!r}") from None
+        if not (np.isfinite(v) and v > 0):
+            raise SnapshotError(f"{path}: /Units {swift!r} = {v!r} is not a positive number")
+        out.append(v)
+    return tuple(out)
+
+
+def _convert_units(path, state: ParticleState, units: UnitSystem) -> None:
+    """Convert an IC read from ``path`` from its /Units to the run's code units, in place.
+
+    A file without /Units, or with the cgs defaults 1 cm, 1 g, 1 s (what dtfehydro writes
+    for a dimensionless IC, e.g. ``dtfehydro glass``), is taken as being in code units.
+    Otherwise every quantity is multiplied by (file unit / code unit) of its dimension, with
+    a warning naming the factors; an ``extra`` array of unknown dimension is refused."""
+    fu = _file_units(path)
+    if fu is None or fu == (1.0, 1.0, 1.0):
+        return
+    ru = (units.length_cgs, units.mass_cgs, units.time_cgs)
+    if all(abs(a / b - 1.0) <= 1e-12 for a, b in zip(fu, ru)):
+        return
+    import logging
+
+    def factor(dim):
+        el, em, et = DIMENSIONS[dim]
+        return (fu[0] / ru[0]) ** el * (fu[1] / ru[1]) ** em * (fu[2] / ru[2]) ** et
+    for name in state.extra:
+        dim = FIELD_INFO.get(name, ("unknown", ""))[0]
+        if dim not in DIMENSIONS:
+            raise SnapshotError(f"{path}: its /Units differ from the run's code units and the "
+                                f"dimension of the dataset {name!r} is unknown: cannot convert "
+                                f"it (write the IC in the run's units)")
+    fl, fv, fm, fe, ft = (factor("length"), factor("velocity"), factor("mass"),
+                          factor("specific energy"), factor("time"))
+    logging.getLogger("dtfehydro").warning(
+        "%s: /Units (length %.6g cm, mass %.6g g, time %.6g s) differ from the run's code units; "
+        "converted: positions and box x %.6g, velocities x %.6g, masses x %.6g, u x %.6g, time "
+        "x %.6g", path, fu[0], fu[1], fu[2], fl, fv, fm, fe, ft)
+    state.pos *= fl
+    state.box = state.box * fl
+    state.vel *= fv
+    state.mass *= fm
+    state.u *= fe
+    state.t *= ft
+    state.dt_last *= ft
+    for name in list(state.extra):
+        state.extra[name] = state.extra[name] * factor(FIELD_INFO[name][0])
+
+
+def _check_ic_header(path, header: dict, n: int) -> None:
+    """Header fields an IC must get right (they are not re-derived from the data)."""
+    def num(key, default):
+        v = header.get(key, default)
+        try:
+            return np.asarray(v).reshape(-1)
+        except (TypeError, ValueError):
+            raise SnapshotError(f"{path}: /Header {key} = {v!r} is not a number") from None
+    step = num("Step", 0)
+    if step.size != 1 or not np.isfinite(step[0]) or step[0] != int(step[0]) or step[0] < 0:
+        raise SnapshotError(f"{path}: /Header Step = {header.get('Step')!r}: must be an "
+                            f"integer >= 0")
+    for key in ("Time", "TimeStepLast"):
+        v = num(key, 0.0)
+        if v.size != 1 or not np.isfinite(float(v[0])) or float(v[0]) < 0:
+            raise SnapshotError(f"{path}: /Header {key} = {header.get(key)!r}: must be a finite "
+                                f"number >= 0")
+    nfiles = num("NumFilesPerSnapshot", 1)
+    if nfiles.size and int(nfiles[0]) != 1:
+        raise SnapshotError(f"{path}: one file of a snapshot split over {int(nfiles[0])} files "
+                            f"(/Header NumFilesPerSnapshot); join the files into one first")
+    if "NumPart_Total" in header:
+        tot = num("NumPart_Total", 0).astype(np.uint64)
+        hw = num("NumPart_Total_HighWord", 0).astype(np.uint64) \
+            if "NumPart_Total_HighWord" in header else np.zeros_like(tot)
+        total = int(tot[0]) + (int(hw[0]) << 32 if hw.size else 0)
+        if total != n:
+            raise SnapshotError(f"{path}: /Header NumPart_Total says {total} gas particles, the "
+                                f"file holds {n} (a partial or multi-file snapshot?)")
+    if "NumPart_ThisFile" in header:
+        this = int(num("NumPart_ThisFile", 0)[0])
+        if this != n:
+            raise SnapshotError(f"{path}: /Header NumPart_ThisFile = {this}, the file holds {n} "
+                                f"gas particles")
 
 
 def _state_from_snapshot(path) -> ParticleState:
@@ -412,6 +502,14 @@ def _state_from_snapshot(path) -> ParticleState:
                                         f"expected {n}")
                 extra[name] = a
         ids = arrays.get("ParticleIDs", np.arange(n, dtype=np.int64))
+        if ids.dtype.kind == "u" and ids.size and int(ids.max()) >= 2 ** 63:
+            i = int(np.argmax(ids))
+            raise SnapshotError(f"{path}: /{PART}/ParticleIDs: id {int(ids[i])} (index {i}) is "
+                                f">= 2^63 and does not fit the int64 ids of a run; renumber")
+        if ids.dtype.kind not in "iu":
+            raise SnapshotError(f"{path}: /{PART}/ParticleIDs has dtype {ids.dtype}, expected "
+                                f"integers")
+        _check_ic_header(path, header, n)
         box = _box_from_header(path, header)
         return ParticleState(pos=arrays["Coordinates"], vel=arrays["Velocities"],
                              mass=arrays["Masses"], u=arrays["InternalEnergy"], ids=ids,
