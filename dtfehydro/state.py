@@ -129,6 +129,17 @@ def validate_state(state: ParticleState, source: str = "initial conditions") -> 
                         f"[0, {state.box.tolist()}) were wrapped into it (first: {who(i)} at "
                         f"{state.pos[i].tolist()})")
         state.wrap()
+    flat = [ax for ax in range(3) if np.all(state.pos[:, ax] == state.pos[0, ax])]
+    if flat:
+        ax = "xyz"[flat[0]]
+        raise StateError(f"{source}: the {n} particles are planar (all have {ax} = "
+                         f"{float(state.pos[0, flat[0]])!r}): a 3D tessellation needs particles "
+                         f"spread in all three dimensions")
+    centred = state.pos - state.pos.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if sv[0] > 0 and sv[-1] <= 1e-12 * sv[0]:
+        raise StateError(f"{source}: the {n} particles are planar (they all lie in one plane): "
+                         f"a 3D tessellation needs particles spread in all three dimensions")
     order = np.lexsort(state.pos.T[::-1])
     p = state.pos[order]
     same = np.all(p[1:] == p[:-1], axis=1)
