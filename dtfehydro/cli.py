@@ -150,7 +150,7 @@ def _run_dir(cfg, args) -> Path:
 
 
 def cmd_restart(args) -> int:
-    from dtfehydro.io.checkpoint import latest_checkpoint, read_checkpoint
+    from dtfehydro.io.checkpoint import restart_checkpoint
     from dtfehydro.simulation import Simulation
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
@@ -158,10 +158,7 @@ def cmd_restart(args) -> int:
     # hook: the lock is taken before the checkpoints are looked at (dtfehydro.io.lock); the
     # choice is by validity and lineage, each file validated in a child process first
     with RunDirLock(run_dir):
-        if args.checkpoint:
-            ckpt = read_checkpoint(args.checkpoint, isolated=True)
-        else:
-            ckpt = latest_checkpoint(run_dir / "checkpoints")
+        ckpt = restart_checkpoint(run_dir / "checkpoints", args.checkpoint)
         if (run_dir / "stop").exists():
             (run_dir / "stop").unlink()
             log.info("removed the stop file left in %s", run_dir)

@@ -398,6 +398,22 @@ def latest_checkpoint(folder) -> Checkpoint:
                           if problems else f"{folder}: no checkpoint of this run")
 
 
+def restart_checkpoint(folder, path=None) -> Checkpoint:
+    """What ``dtfehydro restart`` continues: ``path`` (``--checkpoint``; validated in a child
+    process) or :func:`latest_checkpoint` of ``folder``.  Either way ``scan`` lists every file
+    of the folder, so that the new segment can prune by lineage."""
+    if path is None:
+        return latest_checkpoint(folder)
+    ckpt = read_checkpoint(path, isolated=True)
+    ckpt.scan = [e for e in scan_checkpoints(folder)
+                 if not (Path(path).exists() and e.path.exists()
+                         and os.path.samefile(e.path, path))]
+    if Path(path).parent.resolve() == Path(folder).resolve():
+        ckpt.scan.append(Entry(ckpt.path, True, "", ckpt.state.step, ckpt.lineage,
+                               ckpt.ancestors, ckpt.seq))
+    return ckpt
+
+
 class CheckpointSeries:
     """The checkpoints of a run directory as the segment now running sees them: its own
     lineage id, the chain of segments it continues, the files known (valid or not).
