@@ -61,20 +61,22 @@ def prepare_fresh(run_dir, overwrite: bool) -> None:
 
 
 def default_dir_suffix(cfg, deck_path=None, overrides=()) -> str:
-    """"_sph" for an SPH run whose run name and directory were not chosen (so the README's
-    "the same deck in SPH mode" goes to runs/<deck>_sph, apart from the DTFE run)."""
-    if cfg.hydro.method != "sph" or cfg.output.dir:
+    """"_sph" for the SPH twin of a deck: a run made SPH by ``--set hydro.method=sph`` with
+    neither ``run.name`` nor the output directory chosen on the command line (so the README's
+    "the same deck in SPH mode" goes to runs/<name>_sph, apart from the deck's own run)."""
+    if cfg.hydro.method != "sph":
         return ""
-    if any(str(o).split("=", 1)[0].strip() == "run.name" for o in overrides):
+    keys = [str(o).split("=", 1)[0].strip() for o in overrides]
+    if "run.name" in keys or "output.dir" in keys or "hydro.method" not in keys:
         return ""
     if deck_path is not None:
         try:
             import tomllib
             raw = tomllib.loads(Path(deck_path).read_text())
-            if isinstance(raw.get("run"), dict) and raw["run"].get("name"):
-                return ""
             if isinstance(raw.get("hydro"), dict) and raw["hydro"].get("method") == "sph":
-                return ""        # an SPH deck: its own name is already its own
+                return ""        # an SPH deck anyway: its run is the deck's own
+            if isinstance(raw.get("output"), dict) and raw["output"].get("dir"):
+                return ""        # a directory chosen by the deck
         except (OSError, ValueError):
             return ""
     return "_sph"
