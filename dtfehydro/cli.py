@@ -126,13 +126,14 @@ def cmd_run(args) -> int:
     # policy before the initial conditions are made; Simulation.run takes the lock again
     with RunDirLock(outdir):
         from dtfehydro.io.rundir import prepare_fresh
-        prepare_fresh(outdir, getattr(args, "overwrite", False))
-        state = _initial_state(cfg)
+        if not args.overwrite:               # refuse a used directory before the IC is made;
+            prepare_fresh(outdir, False)     # --overwrite deletes in Simulation.run, after its
+        state = _initial_state(cfg)          # own checks passed
         from dtfehydro.simulation import Simulation
         log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
                  cfg.run.t_end, outdir)
         sim = Simulation(cfg, state, outdir)
-        sim.overwrite = getattr(args, "overwrite", False)
+        sim.overwrite = args.overwrite
         sim.run()
     return getattr(sim, "exit_code", 0)
 

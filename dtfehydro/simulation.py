@@ -23,6 +23,7 @@ log = logging.getLogger("dtfehydro")
 DIAG_COLUMNS = ["step", "t", "dt", "dt_criterion", "mass", "px", "py", "pz", "e_kin", "e_th",
                 "e_tot", "e_rad", "rel_e_err", "v_rms", "rho_scatter", "rho_max", "rho_min", "n_tets", "changed_tets",
                 "alpha_mean", "alpha_max", "margin", "wall_s"]
+MAX_SNAPSHOTS = 1e6   # a snapshot_dt that would write more is refused up front (bad input)
 DT_COLLAPSE = 1e-10   # a time step below this fraction of t_end is a collapse: the run fails
 
 
@@ -319,6 +320,12 @@ class Simulation:
             raise StateError(f"{getattr(self._restored, 'path', 'the checkpoint')}: its time "
                              f"t = {t:.6g} is after run.t_end = {t_end:.6g}: nothing to run "
                              f"(restart with --set run.t_end=... > {t:.6g})")
+        sdt = self.cfg.output.snapshot_dt
+        if sdt > 0 and (t_end - t) / sdt > MAX_SNAPSHOTS:
+            from .config import ConfigError
+            raise ConfigError(f"{self.cfg.source}: [output] snapshot_dt = {sdt:g} would write "
+                              f"{(t_end - t) / sdt:.3g} snapshots to run.t_end = {t_end:g} "
+                              f"(at most {MAX_SNAPSHOTS:g})")
         if restart and t == t_end:
             log.warning("the run is already at run.t_end = %.6g: nothing to do (extend it with "
                         "--set run.t_end=...)", t_end)
