@@ -202,7 +202,7 @@ def _stats_rows(name, a):
 def _checkpoint_as_snapshot(path) -> dict:
     from dtfehydro.io.checkpoint import read_checkpoint
     import tomllib
-    c = read_checkpoint(path)
+    c = read_checkpoint(path, isolated=True)     # a damaged file must not crash `info`
     s = c.state
     out = {"header": {"Code": "dtfehydro", "Version": c.version, "Time": s.t, "Step": s.step,
                       "TimeStepLast": s.dt_last, "BoxSizeXYZ": s.box.tolist(), "NumPart": s.n,
