@@ -2,7 +2,9 @@
 
 Exit codes (docs/running.md): 0 success, also a stop on a ``stop`` file or run.wall_limit
 (after a checkpoint); 2 bad input (config, snapshot, checkpoint, initial conditions, missing
-file, unknown name); 1 runtime failure (one line; the traceback with DTFEHYDRO_DEBUG=1);
+file, unknown name, a run directory that holds a run or is locked); 1 runtime failure (one
+line; the traceback with DTFEHYDRO_DEBUG=1), also an output file that cannot be written (disk
+full: one line naming the file);
 128 + signal number after SIGTERM (143) or SIGINT (130) once the checkpoint is written.
 """
 from __future__ import annotations

@@ -6,7 +6,8 @@ import tomllib
 
 import pytest
 
-from dtfehydro.io.checkpoint import HEAD, latest_checkpoint, list_checkpoints, read_checkpoint
+from dtfehydro.io.checkpoint import (HEAD, latest_checkpoint, list_checkpoints, prune_checkpoints,
+                                     read_checkpoint)
 from tests.restart.test_restart import assert_same_run
 
 from .conftest import restart, run
@@ -54,6 +55,9 @@ def test_a_set_branch_is_what_a_later_plain_restart_continues(tmp_path):
     c = latest_checkpoint(out / "checkpoints")
     assert (c.state.step, gamma_of(c)) == (9, 1.4)
     assert "checkpoint_000010.h5" not in names(out)       # the abandoned branch: deleted
+    # the public prune_checkpoints goes by lineage too: keep = 1 keeps the branch's newest
+    prune_checkpoints(out / "checkpoints", 1)
+    assert names(out) == ["checkpoint_000009.h5"]
 
 
 def test_a_branch_without_a_checkpoint_yet_keeps_its_changes(tmp_path, caplog):
