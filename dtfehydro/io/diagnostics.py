@@ -18,7 +18,6 @@ from __future__ import annotations
 import csv
 import io
 import logging
-import os
 import sys
 from pathlib import Path
 

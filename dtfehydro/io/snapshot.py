@@ -17,7 +17,6 @@ Files are built in memory and written atomically (``path.tmp``, fsync, rename;
 from __future__ import annotations
 
 import hashlib
-import os
 import tomllib
 from pathlib import Path
 

@@ -5,7 +5,7 @@ import signal
 
 from tests.restart.test_restart import assert_same_run
 
-from .conftest import CLI, child, cli_args, restart, run
+from .conftest import CLI, child, restart, run
 
 KILL_IN_REBUILD = """
 import os, signal

@@ -11,7 +11,7 @@ import subprocess
 import pytest
 
 import dtfehydro.io.safewrite as sw
-from dtfehydro.io.checkpoint import latest_checkpoint, list_checkpoints
+from dtfehydro.io.checkpoint import latest_checkpoint
 from dtfehydro.simulation import Simulation
 from tests.restart.test_restart import assert_same_run
 

@@ -4,7 +4,6 @@ import json
 import logging
 import tomllib
 
-import pytest
 
 from dtfehydro.io.checkpoint import (HEAD, latest_checkpoint, list_checkpoints, prune_checkpoints,
                                      read_checkpoint)

@@ -2,7 +2,6 @@
 (issue 15, items 3 and 8): the lock, --overwrite, the SPH twin's directory, bad paths."""
 import json
 import logging
-import os
 import socket
 import subprocess
 import sys

@@ -1,7 +1,6 @@
 """A second Ctrl-C inside the exact-predicate fallback (issue 15, item 6), the IC header
 checks (item 7) and the up-front validation with its exit codes (item 8)."""
 import logging
-import math
 import time
 
 import h5py
@@ -13,7 +12,7 @@ from dtfehydro.config import load_config
 from dtfehydro.io.snapshot import SnapshotError, state_from_snapshot, write_snapshot
 from dtfehydro.problems import REGISTRY
 from dtfehydro.simulation import Simulation, SimulationError
-from dtfehydro.state import ParticleState, StateError
+from dtfehydro.state import ParticleState
 from dtfehydro.units import UnitSystem
 
 from .conftest import DECK, SMALL, child, restart, run, sets
