@@ -23,6 +23,9 @@ log = logging.getLogger("dtfehydro")
 DIAG_COLUMNS = ["step", "t", "dt", "dt_criterion", "mass", "px", "py", "pz", "e_kin", "e_th",
                 "e_tot", "e_rad", "rel_e_err", "v_rms", "rho_scatter", "rho_max", "rho_min", "n_tets", "changed_tets",
                 "alpha_mean", "alpha_max", "margin", "wall_s"]
+FIRST_CHECKPOINT_WALL = 300.0  # s: a run whose steps took this long by its first output
+                               # checkpoints there (if it has none yet): a failure before the
+                               # hourly checkpoint then loses less
 MAX_SNAPSHOTS = 1e6   # a snapshot_dt that would write more is refused up front (bad input)
 DT_COLLAPSE = 1e-10   # a time step below this fraction of t_end is a collapse: the run fails
 
@@ -246,7 +249,7 @@ class Simulation:
                 self._next_ckpt_t = self._next_checkpoint_time()
             self._last_ckpt_wall = time.perf_counter()
             self._last_progress_wall = time.perf_counter()
-            first = True
+            first, self._loop0 = True, time.perf_counter()
             while self.state.t < t_end and self.state.step < cfg.run.max_steps:
                 wall_step0 = time.perf_counter()
                 dt, crit = self._timestep()
@@ -276,7 +279,8 @@ class Simulation:
                     self.write_snapshot()
                     self._outs.pop(0)
                 reason = self._stop_requested(time.perf_counter() - wall_step0)
-                if reason is not None or self._checkpoint_due():
+                if reason is not None or self._checkpoint_due() or \
+                        self._first_output_checkpoint(hit):    # hook: early safety checkpoint
                     self.write_checkpoint(reason or "interval")
                 if reason is not None:
                     self.stop_reason = reason
@@ -350,6 +354,12 @@ class Simulation:
         if self._lock is not None:
             self._lock.release()
             self._lock = None
+
+    def _first_output_checkpoint(self, hit: bool) -> bool:
+        """At the first output of a segment without a checkpoint, once the segment has run
+        FIRST_CHECKPOINT_WALL seconds (checkpoints never change the time steps)."""
+        return (hit and self._last_ckpt_step is None and self.outdir is not None
+                and time.perf_counter() - self._loop0 >= FIRST_CHECKPOINT_WALL)
 
     def _warn_dense_outputs(self, dt: float) -> None:
         sdt = self.cfg.output.snapshot_dt

@@ -107,3 +107,26 @@ def test_enospc_injected(case, tmp_path, reference, monkeypatch, capsys):
     monkeypatch.undo()
     assert restart(out) == 0
     assert_same_run(reference, out)
+
+
+def test_a_run_without_interval_checkpoints_keeps_its_first_output(tmp_path, reference,
+                                                                   monkeypatch, capsys):
+    """A segment that has run FIRST_CHECKPOINT_WALL seconds checkpoints at its first output
+    (0 here, so at step 3), so a full disk before the hourly checkpoint loses only the steps
+    since then."""
+    import dtfehydro.simulation as simulation
+    monkeypatch.setattr(simulation, "FIRST_CHECKPOINT_WALL", 0.0)
+    out = tmp_path / "run"
+    real = sw._write_all
+
+    def write_all(fd, data):
+        if os.readlink(f"/proc/self/fd/{fd}").endswith("snapshot_0002.h5.tmp"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd, data)
+
+    monkeypatch.setattr(sw, "_write_all", write_all)
+    rc = run(out)                                  # default checkpoints: hourly and at the end
+    check_failure(out, capsys, rc, "snapshot_0002.h5", 3)
+    monkeypatch.undo()
+    assert restart(out) == 0
+    assert_same_run(reference, out)
