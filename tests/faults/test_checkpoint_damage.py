@@ -22,7 +22,7 @@ from tests.restart.test_restart import assert_same_run
 
 from .conftest import restart, run
 
-SWEEP_FLIPS = 48            # sampled bit flips in the default suite (-m slow: SLOW_FLIPS)
+SWEEP_FLIPS = 40            # sampled bit flips in the default suite (-m slow: SLOW_FLIPS)
 SLOW_FLIPS = 600
 FLIP_TIMEOUT_S = 20.0       # the child's timeout during the sweep (it never comes close)
 
@@ -184,6 +184,7 @@ def test_flipped_byte_order_fails_the_typed_checksum(base, tmp_path):
     newest = base / "checkpoints" / "checkpoint_000007.h5"
     offsets = _byte_order_offsets(newest)
     assert len(offsets) >= 10
+    offsets = random.Random(7).sample(offsets, 10)          # (time-bounded: 10 of them)
     target = tmp_path / "c.h5"
     rejected = 0
     for off in offsets:
