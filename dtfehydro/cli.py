@@ -2,7 +2,9 @@
 
 Exit codes (docs/running.md): 0 success, also a stop on a ``stop`` file or run.wall_limit
 (after a checkpoint); 2 bad input (config, snapshot, checkpoint, initial conditions, missing
-file, unknown name); 1 runtime failure (one line; the traceback with DTFEHYDRO_DEBUG=1);
+file, unknown name, a run directory that holds a run or is locked); 1 runtime failure (one
+line; the traceback with DTFEHYDRO_DEBUG=1), also an output file that cannot be written (disk
+full: one line naming the file);
 128 + signal number after SIGTERM (143) or SIGINT (130) once the checkpoint is written.
 """
 from __future__ import annotations
@@ -19,6 +21,9 @@ import numpy as np
 from dtfehydro.config import (ConfigError, check_config, config_to_toml, default_deck,
                               dumps_toml, load_config, output_dir)
 from dtfehydro.io.checkpoint import CheckpointError
+from dtfehydro.io.lock import RunDirLock, RunDirLocked
+from dtfehydro.io.rundir import RunDirError
+from dtfehydro.io.safewrite import OutputWriteError
 from dtfehydro.io.snapshot import SnapshotError, read_snapshot, write_snapshot
 from dtfehydro.core.registry import RegistryError
 from dtfehydro.core.state import StateError
@@ -27,7 +32,7 @@ from dtfehydro.ics.deck import initial_state
 log = logging.getLogger("dtfehydro")
 
 BAD_INPUT = (ConfigError, SnapshotError, FileNotFoundError, RegistryError, StateError,
-             CheckpointError)
+             CheckpointError, RunDirError, RunDirLocked)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
                    metavar="SECTION.KEY=VALUE", help="override a deck value (repeatable)")
     r.add_argument("--output", metavar="DIR", help="run directory (sets output.dir)")
     _problem_argument(r)
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace a run already in the run directory (its files are deleted)")
 
     rs = sub.add_parser("restart", help="continue a run from its newest valid checkpoint")
     rs.add_argument("run_dir", metavar="RUN_DIR", help="run directory (with checkpoints/)")
@@ -148,34 +155,44 @@ def cmd_run(args) -> int:
     cfg = load_config(args.deck, overrides)
     for w in cfg.warnings:
         log.warning(w)
-    outdir = output_dir(cfg)
-    state = initial_state(cfg)
-    from dtfehydro.driver.simulation import Simulation
-    log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
-             cfg.run.t_end, outdir)
-    sim = Simulation(cfg, state, outdir)
-    sim.run()
+    from dtfehydro.io.rundir import check_path, prepare_fresh
+    outdir = check_path(output_dir(cfg))
+    # the run directory is locked and the fresh-run policy applied before the initial
+    # conditions are made (dtfehydro.io.lock, .rundir); Simulation.run takes the lock again
+    with RunDirLock(outdir):
+        if not args.overwrite:               # refuse a used directory before the IC is made;
+            prepare_fresh(outdir, False)     # --overwrite deletes in Simulation.run, after its
+        state = initial_state(cfg)           # own checks passed
+        from dtfehydro.driver.simulation import Simulation
+        log.info("run %r: %d particles, t_end = %g, output in %s", cfg.run.name, state.n,
+                 cfg.run.t_end, outdir)
+        sim = Simulation(cfg, state, outdir)
+        sim.overwrite = args.overwrite
+        sim.run()
     return getattr(sim, "exit_code", 0)
 
 
 def cmd_restart(args) -> int:
-    from dtfehydro.io.checkpoint import latest_checkpoint, read_checkpoint
+    from dtfehydro.io.checkpoint import restart_checkpoint
     from dtfehydro.driver.simulation import Simulation
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"{run_dir}: no such run directory")
     _load_problems(args)
-    ckpt = read_checkpoint(args.checkpoint) if args.checkpoint else \
-        latest_checkpoint(run_dir / "checkpoints")
-    if (run_dir / "stop").exists():
-        (run_dir / "stop").unlink()
-        log.info("removed the stop file left in %s", run_dir)
-    sim = Simulation.from_checkpoint(ckpt, run_dir, args.overrides)
-    if _finished(sim, run_dir):
-        return 0
-    log.info("restart %r from %s (t = %g, step %d)", sim.cfg.run.name, ckpt.path,
-             ckpt.state.t, ckpt.state.step)
-    sim.run()
+    # the lock is taken before the checkpoints are looked at (dtfehydro.io.lock); the choice
+    # is by validity and lineage, each file validated in a child process first
+    with RunDirLock(run_dir):
+        ckpt = restart_checkpoint(run_dir / "checkpoints", args.checkpoint)
+        if (run_dir / "stop").exists():
+            (run_dir / "stop").unlink()
+            log.info("removed the stop file left in %s", run_dir)
+        # ckpt.reapply: the --set changes of a branch whose own checkpoints are all damaged
+        sim = Simulation.from_checkpoint(ckpt, run_dir, list(ckpt.reapply) + list(args.overrides))
+        if not args.checkpoint and not args.overrides and _finished(sim, run_dir):
+            return 0     # a plain restart of a finished run (a branch with changes still starts)
+        log.info("restart %r from %s (t = %g, step %d)", sim.cfg.run.name, ckpt.path,
+                 ckpt.state.t, ckpt.state.step)
+        sim.run()
     return sim.exit_code
 
 
@@ -230,7 +247,7 @@ def _stats_rows(name, a):
 def _checkpoint_as_snapshot(path) -> dict:
     from dtfehydro.io.checkpoint import read_checkpoint
     import tomllib
-    c = read_checkpoint(path)
+    c = read_checkpoint(path, isolated=True)     # a damaged file must not crash `info`
     s = c.state
     out = {"header": {"Code": "dtfehydro", "Version": c.version, "Time": s.t, "Step": s.step,
                       "TimeStepLast": s.dt_last, "BoxSizeXYZ": s.box.tolist(), "NumPart": s.n,
@@ -374,6 +391,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("dtfehydro: interrupted", file=sys.stderr)
         return 130
+    except OutputWriteError as exc:   # disk full and the like: one line, the file and why
+        print(f"dtfehydro: error: {exc}; the checkpoints written before are intact",
+              file=sys.stderr)
+        if os.environ.get("DTFEHYDRO_DEBUG") == "1":
+            traceback.print_exc()
+        return 1
     except BrokenPipeError:       # output piped into `head` and the like: not an error
         try:
             sys.stdout = open(os.devnull, "w")

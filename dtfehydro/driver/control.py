@@ -15,6 +15,7 @@ class StopControl:
     def __init__(self, outdir, wall_limit: float):
         self.outdir, self.wall_limit = outdir, wall_limit
         self.signal = None
+        self.interrupted = False     # a second Ctrl-C: whatever error it surfaces as, it is this
         self.exit_code = 0
         self.segment0 = time.perf_counter()
         self._old = None
@@ -37,7 +38,8 @@ class StopControl:
 
     def _on_signal(self, signum, frame) -> None:
         if self.signal is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt          # a second Ctrl-C: stop now, no checkpoint
+            self.interrupted = True          # the run turns any error this causes (numba
+            raise KeyboardInterrupt          # object mode makes it a TypeError) into this
         self.signal = signum
         log.warning("%s received: checkpointing and stopping after this step",
                     signal.Signals(signum).name)

@@ -2,11 +2,13 @@
 statistics, the scheme's own columns), and the run log."""
 from __future__ import annotations
 
-import csv
 import logging
 import time
 
 import numpy as np
+
+from dtfehydro.io.diagnostics import DiagnosticsWriter, RunLogHandler
+from dtfehydro.io.safewrite import atomic_write_bytes
 
 log = logging.getLogger("dtfehydro")
 
@@ -50,40 +52,30 @@ def diagnostics_row(state, d, scheme, e0, wall_s: float, dt: float = 0.0,
 
 
 class RunFiles:
-    """run.log (appended) and diagnostics.csv of a run directory.  At a restart the rows up
-    to the checkpoint's step are kept (later ones were written after the checkpoint)."""
+    """run.log (appended; a write error reported once) and diagnostics.csv of a run directory
+    (only appended to; at a restart the rows up to the checkpoint's step are kept, rebuilt in
+    a temporary file and renamed over the old one: dtfehydro.io.diagnostics); config.toml is
+    written atomically."""
 
     def __init__(self, outdir, config_toml: str, resume_step: int | None = None):
         self.outdir = outdir
         outdir.mkdir(parents=True, exist_ok=True)
-        (outdir / "config.toml").write_text(config_toml)
-        self._log_handler = logging.FileHandler(outdir / "run.log", mode="a")
+        atomic_write_bytes(outdir / "config.toml", config_toml.encode())
+        self._log_handler = RunLogHandler(outdir / "run.log")
         self._log_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         log.addHandler(self._log_handler)
         if log.level == logging.NOTSET or log.level > logging.INFO:
             log.setLevel(logging.INFO)
-        diag = outdir / "diagnostics.csv"
-        kept = []
-        if resume_step is not None and diag.exists():
-            with open(diag, newline="") as f:
-                kept = [r for r in csv.DictReader(f)
-                        if r.get("step", "").isdigit() and int(r["step"]) <= resume_step]
-        self._diag_file = open(diag, "w", newline="")
-        self._writer = csv.DictWriter(self._diag_file, fieldnames=DIAG_COLUMNS, restval="",
-                                      extrasaction="ignore")
-        self._writer.writeheader()
-        self._writer.writerows(kept)
-        self._diag_file.flush()
+        self._diag = DiagnosticsWriter(outdir / "diagnostics.csv", DIAG_COLUMNS, resume_step)
 
     def write_row(self, row: dict) -> None:
-        self._writer.writerow({k: (f"{v:.17g}" if isinstance(v, float) else v)
-                               for k, v in row.items()})
-        self._diag_file.flush()
+        self._diag.write({k: (f"{v:.17g}" if isinstance(v, float) else v)
+                          for k, v in row.items()})
 
     def close(self) -> None:
-        if self._diag_file is not None:
-            self._diag_file.close()
-            self._diag_file = None
+        if self._diag is not None:
+            self._diag.close()
+            self._diag = None
         if self._log_handler is not None:
             log.removeHandler(self._log_handler)
             self._log_handler.close()

@@ -33,8 +33,9 @@ def first_bad_particle(state, d=None) -> str:
     return ""
 
 
-def limiting_particle(state, d, crit: str) -> str:
-    """The particle whose own estimate of the criterion ``crit`` is the smallest."""
+def limiting_particle(state, d, crit: str, scheme=None) -> str:
+    """The particle whose own estimate of the criterion ``crit`` is the smallest (for the
+    tessellation Courant criterion: the particle that sets it, :func:`courant_particle`)."""
     s = state
     l = d.spacing
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -45,9 +46,34 @@ def limiting_particle(state, d, crit: str) -> str:
         else:
             est = l / (d.cs + np.abs(getattr(d, "div", 0.0)) * l)
     i = int(np.nanargmin(est))
+    if crit.startswith("courant") and getattr(d, "mesh", None) is not None and scheme is not None:
+        i = courant_particle(state, d, scheme, i)
     return (f"limited by particle id {int(s.ids[i])} (index {i}): spacing {l[i]:.3g}, "
             f"sound speed {d.cs[i]:.3g}, |a| {float(np.linalg.norm(d.acc[i])):.3g}, "
             f"u {s.u[i]:.3g}, du/dt {d.dudt[i]:.3g}")
+
+
+def courant_particle(state, d, scheme, fallback: int) -> int:
+    """The particle that sets the tessellation Courant step: in the tetrahedron with the
+    smallest l_T / v_sig,T (the criterion of kernels.geometry.tet_signal_timestep), the vertex
+    with the largest sound speed plus speed relative to the tetrahedron (the hot or fast
+    particle itself, not a neighbour it compresses)."""
+    s, m = state, d.mesh
+    try:
+        alpha, boa = scheme.viscosity.tet_signal(s)
+        tets = np.asarray(m.tess.tets) % s.n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lt = d.spacing[tets].min(axis=1)
+            ct = d.cs[tets].max(axis=1)
+            at = alpha[tets].max(axis=1)
+            vc = (m.vstar / m.nstar.astype(np.float64))[tets].sum(axis=1)
+            w = np.maximum(0.0, -m.dvdt_tet / (0.25 * vc))
+            dtt = lt / (ct * (1.0 + at) + (2.0 + boa * at) * lt * w)
+        verts = tets[int(np.nanargmin(dtt))]
+        rel = np.linalg.norm(s.vel[verts] - s.vel[verts].mean(axis=0), axis=1)
+        return int(verts[int(np.argmax(d.cs[verts] + rel))])
+    except Exception:      # a diagnostic: never let it hide the failure itself
+        return fallback
 
 
 def failure(state, what: str, outdir, config_dict, units_cgs) -> SimulationError:

@@ -8,7 +8,8 @@ KEYS = {
         Key("name", str, "", "run name; output goes to runs/<name>/ (default: the deck's file "
             "stem); --set hydro.method=M on a deck of another scheme appends _M",
             details="no `/`"),
-        Key("t_end", float, REQUIRED, "end time (required)", dim="time", check=POSITIVE),
+        Key("t_end", float, REQUIRED, "end time (required)", dim="time",
+            check=(lambda v: v > 0 and math.isfinite(v), "must be > 0 and finite")),
         Key("cfl", float, 0.3, "Courant factor", dim="dimensionless",
             check=(lambda v: 0 < v <= 1, "must be in (0, 1]")),
         Key("max_steps", int, 10 ** 9, "stop after this many steps", check=NONNEG),

@@ -21,12 +21,13 @@ from dtfehydro.driver.diagnostics import (DIAG_COLUMNS, Progress, RunFiles,  # n
 from dtfehydro.driver.forensics import (SimulationError, failure, first_bad_particle,  # noqa: F401
                                         limiting_particle)
 from dtfehydro.driver.integrator import kdk_step, timestep
-from dtfehydro.driver.schedule import CheckpointSchedule, OutputSchedule, schedule_key
+from dtfehydro.driver.rundir import RunDirectory
+from dtfehydro.driver.schedule import (CheckpointSchedule, OutputSchedule, check_run_times,
+                                       schedule_key, warn_dense_outputs)
 from dtfehydro.core.timers import Timers
 from dtfehydro.geometry.tessellation import TessellationError
 from dtfehydro.hydro.base import make_scheme
-from dtfehydro.io.checkpoint import (Checkpoint, checkpoint_name, list_checkpoints,
-                                     prune_checkpoints, read_checkpoint, write_checkpoint)
+from dtfehydro.io.checkpoint import Checkpoint, read_checkpoint
 from dtfehydro.io.snapshot import snapshot_name, write_snapshot
 
 log = logging.getLogger("dtfehydro")
@@ -65,11 +66,22 @@ class Simulation:
         self._last_snapshot_t = None
         self._restored = None             # the Checkpoint this run continues (from_checkpoint)
         self._files: RunFiles | None = None
+        self.rundir = RunDirectory(self.outdir) if self.outdir is not None else None
+        self._overrides: list[str] = []   # the --set changes of a restart (in its lineage)
         self._wall0 = time.perf_counter()
 
     @property
     def exit_code(self) -> int:
         return self.control.exit_code
+
+    @property
+    def overwrite(self) -> bool:
+        return self.rundir is not None and self.rundir.overwrite
+
+    @overwrite.setter
+    def overwrite(self, value: bool) -> None:
+        if self.rundir is not None:
+            self.rundir.overwrite = bool(value)
 
     # -- physics -----------------------------------------------------------------
     def initialise(self) -> None:
@@ -153,11 +165,14 @@ class Simulation:
         self.history = []
         restart = self._restored is not None
         self.stop_reason = None
-        if self.outdir is not None:
-            self._files = RunFiles(self.outdir, config_to_toml(cfg),
-                                   resume_step=self.state.step if restart else None)
-        self.control.install()
         try:
+            source = str(getattr(self._restored, "path", None) or cfg.ic.file or cfg.source)
+            check_run_times(cfg, self.state.t, restart, source)
+            if self.outdir is not None:
+                self.rundir.enter(self._restored, self._overrides)
+                self._files = RunFiles(self.outdir, config_to_toml(cfg),
+                                       resume_step=self.state.step if restart else None)
+            self.control.install()
             log.info("dtfehydro %s: %d particles, box %s, method %s, viscosity %s",
                      __version__, self.state.n, self._box_text(), cfg.hydro.method,
                      cfg.viscosity.model)
@@ -167,16 +182,19 @@ class Simulation:
                          self.state.t, self._time_unit(), self.state.step)
             else:
                 self.initialise()
-                self._remove_old_checkpoints()
                 self._record(self.diagnostics())
                 self.write_snapshot()
                 self.outputs = OutputSchedule(cfg, self.state.t)
                 self.checkpoints = CheckpointSchedule(cfg, self.state.t)
             self.checkpoints.last_wall = time.perf_counter()
             progress = Progress(cfg.run, self._time_unit().strip())
+            first, loop0 = True, time.perf_counter()
             while self.state.t < t_end and self.state.step < cfg.run.max_steps:
                 wall_step0 = time.perf_counter()
                 dt, crit = self._timestep()
+                if first:
+                    warn_dense_outputs(cfg, self.state.t, dt)
+                    first = False
                 dt, crit, hit = self.outputs.clip(self.state.t, dt, crit)
                 t_next = self.outputs.next()
                 self._advance(dt)
@@ -191,7 +209,8 @@ class Simulation:
                     self.write_snapshot()
                     self.outputs.pop()
                 reason = self.control.requested(time.perf_counter() - wall_step0)
-                if reason is not None or self.checkpoints.due(self.state.step, self.state.t):
+                if reason is not None or self.checkpoints.due(self.state.step, self.state.t) \
+                        or self.checkpoints.first_output_due(hit, loop0, self.outdir is not None):
                     self.write_checkpoint(reason or "interval")
                 if reason is not None:
                     self.stop_reason = reason
@@ -208,11 +227,17 @@ class Simulation:
             log.info("done: t = %.6g%s after %d steps, energy error %.3e, wall %.1f s",
                      self.state.t, self._time_unit(), self.state.step,
                      self.diagnostics()["rel_e_err"], time.perf_counter() - self._wall0)
+        except BaseException:
+            if self.control.interrupted:     # a second Ctrl-C, whatever error it surfaced as
+                raise KeyboardInterrupt from None
+            raise
         finally:
             self.control.restore()
             if self._files is not None:
                 self._files.close()
                 self._files = None
+            if self.rundir is not None:
+                self.rundir.leave()
         return self.state
 
     def _box_text(self) -> str:
@@ -229,7 +254,7 @@ class Simulation:
         if dt < DT_COLLAPSE * cfg.run.t_end:
             raise self._failure(f"the time step collapsed to {dt:.3g} (< {DT_COLLAPSE:g} t_end; "
                                 f"criterion {crit}); "
-                                f"{limiting_particle(self.state, self.deriv, crit)}")
+                                f"{limiting_particle(self.state, self.deriv, crit, self.scheme)}")
         return dt, crit
 
     def _advance(self, dt: float) -> None:
@@ -243,6 +268,8 @@ class Simulation:
             raise self._failure(bad)
 
     def _failure(self, what: str) -> SimulationError:
+        if self.control.interrupted:
+            raise KeyboardInterrupt        # the "failure" is the second Ctrl-C's doing
         return failure(self.state, what, self.outdir, self.cfg.to_dict(), units_cgs(self.cfg))
 
     # -- checkpoints ---------------------------------------------------------------------------
@@ -267,24 +294,14 @@ class Simulation:
         """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
         if self.outdir is None or self.checkpoints.last_step == self.state.step:
             return None
-        with self.timers("io"):
-            path = write_checkpoint(self.checkpoint_dir / checkpoint_name(self.state.step),
-                                    self.checkpoint_state())
-            prune_checkpoints(self.checkpoint_dir, self.cfg.checkpoint.keep)
+        with self.timers("io"):     # lineage-aware, atomic; pruned by validity and lineage
+            path = self.rundir.write_checkpoint(self.checkpoint_state(),
+                                                self.cfg.checkpoint.keep, self._restored,
+                                                self._overrides)
         self.checkpoints.written(self.state.step)
         log.info("checkpoint %s at t = %.6g%s, step %d (%s)", path.name, self.state.t,
                  self._time_unit(), self.state.step, reason)
         return path
-
-    def _remove_old_checkpoints(self) -> None:
-        """A fresh run in a used run directory: the old run's checkpoints must not be taken
-        for this run's."""
-        old = list_checkpoints(self.checkpoint_dir) if self.outdir is not None else []
-        if old:
-            log.warning("removing %d checkpoints of an earlier run in %s", len(old),
-                        self.checkpoint_dir)
-            for p in old:
-                p.unlink(missing_ok=True)
 
     @classmethod
     def from_checkpoint(cls, source, outdir=None, overrides=()) -> "Simulation":
@@ -300,6 +317,7 @@ class Simulation:
         for line in _config_changes(saved, cfg.to_dict()):
             log.warning("restart: %s", line)
         sim = cls(cfg, ckpt.state, outdir)
+        sim._overrides = [str(o) for o in overrides]      # recorded in the new lineage
         sim._restore(ckpt, schedule_changed=ckpt.run.get("schedule") != schedule_key(cfg))
         return sim
 

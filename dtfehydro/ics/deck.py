@@ -18,9 +18,12 @@ def initial_state(cfg) -> ParticleState:
     ConfigError naming the deck."""
     if cfg.ic.file:
         log.info("initial conditions from %s", cfg.ic.file)
-        return state_from_snapshot(cfg.ic.file)
+        return state_from_snapshot(cfg.ic.file, cfg.units)   # /Units converted to the run's
     module = lookup("problem", cfg.problem.type, problem_registry())
     try:
         return module.make_ic(cfg.problem.params, cfg.hydro.gamma, config=cfg)
     except ValueError as exc:
         raise ConfigError(f"{cfg.source}: {exc}") from None
+    except MemoryError:         # (sizes are checked up front: dtfehydro.io.limits)
+        raise ConfigError(f"{cfg.source}: [problem] {cfg.problem.type}: the initial conditions "
+                          f"do not fit in memory") from None
