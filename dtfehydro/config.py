@@ -165,8 +165,9 @@ class CheckpointConfig(_Section):
     at_end: bool = _key(bool, True, "write a checkpoint when the run ends (t_end or max_steps)")
 
 
-COOLING_MODELS = ("none", "gi97", "ki02")
-HEATING_MODELS = ("auto", "none", "pe_const", "pe_bt94", "ki02")
+COOLING_MODELS = ("none", "gi97", "ki02", "fi")
+HEATING_MODELS = ("auto", "none", "pe_const", "pe_bt94", "ki02", "pe_fi")
+ABUNDANCE_SETS = ("solar", "h_he")   # dtfehydro.cooling.fi.ABUNDANCES
 _pos = (lambda v: v > 0 and math.isfinite(v), "must be positive and finite")
 
 
@@ -175,17 +176,21 @@ class ThermoConfig(_Section):
     """``[thermo]``: radiative cooling and heating (dtfehydro.cooling, docs/thermodynamics.md).
     Temperatures are in K and n_H in cm^-3 whatever the code units."""
     cooling: str = _key(str, "none", "radiative cooling model: 'none' (adiabatic), 'gi97' "
-                        "(Gerritsen & Icke 1997 fit to Dalgarno & McCray 1972) or 'ki02' "
-                        "(Koyama & Inutsuka 2002, Vazquez-Semadeni et al. 2007)",
+                        "(Gerritsen & Icke 1997 fit to Dalgarno & McCray 1972), 'ki02' "
+                        "(Koyama & Inutsuka 2002, Vazquez-Semadeni et al. 2007) or 'fi' (the "
+                        "per-element tables of the Fi code at electron fraction x_e)",
                         choices=COOLING_MODELS)
     heating: str = _key(str, "auto", "heating model: 'auto' (gi97 -> pe_const, ki02 -> ki02, "
-                        "none -> none), 'none', 'pe_const' (eps = 0.05), 'pe_bt94' (Bakes & "
-                        "Tielens 1994) or 'ki02' (2e-26 erg/s per H)", choices=HEATING_MODELS)
+                        "fi -> pe_fi, none -> none), 'none', 'pe_const' (eps = 0.05), "
+                        "'pe_bt94' (Bakes & Tielens 1994), 'ki02' (2e-26 erg/s per H) or "
+                        "'pe_fi' (Fi's: eps = 0.05 exp(-(T/2e4 K)^2))", choices=HEATING_MODELS)
     G0: float = _key(float, 1.7, "FUV field in Habing units", dim="dimensionless", check=_pos)
     T_floor: float = _key(float, 10.0, "temperature floor of the radiative update: K, or a "
                           "string like \"10 K\"", dim=TEMPERATURE, check=_pos)
-    x_e: float = _key(float, 0.1, "electron fraction n_e/n_H (pe_bt94 heating)",
-                      dim="dimensionless", check=_pos)
+    x_e: float = _key(float, 0.1, "electron fraction n_e/n_H, fixed (fi cooling, pe_bt94 "
+                      "heating)", dim="dimensionless", check=_pos)
+    abundances: str = _key(str, "solar", "abundance set of the fi cooling: 'solar' (Fi's) or "
+                           "'h_he' (H and He only)", choices=ABUNDANCE_SETS)
     gi97_exponent: float = _key(float, 2.0, "exponent p of the low-temperature gi97 term (2: "
                                 "published; 3: an unpublished variant)", dim="dimensionless",
                                 check=_pos)
@@ -205,7 +210,7 @@ class ThermoConfig(_Section):
         return RadiativeModel(cooling=self.cooling,
                               heating=None if self.heating == "auto" else self.heating,
                               G0=self.G0, T_floor=self.T_floor, x_e=self.x_e,
-                              gi97_exponent=self.gi97_exponent, X=self.X, mu=self.mu,
+                              abundances=self.abundances, gi97_exponent=self.gi97_exponent, X=self.X, mu=self.mu,
                               gamma=gamma, eta=self.eta)
 
 

@@ -27,7 +27,7 @@ from dtfehydro.kernels import cooling as K
 def _f(model: RadiativeModel, n, T):
     """Gamma - n Lambda [erg/s per H] (the net heating per H divided by n)."""
     return (K.gamma_scalar(n, T, model.iheat, model.G0, model.x_e)
-            - n * K.lambda_scalar(T, model.icool, float(model.gi97_exponent)))
+            - n * K.lambda_scalar(T, model.icool, float(model.gi97_exponent), model.table))
 
 
 def _f_grid(model: RadiativeModel, n, T):
@@ -212,8 +212,9 @@ def report(model: RadiativeModel, n_min=1e-2, n_max=1e3, num=21, n_query=0.3, T_
 
 
 def plot(model: RadiativeModel, path, n_min=1e-2, n_max=1e3, n_query=None, T_query=None,
-         dex=2e-3):
-    """T_eq(n_H) and P/k(n_H), stable solid, unstable dashed; PNG at ``path``."""
+         dex=2e-3, others=()):
+    """T_eq(n_H) and P/k(n_H), stable solid, unstable dashed; PNG at ``path``.  ``others``:
+    more models whose curves are drawn thin for comparison (labelled by their cooling)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -221,13 +222,24 @@ def plot(model: RadiativeModel, path, n_min=1e-2, n_max=1e3, n_query=None, T_que
     T = 10.0 ** np.arange(math.log10(model.T_floor), 8.0 + dex / 2, dex)
     n, _, un, _ = parametric_curve(model, T)
     P = model.pressure_over_k(n, T)
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8), constrained_layout=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11.5 if others else 9.0, 3.8),
+                             layout="constrained")
+    for k, other in enumerate(others):
+        To = 10.0 ** np.arange(math.log10(other.T_floor), 8.0 + dex / 2, dex)
+        no, _, uo, _ = parametric_curve(other, To)
+        col = ("C2", "C4", "C5", "C6")[k % 4]
+        for ax, y in ((axes[0], To), (axes[1], other.pressure_over_k(no, To))):
+            ax.plot(no, np.where(~uo, y, np.nan), "-", color=col, lw=0.9, alpha=0.8,
+                    label=f"{other.cooling} + {other.heating} (stable)")
+            ax.plot(no, np.where(uo, y, np.nan), ":", color=col, lw=0.9, alpha=0.8,
+                    label=f"{other.cooling} (unstable)")
     for ax, y, lab in ((axes[0], T, r"$T_{\rm eq}$ [K]"),
                        (axes[1], P, r"$P/k = \rho T/(\mu m_{\rm H})$ [K cm$^{-3}$]")):
         st = np.where(~un, y, np.nan)
         us = np.where(un | np.roll(un, 1) | np.roll(un, -1), y, np.nan)
-        ax.plot(n, st, "-", color="C0", lw=1.6, label="stable")
-        ax.plot(n, us, "--", color="C3", lw=1.6, label="thermally unstable")
+        name = f"{model.cooling} + {model.heating}: " if others else ""
+        ax.plot(n, st, "-", color="C0", lw=1.6, label=name + "stable")
+        ax.plot(n, us, "--", color="C3", lw=1.6, label=name + "thermally unstable")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlim(n_min, n_max)
@@ -248,7 +260,10 @@ def plot(model: RadiativeModel, path, n_min=1e-2, n_max=1e3, n_query=None, T_que
     if np.any(mask):
         axes[0].set_ylim(max(model.T_floor / 2, 1.0), 2 * np.nanmax(T[mask]))
         axes[1].set_ylim(np.nanmin(P[mask]) / 2, np.nanmax(np.append(P[mask], P_top)) * 2)
-    axes[0].legend(fontsize=8, loc="upper right")
+    if others:   # the legend beside the panels, off the curves
+        fig.legend(*axes[0].get_legend_handles_labels(), fontsize=7, loc="outside right center")
+    else:
+        axes[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(model.describe().split("; X")[0], fontsize=8)
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -257,13 +272,20 @@ def plot(model: RadiativeModel, path, n_min=1e-2, n_max=1e3, n_query=None, T_que
 
 def add_arguments(parser) -> None:
     """The options of ``dtfehydro thermo`` (the CLI adds them to its subparser)."""
-    parser.add_argument("--cooling", default="gi97", help="gi97 | ki02 | none (gi97)")
+    parser.add_argument("--cooling", default="gi97", help="gi97 | ki02 | fi | none (gi97)")
     parser.add_argument("--heating", default=None,
-                        help="pe_const | pe_bt94 | ki02 | none (default: the cooling model's "
-                             "own pairing: gi97 -> pe_const, ki02 -> ki02)")
+                        help="pe_const | pe_bt94 | pe_fi | ki02 | none (default: the cooling "
+                             "model's own pairing: gi97 -> pe_const, ki02 -> ki02, "
+                             "fi -> pe_fi)")
     parser.add_argument("--G0", type=float, default=1.7, help="FUV field, Habing units (1.7)")
-    parser.add_argument("--x-e", type=float, default=0.1, help="electron fraction n_e/n_H for "
-                        "pe_bt94 (0.1)")
+    parser.add_argument("--x-e", type=float, default=0.1, help="electron fraction n_e/n_H of "
+                        "the fi cooling and the pe_bt94 heating (0.1)")
+    parser.add_argument("--abundances", default="solar",
+                        help="abundance set of the fi cooling: solar (Fi's) | h_he (solar)")
+    parser.add_argument("--compare", default="gi97,ki02", metavar="LIST",
+                        help="with --out: the equilibrium curves of these cooling models "
+                             "(each with its own heating pairing, same G0) drawn next to "
+                             "the model's, grey ('' for none; default gi97,ki02)")
     parser.add_argument("--gi97-exponent", type=float, default=2.0,
                         help="p of the gi97 fit (2: published; 3: unpublished variant)")
     parser.add_argument("--T-floor", type=float, default=10.0, help="temperature floor, K (10)")
@@ -288,15 +310,20 @@ def run_command(args) -> int:
     if not (args.n_query > 0 and args.T_query > 0):
         raise ValueError("--n and --T must be positive")
     model = RadiativeModel(cooling=args.cooling, heating=args.heating, G0=args.G0,
-                           T_floor=args.T_floor, x_e=args.x_e,
+                           T_floor=args.T_floor, x_e=args.x_e, abundances=args.abundances,
                            gi97_exponent=args.gi97_exponent)
+    others = []
+    for name in [c.strip() for c in (args.compare or "").split(",") if c.strip()]:
+        if name != model.cooling:
+            others.append(RadiativeModel(cooling=name, G0=args.G0, T_floor=args.T_floor,
+                                         x_e=args.x_e, abundances=args.abundances))
     text, _ = report(model, args.n_min, args.n_max, args.rows, args.n_query, args.T_query)
     print(text, end="")
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         png = out / f"thermo_{model.cooling}.png"
-        plot(model, png, args.n_min, args.n_max, args.n_query, args.T_query)
+        plot(model, png, args.n_min, args.n_max, args.n_query, args.T_query, others=others)
         (out / f"thermo_{model.cooling}.txt").write_text(text)
         print(f"wrote {png}")
         print(f"wrote {out / f'thermo_{model.cooling}.txt'}")

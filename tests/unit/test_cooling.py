@@ -1,4 +1,4 @@
-"""Radiative cooling / heating (dtfehydro/cooling.py, kernels/cooling.py, analysis/thermo.py)."""
+"""Radiative cooling / heating (dtfehydro/cooling/, kernels/cooling.py, analysis/thermo.py)."""
 import math
 
 import numpy as np
@@ -18,11 +18,13 @@ from . import twins
 
 GI97 = RadiativeModel(cooling="gi97", heating="pe_const")
 KI02 = RadiativeModel(cooling="ki02")
-MODELS = {"gi97+pe_const": GI97, "ki02": KI02}
+FI = RadiativeModel(cooling="fi")                           # with its pairing, pe_fi
+FI_CONST = RadiativeModel(cooling="fi", heating="pe_const")
+MODELS = {"gi97+pe_const": GI97, "ki02": KI02, "fi+pe_fi": FI}
 
 
 def _args(m):
-    return (m.icool, m.iheat, float(m.gi97_exponent), m.G0, m.x_e, m.nH_per_rho, m.T_per_u,
+    return (m.icool, m.iheat, float(m.gi97_exponent), m.table, m.G0, m.x_e, m.nH_per_rho, m.T_per_u,
             m.u_floor, m.dl_max, m.dl_min, m.eta, m.max_evals)
 
 
@@ -73,9 +75,11 @@ def test_rate_kernels_match_twins():
     out = np.empty_like(T)
     for icool in (0, 1, 2):
         for p in (2.0, 3.0):
-            KC.lambda_cool(T, icool, p, out)
+            KC.lambda_cool(T, icool, p, FI.table, out)
             np.testing.assert_allclose(out, twins.lambda_cool(T, icool, p), rtol=1e-13, atol=0)
-    for iheat in (0, 1, 2, 3):
+    KC.lambda_cool(T, 3, 2.0, FI.table, out)
+    np.testing.assert_allclose(out, twins.lambda_cool(T, 3, 2.0, FI.table), rtol=1e-12, atol=0)
+    for iheat in (0, 1, 2, 3, 4):
         KC.gamma_heat(n, T, iheat, 1.7, 0.1, out)
         np.testing.assert_allclose(out, twins.gamma_heat(n, T, iheat, 1.7, 0.1), rtol=1e-13,
                                    atol=0)
@@ -261,7 +265,7 @@ def test_zero_dt_and_equilibrium_are_fixed_points():
 def test_update_kernel_matches_twin_and_is_deterministic():
     rng = np.random.default_rng(7)
     N = 60
-    for m in (GI97, KI02, RadiativeModel(cooling="gi97", heating="pe_bt94")):
+    for m in (GI97, KI02, RadiativeModel(cooling="gi97", heating="pe_bt94"), FI, FI_CONST):
         u = m.u_of_T(10 ** rng.uniform(0.5, 7, N))
         rho = m.rho_of_nH(10 ** rng.uniform(-2, 3, N))
         h = rng.normal(0, 1, N) * u / 1e13
@@ -350,7 +354,7 @@ def test_thermo_cli(tmp_path, capsys):
 def test_threaded_update_is_bitwise_the_serial_one(monkeypatch):
     """The radiative update runs in contiguous chunks on threads above PARALLEL_MIN particles
     per thread; particles are independent, so the result is bitwise the one-thread result."""
-    import dtfehydro.cooling as C
+    import dtfehydro.cooling.models as C
     model = C.RadiativeModel("gi97")
     rng = np.random.default_rng(3)
     T = 10 ** rng.uniform(np.log10(50.0), np.log10(2e4), 5001)

@@ -169,8 +169,10 @@ def sph_density_brute(pos, mass, box, n_neighbours):
 
 # -- cooling (dtfehydro/kernels/cooling.py) ----------------------------------------------------
 
-def lambda_cool(T, icool, p):
+def lambda_cool(T, icool, p, tab=None):
     T = np.asarray(T, dtype=np.float64)
+    if icool == 3:      # tabulated (fi): linear in T between nodes, end values outside
+        return np.interp(T, tab[0], tab[1])
     if icool == 1:
         lt = np.log10(T)
         lam = 1e-21 * (10.0 ** (-0.1 - 1.88 * (5.23 - lt) ** 4)
@@ -193,10 +195,12 @@ def gamma_heat(n_H, T, iheat, G0, x_e):
         return 1e-24 * eps * G0
     if iheat == 3:
         return np.full(T.shape, 2e-26)
+    if iheat == 4:
+        return 1e-24 * 0.05 * np.exp(-(T / 2e4) ** 2) * G0
     return np.zeros(T.shape)
 
 
-def update_u(u, rho, dudt_hydro, dt, icool, iheat, p, G0, x_e, nH_per_rho, T_per_u, u_floor,
+def update_u(u, rho, dudt_hydro, dt, icool, iheat, p, tab, G0, x_e, nH_per_rho, T_per_u, u_floor,
              dl_max, dl_min, eta, max_evals):
     """The kernel's algorithm restated in plain Python (one particle at a time), with the
     rates from the twins above; returns (u_new, evals)."""
@@ -206,7 +210,7 @@ def update_u(u, rho, dudt_hydro, dt, icool, iheat, p, G0, x_e, nH_per_rho, T_per
         T = np.array([uu * T_per_u])
         n = nH_per_rho * r
         g = gamma_heat(np.array([n]), T, iheat, G0, x_e)[0]
-        return h + nH_per_rho * (g - n * lambda_cool(T, icool, p)[0])
+        return h + nH_per_rho * (g - n * lambda_cool(T, icool, p, tab)[0])
 
     def t_int(w, fa, fb):
         z = fb / fa - 1.0

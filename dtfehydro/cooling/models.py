@@ -24,13 +24,18 @@ Models, by name (``RadiativeModel(cooling=..., heating=...)``):
   circulates; offered, labelled as such);
 * cooling ``"ki02"``: Koyama & Inutsuka (2002) with the corrections of Vazquez-Semadeni et al.
   (2007); it comes with its own constant heating, heating ``"ki02"`` (2e-26 erg/s per H);
+* cooling ``"fi"``: the per-element Dalgarno & McCray-type tables of the Fi code (the seed
+  paper's code) at a fixed electron fraction ``x_e`` (0.1) for an ``abundances`` set
+  (``"solar"``: Fi's); dtfehydro.cooling.fi.  It pairs with heating ``"pe_fi"``;
 * heating ``"pe_const"``: photoelectric heating with constant efficiency eps = 0.05
   (Gerritsen & Icke 1997): Gamma = 1e-24 eps G0;
 * heating ``"pe_bt94"``: Bakes & Tielens (1994) efficiency (as in Wolfire et al. 1995);
+* heating ``"pe_fi"``: Fi's photoelectric heating, Gamma = 1e-24 eps G0 with
+  eps = 0.05 exp(-(T / 2e4 K)^2);
 * ``"none"`` for either.
 
 ``heating=None`` (the default) picks the pairing of the cooling model: gi97 -> pe_const,
-ki02 -> ki02, none -> none.
+ki02 -> ki02, fi -> pe_fi, none -> none.
 """
 from __future__ import annotations
 
@@ -41,6 +46,7 @@ from dataclasses import dataclass, field
 import astropy.constants as _c
 import numpy as np
 
+from dtfehydro.cooling import fi as _fi
 from dtfehydro.kernels import cooling as K
 from dtfehydro.registry import lookup
 from dtfehydro.tessellation import usable_cores
@@ -55,13 +61,15 @@ HE_PER_H = 0.085                                 # He/H by number (solar mix)
 X_DEFAULT = 1.0 / (1.0 + 4.0 * HE_PER_H)         # 0.74627
 MU_DEFAULT = (1.0 + 4.0 * HE_PER_H) / (1.0 + HE_PER_H)   # 1.23502 (neutral)
 
-COOLING = {"none": 0, "gi97": 1, "ki02": 2}
-HEATING = {"none": 0, "pe_const": 1, "pe_bt94": 2, "ki02": 3}
-DEFAULT_HEATING = {"none": "none", "gi97": "pe_const", "ki02": "ki02"}
+COOLING = {"none": 0, "gi97": 1, "ki02": 2, "fi": 3}
+HEATING = {"none": 0, "pe_const": 1, "pe_bt94": 2, "ki02": 3, "pe_fi": 4}
+DEFAULT_HEATING = {"none": "none", "gi97": "pe_const", "ki02": "ki02", "fi": "pe_fi"}
+ABUNDANCE_SETS = tuple(_fi.ABUNDANCES)
+_NO_TABLE = np.zeros((2, 2))   # the kernels' table argument for the analytic models
 
 #: keys a config section may carry, with defaults (for the config module)
 PARAMETERS = {"cooling": "gi97", "heating": None, "G0": 1.7, "T_floor": 10.0, "x_e": 0.1,
-              "gi97_exponent": 2.0, "X": X_DEFAULT, "mu": MU_DEFAULT, "gamma": 5.0 / 3.0,
+              "abundances": "solar", "gi97_exponent": 2.0, "X": X_DEFAULT, "mu": MU_DEFAULT, "gamma": 5.0 / 3.0,
               "eta": 1e-3, "dl_max": 0.05, "dl_min": 1e-7, "max_evals": 200000}
 
 
@@ -83,6 +91,7 @@ class RadiativeModel:
     G0: float = 1.7
     T_floor: float = 10.0
     x_e: float = 0.1
+    abundances: str = "solar"
     gi97_exponent: float = 2.0
     X: float = X_DEFAULT
     mu: float = MU_DEFAULT
@@ -93,6 +102,7 @@ class RadiativeModel:
     max_evals: int = 200000
     icool: int = field(init=False, repr=False)
     iheat: int = field(init=False, repr=False)
+    table: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         icool = lookup("cooling model", self.cooling, COOLING)
@@ -101,6 +111,10 @@ class RadiativeModel:
         object.__setattr__(self, "heating", heating)
         object.__setattr__(self, "icool", icool)
         object.__setattr__(self, "iheat", iheat)
+        lookup("abundance set", self.abundances, {k: k for k in ABUNDANCE_SETS})
+        table = _fi.table(float(self.x_e), self.abundances) if self.cooling == "fi" \
+            else _NO_TABLE
+        object.__setattr__(self, "table", table)
         for name in ("G0", "x_e", "X", "mu", "T_floor", "eta", "dl_max", "dl_min"):
             v = float(getattr(self, name))
             if not (v > 0 and math.isfinite(v)):
@@ -164,7 +178,7 @@ class RadiativeModel:
         T = np.asarray(T, dtype=np.float64)
         flat = np.ascontiguousarray(T.ravel())
         out = np.empty_like(flat)
-        K.lambda_cool(flat, self.icool, float(self.gi97_exponent), out)
+        K.lambda_cool(flat, self.icool, float(self.gi97_exponent), self.table, out)
         return out.reshape(T.shape) if T.ndim else float(out[0])
 
     def gamma_heat(self, n_H, T):
@@ -226,7 +240,8 @@ class RadiativeModel:
             raise ValueError(f"update_u: dt must be >= 0, got {dt_s!r}")
         out = np.empty_like(uf)
         evals = np.empty(uf.size, dtype=np.int64)
-        args = (dt, self.icool, self.iheat, float(self.gi97_exponent), float(self.G0),
+        args = (dt, self.icool, self.iheat, float(self.gi97_exponent), self.table,
+                float(self.G0),
                 float(self.x_e), self.nH_per_rho, self.T_per_u, float(self.u_floor),
                 float(self.dl_max), float(self.dl_min), float(self.eta), int(self.max_evals))
 
@@ -271,10 +286,13 @@ class RadiativeModel:
         cool = {"gi97": f"gi97 (Gerritsen & Icke 1997, p = {p:g}"
                         + (", published)" if p == 2 else ", unpublished variant)"),
                 "ki02": "ki02 (Koyama & Inutsuka 2002 / Vazquez-Semadeni et al. 2007)",
+                "fi": f"fi (Fi's element tables, x_e = {self.x_e:g}, "
+                      f"abundances {self.abundances})",
                 "none": "none"}[self.cooling]
         heat = {"pe_const": f"pe_const (eps = 0.05, G0 = {self.G0:g})",
                 "pe_bt94": f"pe_bt94 (Bakes & Tielens 1994, G0 = {self.G0:g}, "
                            f"x_e = {self.x_e:g})",
+                "pe_fi": f"pe_fi (eps = 0.05 exp(-(T/2e4 K)^2), G0 = {self.G0:g})",
                 "ki02": "ki02 (2e-26 erg/s per H)", "none": "none"}[self.heating]
         return (f"cooling {cool}; heating {heat}; X = {self.X:.4f}, mu = {self.mu:.4f}, "
                 f"gamma = {self.gamma:.4g}, T_floor = {self.T_floor:g} K")
