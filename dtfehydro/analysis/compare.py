@@ -13,11 +13,16 @@ These are the definitions of the seed's list; its prose swaps the labels of sect
 once (the list is followed here).  Outputs (:func:`compare_snapshot`): the scatter plot with the
 sectors, density slices by DTFE linear interpolation and by the SPH kernel estimate on one
 (logarithmic) colour scale, a thin-slab particle plot of the same plane and of each sector's
-particles, and a CSV table of per-sector statistics.
+particles (the seed's Fig. 5.2), the seed's Fig. 5.1 in one figure (a particle slice, the SPH
+and DTFE density slices, the scatter) and a CSV table of per-sector statistics.  A snapshot
+of a radiative run is shown in physical units (lengths in kpc, densities as n_H in cm^-3,
+time in Myr), others in code units; every title carries the snapshot time; above
+``SATURATE`` particles the scatter is a 2-D histogram.
 """
 from __future__ import annotations
 
 import csv
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -120,31 +125,120 @@ def write_table(path, rows) -> Path:
 
 
 _COLOURS = {1: "tab:blue", 2: "tab:orange", 3: "tab:green", 4: "tab:red"}
+SATURATE = 5000      # particles above which the scatter is drawn as a 2-D histogram
+KPC_CM = 3.0856775814913673e21
+SLAB_FIG51_KPC = 0.005   # the seed's Fig. 5.1 particle slice width
 
 
-def plot_scatter(path, d) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+@dataclass(frozen=True)
+class Labels:
+    """How plots show lengths, densities and the time: physical (kpc, n_H in cm^-3, Myr) for
+    a snapshot of a radiative run, code units otherwise."""
+
+    length: float = 1.0          # code length -> shown length
+    length_unit: str = ""        # "kpc" or ""
+    density: float = 1.0         # code density -> shown density
+    density_label: str = r"$\rho$ (code units)"
+    time: float = 0.0            # shown time
+    time_unit: str = ""          # "Myr" or "(code units)"
+
+    @property
+    def when(self) -> str:
+        return f"t = {self.time:.4g} {self.time_unit}".rstrip()
+
+    def axis(self, k: int) -> str:
+        return "xyz"[k] + (f" [{self.length_unit}]" if self.length_unit else "")
+
+
+def labels_of(snap: dict) -> Labels:
+    """:class:`Labels` of a snapshot (read by :func:`dtfehydro.read_snapshot`)."""
+    t = float(snap.get("time", 0.0))
+    units = snap.get("units") or {}
+    model = None
+    try:
+        from ..config import config_from_dict
+        cfg = config_from_dict(snap["config"])
+        model = cfg.thermo.model(cfg.hydro.gamma)
+    except Exception:    # a snapshot without a usable config: code units
+        model = None
+    if model is None or "UnitLength_in_cm" not in units:
+        return Labels(time=t, time_unit="(code units)")
+    from ..cooling import SEC_PER_MYR
+    L, M, T = units["UnitLength_in_cm"], units["UnitMass_in_g"], units["UnitTime_in_s"]
+    return Labels(length=L / KPC_CM, length_unit="kpc",
+                  density=model.nH_per_rho * M / L ** 3,
+                  density_label=r"$n_\mathrm{H}$ [cm$^{-3}$]", time=t * T / SEC_PER_MYR,
+                  time_unit="Myr")
+
+
+def _legend_below(ax, handles=None, ncol=2):
+    """A legend under the axes, off the data."""
+    kw = {} if handles is None else {"handles": handles}
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+              ncol=ncol, frameon=False, **kw)
+
+
+def _draw_scatter(ax, d, lab: Labels, saturate: int = SATURATE):
+    """rho_DTFE/rho_SPH against rho_SPH/<rho>: points by sector, or (many particles) a 2-D
+    histogram of the counts, log colour, with the sector boundaries."""
+    from matplotlib.colors import LogNorm
+    from matplotlib.lines import Line2D
     x = d["rho_sph"] / d["rho_mean"]
     y = d["rho_dtfe"] / d["rho_sph"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
     frac = {r["sector"]: r["fraction"] for r in d["table"]}
-    for k in SECTORS:
-        m = d["sector"] == k
-        ax.scatter(x[m], y[m], s=3, color=_COLOURS[k], label=f"{k}: {SECTORS[k]} "
-                   f"({100 * frac[k]:.1f}%)")
+    handles = [Line2D([], [], ls="", marker="o", ms=3, color=_COLOURS[k],
+                      label=f"{k}: {SECTORS[k]} ({100 * frac[k]:.1f}%)") for k in SECTORS]
+    im = None
+    if x.size > saturate:
+        lx, ly = np.log10(x), np.log10(y)
+        bx = np.linspace(min(lx.min(), -1.0), max(lx.max(), 1.5), 121)
+        by = np.linspace(min(ly.min(), -0.5), max(ly.max(), 0.5), 101)
+        H, ex, ey = np.histogram2d(lx, ly, bins=(bx, by))
+        im = ax.pcolormesh(10 ** ex, 10 ** ey, np.where(H > 0, H, np.nan).T,
+                           norm=LogNorm(vmin=1, vmax=max(H.max(), 2)), cmap="Greys",
+                           shading="flat", rasterized=True)
+        # the sectors' fractions as coloured marks on the boundary lines
+        for k in SECTORS:
+            m = d["sector"] == k
+            if m.any():
+                ax.plot([np.median(x[m])], [np.median(y[m])], "o", ms=6, mfc=_COLOURS[k],
+                        mec="k", mew=0.6)
+        handles = [Line2D([], [], ls="", marker="o", ms=5, mfc=_COLOURS[k], mec="k",
+                          label=f"{k}: {SECTORS[k]} ({100 * frac[k]:.1f}%), median")
+                   for k in SECTORS]
+    else:
+        for k in SECTORS:
+            m = d["sector"] == k
+            ax.scatter(x[m], y[m], s=3, color=_COLOURS[k])
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.axvline(1.0, color="k", lw=0.8)
     ax.axvline(10.0, color="k", lw=0.8)
     ax.plot([1.0, 10.0], [1.0, 1.0], color="k", lw=0.8)
+    ax.axhline(1.0, color="0.5", lw=0.5, ls=":")
+    for k, xt in ((1, 0.3), (2, 3.2), (3, 3.2), (4, 30.0)):
+        yt = {1: None, 2: 0.55, 3: 1.8, 4: None}[k]
+        ax.annotate(str(k), (xt, yt if yt else 0.0), xycoords=("data", "data" if yt else
+                    "axes fraction"), xytext=(0, 3 if not yt else 0),
+                    textcoords="offset points", ha="center", va="bottom" if not yt else
+                    "center", fontsize=9, color=_COLOURS[k], fontweight="bold")
     ax.set_xlabel(r"$\rho_\mathrm{SPH} / \langle\rho\rangle$")
     ax.set_ylabel(r"$\rho_\mathrm{DTFE} / \rho_\mathrm{SPH}$")
-    ax.set_title("DTFE vs SPH density per particle")
-    ax.legend(fontsize=7, markerscale=3, loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    return handles, im
+
+
+def plot_scatter(path, d, lab: Labels | None = None) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    lab = lab or Labels()
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), layout="constrained")
+    handles, im = _draw_scatter(ax, d, lab)
+    if im is not None:
+        fig.colorbar(im, ax=ax, label="particles per bin")
+    ax.set_title(f"DTFE vs SPH density per particle, {lab.when}")
+    _legend_below(ax, handles, ncol=1)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -154,61 +248,120 @@ def _aspect(la, lb):
     return "equal" if max(la / lb, lb / la) <= 4 else "auto"
 
 
-def _axis_labels(ab):
-    return "xyz"[ab[0]], "xyz"[ab[1]]
+def _slice_norm(sl, lab):
+    from matplotlib.colors import LogNorm
+    vals = np.concatenate([sl["dtfe"].ravel(), sl["sph"].ravel()]) * lab.density
+    vals = vals[vals > 0]
+    return LogNorm(vmin=float(vals.min()), vmax=float(vals.max()))
 
 
-def plot_slices(path, sl, title_at: str = "") -> Path:
+def _draw_slice(ax, sl, key, lab, norm):
+    ext = [e * lab.length for e in sl["extent"]]
+    im = ax.imshow(np.where(sl[key] > 0, sl[key] * lab.density, np.nan), origin="lower",
+                   extent=ext, norm=norm, cmap="viridis", interpolation="nearest",
+                   aspect=_aspect(ext[1], ext[3]))
+    ax.set_xlabel(lab.axis(sl["axes"][0]))
+    ax.set_ylabel(lab.axis(sl["axes"][1]))
+    return im
+
+
+def plot_slices(path, sl, title_at: str = "", lab: Labels | None = None) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
-    vals = np.concatenate([sl["dtfe"].ravel(), sl["sph"].ravel()])
-    vals = vals[vals > 0]
-    norm = LogNorm(vmin=float(vals.min()), vmax=float(vals.max()))
-    la, lb = _axis_labels(sl["axes"])
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), constrained_layout=True)
+    lab = lab or Labels()
+    norm = _slice_norm(sl, lab)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), layout="constrained")
     for ax, key, name in zip(axes, ("dtfe", "sph"), ("DTFE (linear interpolation)",
                                                       "SPH (kernel estimate)")):
-        im = ax.imshow(np.where(sl[key] > 0, sl[key], np.nan), origin="lower",
-                       extent=sl["extent"], norm=norm, cmap="viridis", interpolation="nearest",
-                       aspect=_aspect(sl["extent"][1], sl["extent"][3]))
-        ax.set_title(f"{name}{title_at}")
-        ax.set_xlabel(la)
-        ax.set_ylabel(lb)
-    fig.colorbar(im, ax=axes, label=r"$\rho$ (code units)")
-    fig.savefig(path, dpi=130)
+        im = _draw_slice(ax, sl, key, lab, norm)
+        ax.set_title(f"{name}{title_at}, {lab.when}", fontsize=9)
+    fig.colorbar(im, ax=axes, label=lab.density_label)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
 
 
+def _in_slab(pos, box, axis, at, slab):
+    dz = pos[:, axis] - at
+    dz -= box[axis] * np.round(dz / box[axis])
+    return np.abs(dz) < 0.5 * slab
+
+
 def plot_particles(path, pos, box, sector, axis: int = 2, at: float | None = None,
-                   slab: float | None = None) -> Path:
-    """Particles within slab/2 of the plane (default slab: the mean spacing), all and by sector."""
+                   slab: float | None = None, lab: Labels | None = None) -> Path:
+    """Fig. 5.2-style sector maps: the particles within slab/2 of the plane (default slab: the
+    mean spacing), all and each sector's, equal aspect."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    lab = lab or Labels()
     box = as_box(box)
     a, b = [i for i in range(3) if i != axis]
     at = 0.5 * box[axis] if at is None else float(at)
     if slab is None:
         slab = float((np.prod(box) / pos.shape[0]) ** (1.0 / 3.0))
-    dz = pos[:, axis] - at
-    dz -= box[axis] * np.round(dz / box[axis])
-    m = np.abs(dz) < 0.5 * slab
-    fig, axes = plt.subplots(1, 5, figsize=(17, 3.9), sharey=True, constrained_layout=True)
-    panels = [("all", m)] + [(f"sector {k}", m & (sector == k)) for k in SECTORS]
+    m = _in_slab(pos, box, axis, at, slab)
+    f = lab.length
+    fig, axes = plt.subplots(1, 5, figsize=(17, 4.2), sharey=True, layout="constrained")
+    panels = [("all", m)] + [(f"sector {k}: {SECTORS[k]}", m & (sector == k)) for k in SECTORS]
     for ax, (name, sel) in zip(axes, panels):
         c = [_COLOURS[k] for k in sector[sel]]
-        ax.scatter(pos[sel, a], pos[sel, b], s=2, c=c)
-        ax.set_xlim(0, box[a])
-        ax.set_ylim(0, box[b])
+        ax.scatter(pos[sel, a] * f, pos[sel, b] * f, s=2, c=c, linewidths=0)
+        ax.set_xlim(0, box[a] * f)
+        ax.set_ylim(0, box[b] * f)
         ax.set_aspect(_aspect(box[a], box[b]))
-        ax.set_title(f"{name} ({int(sel.sum())})")
-        ax.set_xlabel("xyz"[a])
-    axes[0].set_ylabel("xyz"[b])
-    fig.suptitle(f"particles with |{'xyz'[axis]} - {at:.4g}| < {0.5 * slab:.3g}")
-    fig.savefig(path, dpi=130)
+        ax.set_title(f"{name}\n({int(sel.sum())} particles)", fontsize=8)
+        ax.set_xlabel(lab.axis(a))
+    axes[0].set_ylabel(lab.axis(b))
+    u = f" {lab.length_unit}" if lab.length_unit else ""
+    fig.suptitle(f"particles with |{'xyz'[axis]} - {at * f:.4g}{u}| < {0.5 * slab * f:.3g}{u}"
+                 f", by sector (rho_SPH/<rho>, rho_DTFE/rho_SPH), {lab.when}")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_fig51(path, pos, box, d, axis: int = 2, at: float | None = None,
+               slab: float | None = None, lab: Labels | None = None) -> Path:
+    """The seed's Fig. 5.1 in one figure: (a) the particles of a thin slice (0.005 kpc wide
+    for a physical snapshot), (b) the SPH and (c) the DTFE density slices on one log scale,
+    (d) rho_DTFE/rho_SPH against rho_SPH/<rho> (a 2-D histogram when it saturates)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    lab = lab or Labels()
+    box = as_box(box)
+    a, b = [i for i in range(3) if i != axis]
+    at = 0.5 * box[axis] if at is None else float(at)
+    if slab is None:
+        slab = SLAB_FIG51_KPC / lab.length if lab.length_unit == "kpc" else \
+            float((np.prod(box) / pos.shape[0]) ** (1.0 / 3.0)) / 3.0
+    f = lab.length
+    sl = d["slices"]
+    norm = _slice_norm(sl, lab)
+    fig, ax = plt.subplots(2, 2, figsize=(11, 10.5), layout="constrained")
+    m = _in_slab(pos, box, axis, at, slab)
+    ax[0, 0].scatter(pos[m, a] * f, pos[m, b] * f, s=3, c="k", linewidths=0)
+    ax[0, 0].set_xlim(0, box[a] * f)
+    ax[0, 0].set_ylim(0, box[b] * f)
+    ax[0, 0].set_aspect(_aspect(box[a], box[b]))
+    ax[0, 0].set_xlabel(lab.axis(a))
+    ax[0, 0].set_ylabel(lab.axis(b))
+    u = f" {lab.length_unit}" if lab.length_unit else ""
+    ax[0, 0].set_title(f"(a) particles, slice of width {slab * f:.3g}{u} ({int(m.sum())}), "
+                       f"{lab.when}", fontsize=9)
+    for axx, key, name in ((ax[0, 1], "sph", "(b) SPH density"),
+                           (ax[1, 0], "dtfe", "(c) DTFE density")):
+        im = _draw_slice(axx, sl, key, lab, norm)
+        axx.set_title(f"{name}, {'xyz'[axis]} = {at * f:.4g}{u}, {lab.when}", fontsize=9)
+        fig.colorbar(im, ax=axx, label=lab.density_label, shrink=0.85)
+    handles, him = _draw_scatter(ax[1, 1], d, lab)
+    if him is not None:
+        fig.colorbar(him, ax=ax[1, 1], label="particles per bin", shrink=0.85)
+    ax[1, 1].set_title(f"(d) DTFE / SPH density per particle, {lab.when}", fontsize=9)
+    _legend_below(ax[1, 1], handles, ncol=1)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)
 
@@ -216,8 +369,8 @@ def plot_particles(path, pos, box, sector, axis: int = 2, at: float | None = Non
 def compare_snapshot(path, out=None, axis: str = "z", at: float | None = None,
                      n_grid: int = 128, slab: float | None = None,
                      n_neighbours: int | None = None) -> dict:
-    """Run the comparison on a snapshot and write scatter.png, slices.png, particles.png and
-    sectors.csv into ``out`` (default: <snapshot stem>_compare next to it).  ``n_neighbours``
+    """Run the comparison on a snapshot and write scatter.png, slices.png, particles.png,
+    fig51.png and sectors.csv into ``out`` (default: <snapshot stem>_compare next to it).  ``n_neighbours``
     defaults to the snapshot's [hydro] n_neighbours, else 40.  Returns the :func:`compare`
     dict plus ``files``."""
     from ..io.snapshot import read_snapshot
@@ -232,10 +385,15 @@ def compare_snapshot(path, out=None, axis: str = "z", at: float | None = None,
     k = AXES[axis]
     d = compare(snap["pos"], snap["mass"], snap["box"], n_neighbours, k, at, n_grid)
     at_v = 0.5 * as_box(snap["box"])[k] if at is None else at
+    lab = labels_of(snap)
+    pos = np.mod(snap["pos"], snap["box"])
+    u = f" {lab.length_unit}" if lab.length_unit else ""
     files = [write_table(out / "sectors.csv", d["table"]),
-             plot_scatter(out / "scatter.png", d),
-             plot_slices(out / "slices.png", d["slices"], f", {axis} = {at_v:.4g}"),
-             plot_particles(out / "particles.png", np.mod(snap["pos"], snap["box"]),
-                            snap["box"], d["sector"], k, at, slab)]
+             plot_scatter(out / "scatter.png", d, lab),
+             plot_slices(out / "slices.png", d["slices"], f", {axis} = {at_v * lab.length:.4g}{u}",
+                         lab),
+             plot_particles(out / "particles.png", pos, snap["box"], d["sector"], k, at, slab,
+                            lab),
+             plot_fig51(out / "fig51.png", pos, snap["box"], d, k, at, None, lab)]
     d["files"] = files
     return d

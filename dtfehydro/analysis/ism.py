@@ -8,6 +8,9 @@ to ~11 K, so 200 K and 5000 K cut the unstable stretch well inside both ends; th
 (~1e4 K) and cold (~100 K) gas fall on either side.
 Volumes are m_i / rho_i with the snapshot's own density (DTFE or SPH), so they sum to the box
 volume exactly for DTFE and approximately for SPH (reported).
+The two-phase test of the reference problem (issue 13): at least 30% of the mass below
+1000 K (``mass_below_1000``), at least half the volume above 5000 K (``volume_warm``) and a
+density contrast rho_max/rho_min of at least 1e3 (``contrast``): :func:`two_phase`.
 Clumps: friends-of-friends of cold particles, linking length ``b`` (0.5) times the mean
 interparticle spacing of the box, periodic; a clump has at least ``min_members`` (8) particles.
 """
@@ -20,6 +23,8 @@ from scipy.spatial import cKDTree
 
 T_COLD = 200.0
 T_WARM = 5000.0
+T_COOL = 1000.0           # the two-phase test's cold cut (mass below it)
+TWO_PHASE = {"mass_below_1000": 0.3, "volume_warm": 0.5, "contrast": 1e3}   # minima
 
 
 def _model_of(config: dict, gamma: float | None = None):
@@ -95,6 +100,17 @@ def summary(snap: dict) -> dict:
            "volume_sum": float(p["volume"].sum() / np.prod(p["box"]))}
     row.update(phase_fractions(p["T"], p["mass"], p["volume"]))
     clumps = cold_clumps(p["pos"], p["box"], p["T"], p["mass"])
+    T, m = p["T"], p["mass"]
+    row["mass_below_1000"] = float(m[T < T_COOL].sum() / m.sum())
+    row["contrast"] = float(p["rho"].max() / p["rho"].min())
+    warm = T > T_WARM
+    row["T_median_warm"] = float(np.median(T[warm])) if np.any(warm) else float("nan")
+    row["two_phase"] = two_phase(row)
     row["n_clumps"] = int(clumps.size)
     row["clump_mass_max"] = float(clumps[0]) if clumps.size else 0.0
     return row
+
+
+def two_phase(row: dict) -> bool:
+    """Whether a :func:`summary` row passes the two-phase test (:data:`TWO_PHASE` minima)."""
+    return all(row[k] >= v for k, v in TWO_PHASE.items())

@@ -42,3 +42,11 @@ def test_density_pdf_is_normalised():
     # uniform in log n between -1 and 2: 1/3 per dex inside, 0 outside
     inside = (x > -0.9) & (x < 1.9)
     assert np.allclose(y[inside], 1 / 3, rtol=0.2) and np.all(y[(x < -1.2) | (x > 2.2)] == 0)
+
+
+def test_two_phase_test_of_the_reference_problem():
+    from dtfehydro.analysis.ism import TWO_PHASE, two_phase
+    row = {"mass_below_1000": 0.3, "volume_warm": 0.5, "contrast": 1e3}
+    assert two_phase(row)
+    for k in TWO_PHASE:
+        assert not two_phase({**row, k: 0.99 * row[k]})
