@@ -140,12 +140,12 @@ def test_no_thermo_section_means_adiabatic():
     cfg = load_config(DECK, ["thermo.cooling=none", "thermo.heating=auto"])
     assert cfg.thermo.model(cfg.hydro.gamma) is None
     cfg = load_config(DECK, ["thermo.cooling=none"])          # heating only: a model
-    assert cfg.thermo.model(cfg.hydro.gamma).heating == "pe_const"
+    assert cfg.thermo.model(cfg.hydro.gamma).heating == "pe_fi"
     from dtfehydro.config import config_from_dict
     assert config_from_dict({k: v for k, v in cfg.to_dict().items() if k != "thermo"}
                             ).thermo.model(5 / 3) is None        # no [thermo]: adiabatic
     cfg = load_config(DECK)
     m = cfg.thermo.model(cfg.hydro.gamma)
-    assert (m.cooling, m.heating) == ("gi97", "pe_const")
+    assert (m.cooling, m.heating, m.x_e, m.abundances) == ("fi", "pe_fi", 0.1, "solar")
     with pytest.raises(ConfigError):
         load_config(DECK, ["thermo.X=1.5"])
