@@ -4,10 +4,12 @@ DTFE and SPH runs of problems/ism.toml.
     dtfehydro run problems/ism.toml                                   # -> runs/ism
     dtfehydro run problems/ism.toml --set hydro.method=sph \\
         --set viscosity.model=sph --set run.name=ism_sph              # -> runs/ism_sph
-    python benchmarks/ism_study.py [--dtfe runs/ism] [--sph runs/ism_sph] [--docs docs]
+    python benchmarks/ism_study.py [--dtfe runs/ism] [--sph runs/ism_sph] [--write-docs]
 
-Writes docs/ism.md, docs/ism_results.json and docs/figures/ism_*.png.  Every number on the page
-comes from the run directories named on the command line (and is recomputed by this script).
+Writes ism.md, ism_results.json and figures/ism_*.png into runs/ism_study/ (or --docs DIR);
+only with --write-docs into the tracked docs/ (docs/ism.md and its figures).  Every number on
+the page comes from the run directories named on the command line (and is recomputed by this
+script).  The variants table reads runs/ismv_* (8k runs of problems/ism_small.toml).
 """
 from __future__ import annotations
 
@@ -27,12 +29,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from dtfehydro.analysis.compare import compare_snapshot  # noqa: E402
-from dtfehydro.analysis.ism import (T_COLD, T_WARM, cold_clumps, density_pdf,  # noqa: E402
-                                    snapshot_phases, summary)
+from dtfehydro.analysis.ism import (T_COLD, T_COOL, T_WARM, TWO_PHASE,  # noqa: E402
+                                    cold_clumps, density_pdf, snapshot_phases, summary)
 from dtfehydro.analysis.thermo import equilibrium_curve  # noqa: E402
 from dtfehydro.io.snapshot import read_snapshot  # noqa: E402
 
 PHASE_TIMES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0)    # Myr (code time of the ism decks)
+FIGURE_KINDS = ("fig51", "particles")   # compare's figures shown on the page (Figs. 5.1, 5.2)
 
 
 def snapshots(run: Path) -> list[Path]:
@@ -188,14 +191,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dtfe", default="runs/ism")
     ap.add_argument("--sph", default="runs/ism_sph")
-    ap.add_argument("--docs", default="docs")
+    ap.add_argument("--docs", default="runs/ism_study",
+                    help="output folder (default runs/ism_study; the tracked docs/ only with "
+                         "--write-docs)")
+    ap.add_argument("--write-docs", action="store_true",
+                    help="write into docs/ (overwrites the tracked docs/ism.md and figures)")
     ap.add_argument("--variants", nargs="*", default=None,
                     help="run directories of ism_small variants to tabulate (default: "
                          "runs/ismv_*)")
-    ap.add_argument("--t-compare", type=float, nargs="+", default=[15.0, 30.0],
+    ap.add_argument("--t-compare", type=float, nargs="+", default=[15.0],
                     help="times of the snapshots given to `compare` (Myr)")
     args = ap.parse_args(argv)
-    docs = Path(args.docs)
+    docs = Path("docs") if args.write_docs else Path(args.docs)
     figs = docs / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     runs = {lab: Path(p) for lab, p in (("DTFE", args.dtfe), ("SPH", args.sph))
@@ -208,21 +215,26 @@ def main(argv=None) -> int:
     fig_fractions(stats, figs / "ism_fractions.png")
     fig_pdf_energy(runs, stats, figs / "ism_pdf_energy.png")
     comp = {}
-    for t_c in args.t_compare:
-        for lab, run in runs.items():
+    for lab, run in runs.items():
+        # the asked times, and the first snapshot that passes the two-phase test (shown)
+        first = next((r["t"] for r in stats[lab]["rows"] if r["two_phase"]), None)
+        times = sorted(set(args.t_compare) | ({first} if first is not None else set()))
+        for t_c in times:
             snap = snapshot_path_at(run, t_c)
             if snap is None:
                 continue
             out = run / f"compare_{t_c:g}Myr"
             d = compare_snapshot(snap, out)
             tag = f"{lab.lower()}_{t_c:g}"
-            for kind in ("scatter", "slices", "particles"):
-                shutil.copy(out / f"{kind}.png", figs / f"ism_compare_{tag}_{kind}.png")
+            if t_c == first:
+                for kind in FIGURE_KINDS:
+                    shutil.copy(out / f"{kind}.png", figs / f"ism_compare_{tag}_{kind}.png")
             s = read_snapshot(snap)
             p = snapshot_phases(s)
             cl = cold_clumps(p["pos"], p["box"], p["T"], p["mass"])
             comp[f"{lab} {t_c:g}"] = {"run": lab, "t": t_c, "tag": tag, "snapshot": str(snap),
-                                      "table": d["table"], "clump_masses_code": cl.tolist()}
+                                      "table": d["table"], "clump_masses_code": cl.tolist(),
+                                      "first_two_phase": t_c == first}
     result = {lab: {"rows": st["rows"],
                     "final": {k: float(v[-1]) for k, v in st["diag"].items()},
                     "steps": int(st["diag"]["step"][-1]),
@@ -243,7 +255,8 @@ def main(argv=None) -> int:
             "run": v.name, "N": int(c["problem"]["n"]), "method": c["hydro"]["method"],
             "viscosity": c["viscosity"]["model"], "flip_remap": c["hydro"]["flip_remap"],
             "regularise": c["hydro"]["regularise"],
-            "rows": [{k: r[k] for k in ("t", "mass_cold", "volume_warm", "rho_max", "rho_min")}
+            "rows": [{k: r[k] for k in ("t", "mass_cold", "mass_below_1000", "volume_warm",
+                                        "rho_max", "rho_min", "contrast")}
                      for r in st["rows"]],
             "max_abs_rel_e_err": float(np.nanmax(np.abs(st["diag"]["rel_e_err"]))),
             "wall_per_step": float(st["diag"]["wall_s"][-1] / max(st["diag"]["step"][-1], 1))})
@@ -270,7 +283,10 @@ def write_page(path: Path, runs, stats, result):
     th = cfg["thermo"]
     add(f"Set-up: {pr['n']} particles on a DTFE-relaxed glass (seed {pr['glass_seed']}, "
         f"{pr['glass_steps']} steps), box {pr['box']}, n_H = {pr['n_H']}, T = {pr['T']}, at "
-        f"rest; cooling `{th['cooling']}` (p = {th['gi97_exponent']:g}), heating "
+        f"rest; cooling `{th['cooling']}` "
+        + (f"(p = {th['gi97_exponent']:g})" if th['cooling'] == 'gi97' else
+           f"(x_e = {th.get('x_e', 0.1):g}, abundances {th.get('abundances', 'solar')})")
+        + ", heating "
         f"`{th['heating']}`, G0 = {th['G0']:g}, floor {th['T_floor']:g} K; X = {th['X']:.4f}, "
         f"mu = {th['mu']:.4f}; no self-gravity; code units pc, Msun, Myr. Phases: cold "
         f"T < {T_COLD:g} K, warm T > {T_WARM:g} K, unstable in between (dtfehydro.analysis.ism).")
@@ -290,6 +306,32 @@ def write_page(path: Path, runs, stats, result):
     add("")
     add("The energy error is that of kinetic + thermal + radiated energy (diagnostics.csv "
         "`rel_e_err`), relative to the initial thermal energy.")
+    add("")
+    add("## The two-phase test at 15 Myr")
+    add("")
+    add(f"The issue's test (dtfehydro.analysis.ism.two_phase): mass fraction below {T_COOL:g} K "
+        f">= {TWO_PHASE['mass_below_1000']:g}, volume fraction above {T_WARM:g} K >= "
+        f"{TWO_PHASE['volume_warm']:g}, rho_max/rho_min >= {TWO_PHASE['contrast']:g} (the "
+        "run's own density: DTFE in the DTFE run, SPH in the SPH run); and the median "
+        "temperature of the warm gas.")
+    add("")
+    add(f"| run | t [Myr] | mass below {T_COOL:g} K | volume above {T_WARM:g} K | "
+        "rho_max/rho_min | median T of warm gas [K] | two-phase |")
+    add("|---|---|---|---|---|---|---|")
+    for lab, st in stats.items():
+        for r in st["rows"]:
+            if abs(r["t"] - 15.0) < 1e-6:
+                add(f"| {lab} | {r['t']:.1f} | {r['mass_below_1000']:.3f} | "
+                    f"{r['volume_warm']:.3f} | {r['contrast']:.3g} | "
+                    f"{r['T_median_warm']:.0f} | {'yes' if r['two_phase'] else 'no'} |")
+    add("")
+    for lab, st in stats.items():
+        first = next((r for r in st["rows"] if r["two_phase"]), None)
+        add(f"- {lab}: " + (f"first snapshot passing all three: t = {first['t']:.1f} Myr "
+                            f"(mass below {T_COOL:g} K {first['mass_below_1000']:.3f}, warm "
+                            f"volume {first['volume_warm']:.3f}, contrast "
+                            f"{first['contrast']:.3g})" if first else
+                            f"no snapshot up to {st['rows'][-1]['t']:.1f} Myr passes all three"))
     add("")
     add("## Phases over time")
     add("")
@@ -333,27 +375,38 @@ def write_page(path: Path, runs, stats, result):
                     f"{_fmt(r.get('median_ratio'), '{:.3f}')} | "
                     f"{_fmt(r.get('p16_ratio'), '{:.3f}')} - {_fmt(r.get('p84_ratio'), '{:.3f}')} |")
         add("")
+        add("Figures for the first snapshot of each run that passes the two-phase test: the "
+            "seed's Fig. 5.1 (a: the particles of a 0.005 kpc slice; b, c: SPH and DTFE "
+            "density slices through its middle on one n_H scale; d: rho_DTFE/rho_SPH against "
+            "rho_SPH/<rho>, a 2-D histogram of the particle counts with the sector medians) and "
+            "Fig. 5.2-style maps of the particles of each sector in a slab one mean spacing "
+            "thick.")
+        add("")
         for lab, c in result["compare"].items():
-            add(f"{lab} Myr:")
+            if not c.get("first_two_phase"):
+                continue
+            add(f"{lab} Myr (first two-phase snapshot of the {c['run']} run):")
             add("")
-            for kind in ("scatter", "slices", "particles"):
+            for kind in FIGURE_KINDS:
                 add(f"![{lab} {kind}](figures/ism_compare_{c['tag']}_{kind}.png)")
             add("")
     if result.get("variants"):
         add("## What sets the pace: variants of the small problem")
         add("")
         add("problems/ism_small.toml (8000 particles, the same 15 pc spacing in a 0.3 kpc box) "
-            "with one ingredient changed at a time; cold mass fraction and density contrast.")
+            "with one ingredient changed at a time; the mass fraction below 1000 K and the "
+            "density contrast rho_max/rho_min.")
         add("")
-        times = (10.0, 15.0, 20.0, 25.0)
+        times = (5.0, 10.0, 15.0, 20.0)
         add("| run | method | viscosity | flip remap | regularise | "
-            + " | ".join(f"cold mass {t:g}" for t in times) + " | "
-            + " | ".join(f"rho_max {t:g}" for t in times) + " | max energy error |")
+            + " | ".join(f"mass < {T_COOL:g} K, {t:g}" for t in times) + " | "
+            + " | ".join(f"contrast {t:g}" for t in times) + " | max energy error |")
         add("|---|---|---|---|---|" + "---|" * (2 * len(times)) + "---|")
         for v in result["variants"]:
             by_t = {round(r["t"], 6): r for r in v["rows"]}
-            cm = [_fmt(by_t[t]["mass_cold"], "{:.3f}") if t in by_t else "n/a" for t in times]
-            rm = [_fmt(by_t[t]["rho_max"], "{:.2f}") if t in by_t else "n/a" for t in times]
+            cm = [_fmt(by_t[t]["mass_below_1000"], "{:.3f}") if t in by_t else "n/a"
+                  for t in times]
+            rm = [_fmt(by_t[t]["contrast"], "{:.3g}") if t in by_t else "n/a" for t in times]
             remap, reg = ((v["flip_remap"], f"{v['regularise']:g}") if v["method"] == "dtfe"
                           else ("n/a", "n/a"))      # DTFE-only options
             add(f"| {v['run']} | {v['method']} | {v['viscosity']} | {remap} | {reg} | " + " | ".join(cm) + " | " + " | ".join(rm)

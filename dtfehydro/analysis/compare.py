@@ -216,12 +216,11 @@ def _draw_scatter(ax, d, lab: Labels, saturate: int = SATURATE):
     ax.axvline(10.0, color="k", lw=0.8)
     ax.plot([1.0, 10.0], [1.0, 1.0], color="k", lw=0.8)
     ax.axhline(1.0, color="0.5", lw=0.5, ls=":")
-    for k, xt in ((1, 0.3), (2, 3.2), (3, 3.2), (4, 30.0)):
-        yt = {1: None, 2: 0.55, 3: 1.8, 4: None}[k]
-        ax.annotate(str(k), (xt, yt if yt else 0.0), xycoords=("data", "data" if yt else
-                    "axes fraction"), xytext=(0, 3 if not yt else 0),
-                    textcoords="offset points", ha="center", va="bottom" if not yt else
-                    "center", fontsize=9, color=_COLOURS[k], fontweight="bold")
+    # sector numbers at the edges of their regions (x in data, y in axes fraction)
+    for k, xt, yt in ((1, 0.5, 0.03), (2, 1.5, 0.03), (3, 1.5, 0.97), (4, 20.0, 0.97)):
+        ax.text(xt, yt, str(k), transform=ax.get_xaxis_transform(), ha="center",
+                va="bottom" if yt < 0.5 else "top", fontsize=9, color=_COLOURS[k],
+                fontweight="bold")
     ax.set_xlabel(r"$\rho_\mathrm{SPH} / \langle\rho\rangle$")
     ax.set_ylabel(r"$\rho_\mathrm{DTFE} / \rho_\mathrm{SPH}$")
     return handles, im
