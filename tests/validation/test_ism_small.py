@@ -1,5 +1,6 @@
 """problems/ism_small.toml in both modes (slow): the thermally unstable gas cools onto the
-unstable equilibrium and starts to separate into phases; energy is accounted for."""
+unstable equilibrium (fi cooling + pe_fi heating: 3162 K at n_H = 0.3) and separates into a
+warm and a cold phase by 15 Myr; energy is accounted for."""
 import contextlib
 import csv
 import io
@@ -22,9 +23,16 @@ def _spread(snap):
     return hi - lo
 
 
-@pytest.mark.parametrize("mode", [[], ["hydro.method=sph", "viscosity.model=sph"]],
+# minima at 15 Myr (mass below 1000 K, volume above 5000 K, rho_max/rho_min), ~25% under the
+# measured values (docs/ism.md): the instability's growth from glass noise is not bitwise
+# portable across tessellation backends and thread counts
+LIMITS = {"dtfe": (0.4, 0.5, 100.0), "sph": (0.3, 0.35, 10.0)}
+
+
+@pytest.mark.parametrize("mode_id,mode", [("dtfe", []),
+                                          ("sph", ["hydro.method=sph", "viscosity.model=sph"])],
                          ids=["dtfe", "sph"])
-def test_ism_small_moves_towards_two_phases(mode, tmp_path):
+def test_ism_small_separates_into_two_phases(mode_id, mode, tmp_path):
     out = tmp_path / "run"
     args = ["-q", "run", str(DECK), "--output", str(out), "--set", "output.snapshot_dt='5 Myr'"]
     for s in mode:
@@ -35,14 +43,23 @@ def test_ism_small_moves_towards_two_phases(mode, tmp_path):
              for p in sorted(out.glob("snapshot_*.h5"))}
     assert sorted(snaps) == [0.0, 5.0, 10.0, 15.0]
     s5, s15 = summary(snaps[5.0]), summary(snaps[15.0])
-    # cooled from 1e4 K onto the unstable branch within 5 Myr (T_eq(0.3 cm^-3) = 451 K) ...
-    assert s5["mass_warm"] < 0.01 and 300 < s5["T_median"] < 600
+    # cooled from 1e4 K onto the unstable branch within 5 Myr (fi + pe_fi: T_eq(0.3 cm^-3) =
+    # 3162 K; measured medians at 8k: 3187 K DTFE, 3005 K SPH) ...
+    assert 2500 < s5["T_median"] < 3600 and s5["mass_below_1000"] < 0.3
     # ... and then the instability spreads temperatures and densities apart
     assert _spread(snaps[15.0]) > 1.5 * _spread(snaps[5.0])
     assert s15["rho_max"] > s5["rho_max"] and s15["rho_min"] < s5["rho_min"]
-    assert s15["mass_cold"] >= s5["mass_cold"]
+    # two phases by mass and volume by 15 Myr (docs/ism.md), measured at 8k: DTFE 0.51 of the
+    # mass below 1000 K, 0.66 of the volume above 5000 K, contrast 226; SPH (slower to
+    # condense) 0.39, 0.46, 23
+    lim = LIMITS[mode_id]
+    assert s15["mass_below_1000"] >= lim[0] and s15["volume_warm"] >= lim[1]
+    assert s15["contrast"] >= lim[2]
+    assert 6000 < s15["T_median_warm"] < 9000
     with open(out / "diagnostics.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     err = np.array([float(r["rel_e_err"]) for r in rows])
     assert np.all(np.isfinite(err)) and np.max(np.abs(err)) < 1e-3
-    assert float(rows[-1]["e_rad"]) > 0.9 * float(rows[0]["e_th"])   # nearly all radiated
+    # most of the initial heat radiated (measured 0.67 DTFE at 15 Myr: the warm phase keeps
+    # ~7600 K, the cold ~20-100 K)
+    assert 0.5 * float(rows[0]["e_th"]) < float(rows[-1]["e_rad"]) < float(rows[0]["e_th"])
