@@ -57,7 +57,7 @@ def test_deck_matches_params(name):
                "viscosity": {"model", "alpha", "beta", "switch", "alpha_min", "decay"},
                "tessellation": {"margin", "backend", "threads"},
                "checkpoint": {"every_wall"}, "units": {"length", "mass", "time"},
-               "thermo": {"cooling", "heating", "G0", "T_floor"}}
+               "thermo": {"cooling", "heating", "G0", "T_floor", "x_e", "abundances"}}
     for sec, keys in deck.items():
         assert sec in allowed and set(keys) <= allowed[sec], (sec, keys)
     p = dict(REGISTRY[name].PARAMS)
