@@ -210,8 +210,8 @@ class ThermoConfig(_Section):
         return RadiativeModel(cooling=self.cooling,
                               heating=None if self.heating == "auto" else self.heating,
                               G0=self.G0, T_floor=self.T_floor, x_e=self.x_e,
-                              abundances=self.abundances, gi97_exponent=self.gi97_exponent, X=self.X, mu=self.mu,
-                              gamma=gamma, eta=self.eta)
+                              abundances=self.abundances, gi97_exponent=self.gi97_exponent,
+                              X=self.X, mu=self.mu, gamma=gamma, eta=self.eta)
 
 
 @dataclass(frozen=True)

@@ -369,8 +369,8 @@ def compare_snapshot(path, out=None, axis: str = "z", at: float | None = None,
                      n_grid: int = 128, slab: float | None = None,
                      n_neighbours: int | None = None) -> dict:
     """Run the comparison on a snapshot and write scatter.png, slices.png, particles.png,
-    fig51.png and sectors.csv into ``out`` (default: <snapshot stem>_compare next to it).  ``n_neighbours``
-    defaults to the snapshot's [hydro] n_neighbours, else 40.  Returns the :func:`compare`
+    fig51.png and sectors.csv into ``out`` (default: <snapshot stem>_compare next to it).
+    ``n_neighbours`` defaults to the snapshot's [hydro] n_neighbours, else 40.  Returns the :func:`compare`
     dict plus ``files``."""
     from ..io.snapshot import read_snapshot
     snap = read_snapshot(path)

@@ -87,10 +87,32 @@ def test_compare_cli_writes_outputs(tmp_path):
     snap = write_snapshot(tmp_path / "slab.h5", st, {}, {}, None)
     out = tmp_path / "cmp"
     assert main(["-q", "compare", str(snap), "--out", str(out), "--grid", "24"]) == 0
-    for f in ("scatter.png", "slices.png", "particles.png", "sectors.csv"):
+    for f in ("scatter.png", "slices.png", "particles.png", "fig51.png", "sectors.csv"):
         assert (out / f).stat().st_size > 1000 or f.endswith(".csv"), f
     rows = list(csv.DictReader(open(out / "sectors.csv")))
     assert [int(r["sector"]) for r in rows] == [1, 2, 3, 4]
     assert sum(int(r["count"]) for r in rows) == n
     assert float(rows[3]["fraction"]) > 0.4
     assert main(["-q", "compare", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_labels_physical_for_a_radiative_run_code_units_otherwise():
+    from pathlib import Path
+
+    from dtfehydro.analysis.compare import Labels, labels_of
+    from dtfehydro.config import load_config
+    from dtfehydro.cooling import SEC_PER_MYR
+    cfg = load_config(Path(__file__).resolve().parents[2] / "problems" / "ism_small.toml")
+    u = cfg.units
+    snap = {"time": 15.0, "config": cfg.to_dict(),
+            "units": {"UnitLength_in_cm": u.length_cgs, "UnitMass_in_g": u.mass_cgs,
+                      "UnitTime_in_s": u.time_cgs}}
+    lab = labels_of(snap)
+    assert lab.length_unit == "kpc" and lab.length == pytest.approx(1e-3, rel=1e-9)  # pc
+    assert lab.time == pytest.approx(15.0 * u.time_cgs / SEC_PER_MYR, rel=1e-12)
+    assert "Myr" in lab.when and "n_" in lab.density_label
+    # n_H of one code density unit (Msun / pc^3) = X rho / m_H ~ 30 cm^-3
+    assert lab.density == pytest.approx(30.1, rel=0.01)
+    plain = labels_of({"time": 0.5, "config": {}, "units": {}})
+    assert plain == Labels(time=0.5, time_unit="(code units)")
+    assert plain.axis(0) == "x" and "code units" in plain.when
