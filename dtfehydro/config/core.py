@@ -49,7 +49,7 @@ class _Section:
 
 _ENGINE_KEY_MODULES = ("dtfehydro.driver.keys", "dtfehydro.hydro.keys",
                        "dtfehydro.hydro.viscosity.keys", "dtfehydro.geometry.keys",
-                       "dtfehydro.config.thermo")
+                       "dtfehydro.cooling.keys")
 SECTION_ORDER = ("run", "output", "ic", "problem", "hydro", "viscosity", "tessellation",
                  "checkpoint", "thermo", "units")
 _UNITS_DOC = {"length": "code length unit", "mass": "code mass unit", "time": "code time unit"}
@@ -87,7 +87,7 @@ def declarations() -> dict[str, list[Key]]:
 
 
 def _make_section(name: str, keys: list[Key], base=None):
-    from dtfehydro.config.thermo import ThermoSection
+    from dtfehydro.cooling.keys import ThermoSection
     base = base or (ThermoSection if name == "thermo" else None)
     flds = []
     for k in keys:

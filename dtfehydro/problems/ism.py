@@ -21,7 +21,7 @@ from dtfehydro.core.constants import K_B, M_H
 from dtfehydro.core.units import UnitError, UnitSystem, parse_quantity
 from dtfehydro.problems._common import check_gamma, make_state, positive_int
 
-# the [thermo] composition defaults (dtfehydro/config/thermo.py), for a call without a config
+# the [thermo] composition defaults (dtfehydro/cooling/keys.py), for a call without a config
 THERMO_X, THERMO_MU = 0.7462686567164178, 1.2350230414746546
 
 NAME = "ism"
