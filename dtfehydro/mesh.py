@@ -164,7 +164,7 @@ class Tessellation:
 
     @property
     def tessellation(self):
-        """The internal dtfehydro.tessellation.Tessellation (tets, shifts, margin, ...)."""
+        """The internal dtfehydro.geometry.tessellation.Tessellation (tets, shifts, margin, ...)."""
         return self._tess
 
     # -- fields ----------------------------------------------------------------------

@@ -13,7 +13,7 @@ from dtfehydro.analysis import thermo
 from dtfehydro.config import ConfigError, config_from_dict
 from dtfehydro.cooling import RadiativeModel
 from dtfehydro.cooling import fi
-from dtfehydro.registry import RegistryError
+from dtfehydro.core.registry import RegistryError
 
 DATA = Path(str(resources.files("dtfehydro.cooling").joinpath("data", "fi")))
 # Fi's 'solar' abundances by number relative to H (README of the tables, elements.f90)
