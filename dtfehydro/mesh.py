@@ -206,12 +206,14 @@ class Tessellation:
             while np.prod(ncell) > MAX_CELLS:
                 ncell = np.maximum(1, ncell // 2)
             counts = np.empty(int(np.prod(ncell)), dtype=np.int64)
-            _k.grid_count(self.pos, self.box, self.tets, self.shifts, ncell, counts)
+            none = np.empty(0, dtype=np.int64)
+            _k.grid_cells(self.pos, self.box, self.tets, self.shifts, ncell, none, counts, none,
+                          True)
             start = np.zeros(counts.size + 1, dtype=np.int64)
             np.cumsum(counts, out=start[1:])
             entries = np.empty(int(start[-1]), dtype=np.int64)
-            _k.grid_fill(self.pos, self.box, self.tets, self.shifts, ncell, start,
-                         np.empty_like(counts), entries)
+            _k.grid_cells(self.pos, self.box, self.tets, self.shifts, ncell, start,
+                          np.empty_like(counts), entries, False)
             self._grid = (ncell, start, entries)
         return self._grid
 
@@ -319,7 +321,7 @@ class Tessellation:
 # ----------------------------------------------------------------------------- NumPy twins
 
 def _grid_numpy(pos, box, tets, shifts, ncell):
-    """NumPy twin of kernels/locate.grid_count + grid_fill: (start, entries)."""
+    """NumPy twin of kernels/locate.grid_cells (both passes): (start, entries)."""
     cs = box / ncell
     x = pos[tets] + shifts * box
     lo = np.floor(x.min(axis=1) / cs).astype(np.int64)

@@ -288,17 +288,26 @@ def _in_slab(pos, box, axis, at, slab):
     return np.abs(dz) < 0.5 * slab
 
 
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _plane(box, axis: int, at):
+    """(box, the two in-plane axes, the plane's position: the box centre by default)."""
+    box = as_box(box)
+    a, b = [i for i in range(3) if i != axis]
+    return box, a, b, (0.5 * box[axis] if at is None else float(at))
+
+
 def plot_particles(path, pos, box, sector, axis: int = 2, at: float | None = None,
                    slab: float | None = None, lab: Labels | None = None) -> Path:
     """Fig. 5.2-style sector maps: the particles within slab/2 of the plane (default slab: the
     mean spacing), all and each sector's, equal aspect."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    lab = lab or Labels()
-    box = as_box(box)
-    a, b = [i for i in range(3) if i != axis]
-    at = 0.5 * box[axis] if at is None else float(at)
+    plt = _pyplot()
+    lab, box, a, b, at = lab or Labels(), *_plane(box, axis, at)
     if slab is None:
         slab = float((np.prod(box) / pos.shape[0]) ** (1.0 / 3.0))
     m = _in_slab(pos, box, axis, at, slab)
@@ -327,13 +336,8 @@ def plot_fig51(path, pos, box, d, axis: int = 2, at: float | None = None,
     """The seed's Fig. 5.1 in one figure: (a) the particles of a thin slice (0.005 kpc wide
     for a physical snapshot), (b) the SPH and (c) the DTFE density slices on one log scale,
     (d) rho_DTFE/rho_SPH against rho_SPH/<rho> (a 2-D histogram when it saturates)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    lab = lab or Labels()
-    box = as_box(box)
-    a, b = [i for i in range(3) if i != axis]
-    at = 0.5 * box[axis] if at is None else float(at)
+    plt = _pyplot()
+    lab, box, a, b, at = lab or Labels(), *_plane(box, axis, at)
     if slab is None:
         slab = SLAB_FIG51_KPC / lab.length if lab.length_unit == "kpc" else \
             float((np.prod(box) / pos.shape[0]) ** (1.0 / 3.0)) / 3.0

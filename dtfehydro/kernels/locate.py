@@ -33,26 +33,11 @@ def _cell_range(pos, box, tets, shifts, t, cs, ncell, lo, hi):
 
 
 @jit
-def grid_count(pos, box, tets, shifts, ncell, counts):
-    """counts (C,) zeroed here: the number of tetrahedra registered in every cell."""
-    counts[:] = 0
-    cs = box / ncell
-    lo = np.empty(3, dtype=np.int64)
-    hi = np.empty(3, dtype=np.int64)
-    for t in range(tets.shape[0]):
-        _cell_range(pos, box, tets, shifts, t, cs, ncell, lo, hi)
-        for i in range(lo[0], hi[0] + 1):
-            ci = i % ncell[0]
-            for j in range(lo[1], hi[1] + 1):
-                cj = j % ncell[1]
-                for k in range(lo[2], hi[2] + 1):
-                    ck = k % ncell[2]
-                    counts[(ci * ncell[1] + cj) * ncell[2] + ck] += 1
-
-
-@jit
-def grid_fill(pos, box, tets, shifts, ncell, start, fill, entries):
-    """entries[start[c]:start[c+1]] = the tetrahedra of cell c, ascending; fill (C,) scratch."""
+def grid_cells(pos, box, tets, shifts, ncell, start, fill, entries, counting):
+    """The uniform grid of tetrahedra, in two passes over the same cell ranges.
+    counting = True: fill (C,) = the number of tetrahedra registered in every cell (start and
+    entries unused).  counting = False: entries[start[c]:start[c+1]] = the tetrahedra of cell
+    c, ascending (fill (C,) is scratch)."""
     cs = box / ncell
     fill[:] = 0
     lo = np.empty(3, dtype=np.int64)
@@ -64,9 +49,9 @@ def grid_fill(pos, box, tets, shifts, ncell, start, fill, entries):
             for j in range(lo[1], hi[1] + 1):
                 cj = j % ncell[1]
                 for k in range(lo[2], hi[2] + 1):
-                    ck = k % ncell[2]
-                    c = (ci * ncell[1] + cj) * ncell[2] + ck
-                    entries[start[c] + fill[c]] = t
+                    c = (ci * ncell[1] + cj) * ncell[2] + k % ncell[2]
+                    if not counting:
+                        entries[start[c] + fill[c]] = t
                     fill[c] += 1
 
 
