@@ -75,11 +75,14 @@ def meta_sha(version: int, header: dict, run: dict, scalars: dict, config_toml: 
 
 # ----------------------------------------------------------------------------- helpers
 
-def attr(v):
+def attr(v, keep_arrays: bool = False):
+    """An HDF5 attribute as a plain value: text decoded, numpy scalars as Python numbers,
+    arrays as lists (``keep_arrays``: numeric arrays kept as arrays, as snapshots read their
+    header).  The one attribute reader of dtfehydro/io (snapshots use it too)."""
     if isinstance(v, bytes):
         return v.decode()
     if isinstance(v, np.ndarray):
-        return v.tolist()
+        return v.copy() if keep_arrays and v.dtype.kind not in "OSU" else v.tolist()
     if isinstance(v, np.generic):
         return v.item()
     return v

@@ -16,7 +16,6 @@ Files are built in memory and written atomically (``path.tmp``, fsync, rename;
 """
 from __future__ import annotations
 
-import hashlib
 import tomllib
 from pathlib import Path
 
@@ -25,6 +24,8 @@ import numpy as np
 
 from dtfehydro.core.state import ParticleState
 from dtfehydro.core.units import DIMENSIONS, UnitSystem
+from dtfehydro.io._ckpt_schema import attr as _schema_attr
+from dtfehydro.io._ckpt_schema import sha_bytes as _sha256
 from dtfehydro.io.safewrite import write_hdf5
 
 PART = "PartType0"
@@ -245,10 +246,6 @@ def write_snapshot(path, state: ParticleState, fields: dict | None = None,
     return path
 
 
-def _sha256(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
-
-
 def _read(path, ds) -> np.ndarray:
     """A dataset's data, its checksum checked (when it has one)."""
     try:
@@ -263,13 +260,7 @@ def _read(path, ds) -> np.ndarray:
 
 
 def _attr(v):
-    if isinstance(v, bytes):
-        return v.decode()
-    if isinstance(v, np.ndarray):
-        return v.tolist() if v.dtype.kind in "OSU" else v.copy()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
+    return _schema_attr(v, keep_arrays=True)
 
 
 def _open(path) -> h5py.File:
