@@ -22,6 +22,8 @@ time in Myr), others in code units; every title carries the snapshot time; above
 from __future__ import annotations
 
 import csv
+import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +33,8 @@ from dtfehydro.geometry.volumes import dtfe_density, dtfe_interpolate
 from dtfehydro.hydro.sph.kernel import sph_density, sph_field
 from dtfehydro.core.state import as_box
 from dtfehydro.geometry.keys import MARGIN, N_NEIGHBOURS
+
+log = logging.getLogger("dtfehydro")
 
 SECTORS = {1: "rho_SPH/<rho> < 1",
            2: "1 <= rho_SPH/<rho> <= 10, DTFE below SPH",
@@ -105,11 +109,17 @@ def density_slices(pos, mass, box, h, axis: int = 2, at: float | None = None,
 
 def compare(pos, mass, box, n_neighbours: int = N_NEIGHBOURS, axis: int = 2, at: float | None = None,
             n_grid: int = 128, margin: float = MARGIN) -> dict:
-    """Everything ``dtfehydro compare`` writes, as arrays: densities, sectors, table, slices."""
+    """Everything ``dtfehydro compare`` writes, as arrays: densities, sectors, table, slices.
+    Each stage is logged with its time (a 64k snapshot takes a minute or two)."""
+    t0 = time.perf_counter()
+    log.info("compare: DTFE and SPH densities of %d particles ...", np.shape(pos)[0])
     d = densities(pos, mass, box, n_neighbours, margin)
     d["sector"] = sectors(d["rho_dtfe"], d["rho_sph"], d["rho_mean"])
     d["table"] = sector_table(d["rho_dtfe"], d["rho_sph"], d["rho_mean"])
+    log.info("compare: densities done (%.1f s); %d x %d density slices ...",
+             time.perf_counter() - t0, n_grid, n_grid)
     d["slices"] = density_slices(pos, mass, box, d["h"], axis, at, n_grid, margin)
+    log.info("compare: slices done (%.1f s); figures ...", time.perf_counter() - t0)
     return d
 
 

@@ -31,6 +31,7 @@ from dtfehydro import problems as _problems
 
 
 IC_FILE_PROBLEM = "file"   # [problem] type of an IC-only deck ([ic] file, no [problem])
+ARRAYS_PROBLEM = "arrays"  # [problem] type of a run built from arrays (Simulation.from_arrays)
 
 
 class ConfigError(Exception):
@@ -441,6 +442,8 @@ def _build(raw: dict, ctx: _Ctx, base_dir: Path | None, default_name: str,
             raise ConfigError(f"{ctx.source}: missing section [problem] (with its 'type'), "
                               f"or an [ic] file with the initial conditions")
         problem = ProblemConfig(type=IC_FILE_PROBLEM)
+    elif raw["problem"] == {"type": ARRAYS_PROBLEM}:
+        problem = ProblemConfig(type=ARRAYS_PROBLEM)   # the state came from Python arrays
     else:
         problem = _build_problem(raw["problem"], ctx, units)
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -148,7 +149,14 @@ def add_arguments(ap):
 
 
 def run(a) -> int:
-    rows = [bench(n, a.reps, qhull=not a.no_qhull) for n in a.n]
+    rows = []
+    for n in a.n:
+        t0 = time.perf_counter()
+        print(f"bench: N ~ {n}: tessellations, {a.reps} DTFE and SPH steps ...", file=sys.stderr,
+              flush=True)
+        rows.append(bench(n, a.reps, qhull=not a.no_qhull))
+        print(f"bench: N ~ {n} done in {time.perf_counter() - t0:.0f} s", file=sys.stderr,
+              flush=True)
     hdr = ("N", "tets", "tessellation", "density", "forces", "viscosity", "integrator+other",
            "step", "us/particle")
     print("median seconds per step (DTFE, tessellation viscosity, flip remap, regularise; "

@@ -70,6 +70,47 @@ class Simulation:
         self._overrides: list[str] = []   # the --set changes of a restart (in its lineage)
         self._wall0 = time.perf_counter()
 
+    # -- building one from Python -------------------------------------------------------
+    @classmethod
+    def from_deck(cls, deck, overrides=(), outdir=None) -> "Simulation":
+        """The run of a deck (``overrides``: "section.key=value" strings, as ``--set``), its
+        initial state made as ``dtfehydro run`` makes it; no run directory unless ``outdir``."""
+        from dtfehydro.config import load_config
+        from dtfehydro.ics.deck import initial_state
+        cfg = load_config(deck, list(overrides))
+        for w in cfg.warnings:
+            log.warning(w)
+        return cls(cfg, initial_state(cfg), outdir)
+
+    @classmethod
+    def from_arrays(cls, pos, vel, mass, u, box, t_end, ids=None, outdir=None,
+                    **sections) -> "Simulation":
+        """A run of the particles given as arrays (code units): ``sections`` are deck sections
+        as dicts, e.g. ``hydro={"method": "sph"}, run={"cfl": 0.2}, units={"length": "1 pc"}``;
+        every other key at its default.  Bad arrays raise StateError naming the particle (at
+        :meth:`initialise`)."""
+        raw = {k: dict(v) for k, v in sections.items()}
+        raw.setdefault("run", {}).setdefault("t_end", t_end)
+        raw["run"].setdefault("name", "arrays")
+        raw["problem"] = {"type": "arrays"}
+        cfg = config_from_dict(raw, source="<arrays>")
+        n = np.shape(pos)[0]
+        state = ParticleState(pos, vel, mass, u, np.arange(n) if ids is None else ids, box)
+        return cls(cfg, state, outdir)
+
+    def advance(self, steps: int = 1) -> list[dict]:
+        """``steps`` steps at the scheme's own time step (no output times, no run directory;
+        :meth:`initialise` first if needed); returns their diagnostics rows."""
+        if self.deriv is None:
+            self.initialise()
+        rows = []
+        for _ in range(int(steps)):
+            dt, crit = self._timestep()
+            self._advance(dt)
+            rows.append(self.diagnostics(dt, crit))
+            self.history.append(rows[-1])
+        return rows
+
     @property
     def exit_code(self) -> int:
         return self.control.exit_code
@@ -131,7 +172,13 @@ class Simulation:
             f["RadiatedEnergy"] = self.state.extra["e_rad"]
         return f
 
-    def write_snapshot(self) -> Path | None:
+    def write_snapshot(self, path=None) -> Path | None:
+        """The next snapshot of the run directory, or (``path``) a snapshot file of the current
+        state anywhere (e.g. from a notebook)."""
+        if path is not None:
+            write_snapshot(path, self.state, self.snapshot_fields(), self.cfg.to_dict(),
+                           units_cgs(self.cfg))
+            return Path(path)
         if self.outdir is None:
             return None
         path = self.outdir / snapshot_name(self._snap_index)

@@ -19,6 +19,9 @@ def initial_state(cfg) -> ParticleState:
     if cfg.ic.file:
         log.info("initial conditions from %s", cfg.ic.file)
         return state_from_snapshot(cfg.ic.file, cfg.units)   # /Units converted to the run's
+    if cfg.problem.type == "arrays":
+        raise ConfigError(f"{cfg.source}: the initial state of this run was given as arrays "
+                          "(Simulation.from_arrays); there is no deck recipe to make it again")
     module = lookup("problem", cfg.problem.type, problem_registry())
     try:
         return module.make_ic(cfg.problem.params, cfg.hydro.gamma, config=cfg)
