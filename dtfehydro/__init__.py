@@ -9,8 +9,8 @@ __version__ = "0.1.0"
 
 _PUBLIC = {
     "dtfe_density": "dtfehydro.geometry.volumes",
-    "dtfe_interpolate": "dtfehydro.geometry.volumes",
-    "interpolate_values": "dtfehydro.geometry.volumes",
+    "dtfe_interpolate": "dtfehydro.mesh",
+    "interpolate_values": "dtfehydro.mesh",
     "sph_density": "dtfehydro.hydro.sph.kernel",
     "read_snapshot": "dtfehydro.io.snapshot",
     "Simulation": "dtfehydro.driver.simulation",

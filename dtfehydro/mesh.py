@@ -36,6 +36,7 @@ from dtfehydro.geometry.keys import MARGIN
 from dtfehydro.geometry.tessellation import (DEFAULT_BACKEND, delaunay_edges, mean_spacing,
                                              periodic_delaunay)
 from dtfehydro.kernels import locate as _k
+from dtfehydro.geometry.volumes import star_volumes, tet_volumes
 
 __all__ = ["Tessellation"]
 
@@ -123,7 +124,6 @@ class Tessellation:
             raise ValueError(f"margin must be >= 1 (mean spacings), got {margin!r}")
         self._tess = periodic_delaunay(self.pos, self.box, ids=ids, margin=margin,
                                        backend=backend, threads=threads)
-        from dtfehydro.geometry.volumes import star_volumes, tet_volumes
         self.tet_volumes, self._vgrad = tet_volumes(self._tess, self.pos)
         self.star_volumes = star_volumes(self._tess, self.tet_volumes)
         self.density = DIM_FACTOR * self.mass / self.star_volumes
@@ -360,3 +360,21 @@ def _locate_numpy(pos, box, tets, shifts, q):
         t = int(np.argmax(mn))
         out_t[p], out_w[p] = t, w[t]
     return out_t, out_w
+
+
+def dtfe_interpolate(pos, mass, box, points, margin: float = MARGIN) -> np.ndarray:
+    """The DTFE density field, linear inside each Delaunay tetrahedron, at arbitrary points.
+
+    points (K,3) are wrapped into the box.  The field is continuous and equals rho_i at the
+    particles; a linear density field sampled by the particles is reproduced exactly.
+    One call builds a :class:`dtfehydro.Tessellation`; build that once yourself to query
+    many times (``Tessellation(pos, mass, box).interpolate(None, points)``).
+    """
+    return Tessellation(pos, mass, box, margin=margin).interpolate(None, points)
+
+
+def interpolate_values(pos, box, values, points, margin: float = MARGIN) -> np.ndarray:
+    """Linear (barycentric) interpolation of per-particle ``values`` ((N,) or (N,k)) on the
+    periodic Delaunay tessellation of ``pos``, at ``points``.  Exact for values linear in
+    position.  (``Tessellation(pos, 1.0, box).interpolate(values, points)`` once built.)"""
+    return Tessellation(pos, 1.0, box, margin=margin).interpolate(values, points)

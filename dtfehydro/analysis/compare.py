@@ -29,10 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dtfehydro.geometry.volumes import dtfe_density, dtfe_interpolate
+from dtfehydro.geometry.volumes import dtfe_density
+from dtfehydro.mesh import dtfe_interpolate
 from dtfehydro.hydro.sph.kernel import sph_density, sph_field
 from dtfehydro.core.state import as_box
 from dtfehydro.geometry.keys import MARGIN, N_NEIGHBOURS
+from dtfehydro.config import config_from_dict
+from dtfehydro.core.constants import SEC_PER_MYR
+from dtfehydro.io.snapshot import read_snapshot
 
 log = logging.getLogger("dtfehydro")
 
@@ -167,14 +171,12 @@ def labels_of(snap: dict) -> Labels:
     units = snap.get("units") or {}
     model = None
     try:
-        from ..config import config_from_dict
         cfg = config_from_dict(snap["config"])
         model = cfg.thermo.model(cfg.hydro.gamma)
     except Exception:    # a snapshot without a usable config: code units
         model = None
     if model is None or "UnitLength_in_cm" not in units:
         return Labels(time=t, time_unit="(code units)")
-    from ..cooling import SEC_PER_MYR
     L, M, T = units["UnitLength_in_cm"], units["UnitMass_in_g"], units["UnitTime_in_s"]
     return Labels(length=L / KPC_CM, length_unit="kpc",
                   density=model.nH_per_rho * M / L ** 3,
@@ -387,7 +389,6 @@ def compare_snapshot(path, out=None, axis: str = "z", at: float | None = None,
     fig51.png and sectors.csv into ``out`` (default: <snapshot stem>_compare next to it).
     ``n_neighbours`` defaults to the snapshot's [hydro] n_neighbours, else 40.  Returns the :func:`compare`
     dict plus ``files``."""
-    from dtfehydro.io.snapshot import read_snapshot
     snap = read_snapshot(path)
     path = Path(path)
     out = Path(out) if out is not None else path.with_name(path.stem + "_compare")

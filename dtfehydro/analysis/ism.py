@@ -20,6 +20,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+from dtfehydro.config import config_from_dict
+from dtfehydro.cooling import RadiativeModel
 
 T_COLD = 200.0
 T_WARM = 5000.0
@@ -28,7 +30,6 @@ TWO_PHASE = {"mass_below_1000": 0.3, "volume_warm": 0.5, "contrast": 1e3}   # mi
 
 
 def _model_of(config: dict, gamma: float | None = None):
-    from dtfehydro.config import config_from_dict
     cfg = config_from_dict(config)
     return cfg.thermo.model(cfg.hydro.gamma if gamma is None else gamma), cfg
 
@@ -40,7 +41,6 @@ def snapshot_phases(snap: dict, model=None) -> dict:
     if model is None:
         model, cfg = _model_of(snap["config"])
         if model is None:           # an adiabatic run: composition defaults
-            from dtfehydro.cooling import RadiativeModel
             model = RadiativeModel(cooling="none", gamma=cfg.hydro.gamma)
     units = snap["units"]
     L, M, t = (units["UnitLength_in_cm"], units["UnitMass_in_g"], units["UnitTime_in_s"])

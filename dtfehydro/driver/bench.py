@@ -31,6 +31,8 @@ from dtfehydro.core.state import ParticleState
 from dtfehydro.driver import simulation as _simulation
 from dtfehydro.geometry.tessellation import periodic_delaunay
 from dtfehydro.ics.lattice import bcc_lattice
+from dtfehydro.cooling import RadiativeModel
+from dtfehydro.io.snapshot import write_snapshot
 
 
 def make_state(n_target: int, seed: int = 0) -> ParticleState:
@@ -108,7 +110,6 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
 
     # cooling: the implicit radiative update of every particle over one step (gi97 + pe_const,
     # n_H = 0.3 cm^-3, T spread over 50 K - 2e4 K, dt = 0.1 Myr: the ISM problem's regime)
-    from dtfehydro.cooling import RadiativeModel
     model = RadiativeModel("gi97")
     rng = np.random.default_rng(1)
     T = 10 ** rng.uniform(np.log10(50.0), np.log10(2e4), n)
@@ -116,7 +117,6 @@ def bench(n_target: int, reps: int, qhull: bool = True) -> dict:
     model.update_u(u_c[:8], rho_c[:8], 0.0, 3.15576e12)           # warm-up (compile)
     t_cool = _time(lambda: model.update_u(u_c, rho_c, 0.0, 3.15576e12), reps)
     # I/O: one snapshot of the state with the usual fields
-    from dtfehydro.io.snapshot import write_snapshot
     with tempfile.TemporaryDirectory() as tmp:
         fields = dtfe.snapshot_fields()
         t_io = _time(lambda: write_snapshot(Path(tmp) / "s.h5", dtfe.state, fields), reps)

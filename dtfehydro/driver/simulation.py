@@ -29,6 +29,8 @@ from dtfehydro.geometry.tessellation import TessellationError
 from dtfehydro.hydro.base import make_scheme
 from dtfehydro.io.checkpoint import Checkpoint, read_checkpoint
 from dtfehydro.io.snapshot import snapshot_name, write_snapshot
+from dtfehydro.config import load_config
+from dtfehydro.ics.deck import initial_state
 
 log = logging.getLogger("dtfehydro")
 
@@ -75,8 +77,6 @@ class Simulation:
     def from_deck(cls, deck, overrides=(), outdir=None) -> "Simulation":
         """The run of a deck (``overrides``: "section.key=value" strings, as ``--set``), its
         initial state made as ``dtfehydro run`` makes it; no run directory unless ``outdir``."""
-        from dtfehydro.config import load_config
-        from dtfehydro.ics.deck import initial_state
         cfg = load_config(deck, list(overrides))
         for w in cfg.warnings:
             log.warning(w)

@@ -68,26 +68,6 @@ def dtfe_density(pos, mass, box, margin: float = MARGIN) -> np.ndarray:
     return DIM_FACTOR * mass / star_volumes(tess, vol)
 
 
-def dtfe_interpolate(pos, mass, box, points, margin: float = MARGIN) -> np.ndarray:
-    """The DTFE density field, linear inside each Delaunay tetrahedron, at arbitrary points.
-
-    points (K,3) are wrapped into the box.  The field is continuous and equals rho_i at the
-    particles; a linear density field sampled by the particles is reproduced exactly.
-    One call builds a :class:`dtfehydro.Tessellation`; build that once yourself to query
-    many times (``Tessellation(pos, mass, box).interpolate(None, points)``).
-    """
-    from dtfehydro.mesh import Tessellation as _Mesh
-    return _Mesh(pos, mass, box, margin=margin).interpolate(None, points)
-
-
-def interpolate_values(pos, box, values, points, margin: float = MARGIN) -> np.ndarray:
-    """Linear (barycentric) interpolation of per-particle ``values`` ((N,) or (N,k)) on the
-    periodic Delaunay tessellation of ``pos``, at ``points``.  Exact for values linear in
-    position.  (``Tessellation(pos, 1.0, box).interpolate(values, points)`` once built.)"""
-    from dtfehydro.mesh import Tessellation as _Mesh
-    return _Mesh(pos, 1.0, box, margin=margin).interpolate(values, points)
-
-
 def _dtfe_interpolate_qhull(pos, mass, box, points, margin: float = MARGIN) -> np.ndarray:
     """The former dtfe_interpolate (Qhull point location), kept as the reference of the
     numba point location in dtfehydro.mesh (tests)."""

@@ -16,6 +16,8 @@ Files are built in memory and written atomically (``path.tmp``, fsync, rename;
 """
 from __future__ import annotations
 
+import logging
+from importlib.metadata import version
 import tomllib
 from pathlib import Path
 
@@ -27,6 +29,7 @@ from dtfehydro.core.units import DIMENSIONS, UnitSystem
 from dtfehydro.io._ckpt_schema import attr as _schema_attr
 from dtfehydro.io._ckpt_schema import sha_bytes as _sha256
 from dtfehydro.io.safewrite import write_hdf5
+from dtfehydro.config import dumps_toml
 
 PART = "PartType0"
 
@@ -77,7 +80,6 @@ def _units_string(dim: str | None) -> str:
 
 def _version() -> str:
     try:
-        from importlib.metadata import version
         return version("dtfehydro")
     except Exception:  # not installed
         return "unknown"
@@ -206,7 +208,6 @@ def write_snapshot(path, state: ParticleState, fields: dict | None = None,
 
         pa = f.create_group("Parameters").attrs
         if config_dict is not None:
-            from dtfehydro.config import dumps_toml
             for k, v in _flatten(config_dict).items():
                 pa[k] = _attr_value(v)
             pa["config_toml"] = dumps_toml(config_dict)
@@ -387,7 +388,6 @@ def _convert_units(path, state: ParticleState, units: UnitSystem) -> None:
     ru = (units.length_cgs, units.mass_cgs, units.time_cgs)
     if all(abs(a / b - 1.0) <= 1e-12 for a, b in zip(fu, ru)):
         return
-    import logging
 
     def factor(dim):
         el, em, et = DIMENSIONS[dim]

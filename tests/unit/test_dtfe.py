@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from dtfehydro import dtfe_density, dtfe_interpolate
-from dtfehydro.geometry.volumes import interpolate_values
+from dtfehydro.mesh import interpolate_values
 from dtfehydro.hydro.dtfe.scheme import DriftCarry, flip_remap
 from tests.helpers import scheme
 from dtfehydro.ics.lattice import bcc_lattice
