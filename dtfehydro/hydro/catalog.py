@@ -12,5 +12,6 @@ VISCOSITY_MODELS: dict[str, str] = {
     "none": "dtfehydro.hydro.viscosity.none",
     "tess": "dtfehydro.hydro.viscosity.tess",
     "edge": "dtfehydro.hydro.viscosity.edge",
+    "edge_limited": "dtfehydro.hydro.viscosity.edge_limited",
     "sph": "dtfehydro.hydro.viscosity.sph",
 }

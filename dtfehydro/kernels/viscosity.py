@@ -201,3 +201,152 @@ def edge_signal_timestep(pos, box, pi, pj, shift, vel, spacing, cs, alpha, beta_
         if dte < best:
             best = dte
     return best
+
+
+# ------------------------------------------- limited (reconstructed) Delaunay-edge viscosity
+@jit
+def star_velocity_gradient(tets, grad, vel, vstar, out):
+    """out[i] = the velocity gradient d v_a / d x_b of particle i's star (out zeroed here):
+
+        G_i = (1 / V_i) sum_{T containing i} V_T grad(v)_T,
+        V_T grad(v)_T = sum_k v_k (x) dV_T/dx_k
+
+    (the linear interpolant's gradient in every tetrahedron, volume-weighted over the star;
+    sum_k x_k (x) dV_T/dx_k = V_T I).  Exact for a linear velocity field."""
+    out[:] = 0.0
+    for t in range(tets.shape[0]):
+        g00 = 0.0
+        g01 = 0.0
+        g02 = 0.0
+        g10 = 0.0
+        g11 = 0.0
+        g12 = 0.0
+        g20 = 0.0
+        g21 = 0.0
+        g22 = 0.0
+        for k in range(4):
+            i = tets[t, k]
+            g00 += vel[i, 0] * grad[t, k, 0]
+            g01 += vel[i, 0] * grad[t, k, 1]
+            g02 += vel[i, 0] * grad[t, k, 2]
+            g10 += vel[i, 1] * grad[t, k, 0]
+            g11 += vel[i, 1] * grad[t, k, 1]
+            g12 += vel[i, 1] * grad[t, k, 2]
+            g20 += vel[i, 2] * grad[t, k, 0]
+            g21 += vel[i, 2] * grad[t, k, 1]
+            g22 += vel[i, 2] * grad[t, k, 2]
+        for k in range(4):
+            i = tets[t, k]
+            out[i, 0, 0] += g00
+            out[i, 0, 1] += g01
+            out[i, 0, 2] += g02
+            out[i, 1, 0] += g10
+            out[i, 1, 1] += g11
+            out[i, 1, 2] += g12
+            out[i, 2, 0] += g20
+            out[i, 2, 1] += g21
+            out[i, 2, 2] += g22
+    for i in range(out.shape[0]):
+        for a in range(3):
+            for b in range(3):
+                out[i, a, b] /= vstar[i]
+
+
+@jit
+def _project(g, i, dx, dy, dz):
+    """x_ij . G_i x_ij."""
+    return (dx * (g[i, 0, 0] * dx + g[i, 0, 1] * dy + g[i, 0, 2] * dz)
+            + dy * (g[i, 1, 0] * dx + g[i, 1, 1] * dy + g[i, 1, 2] * dz)
+            + dz * (g[i, 2, 0] * dx + g[i, 2, 1] * dy + g[i, 2, 2] * dz))
+
+
+@jit
+def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, wq, mueff):
+    """The limiter of every Delaunay edge: the viscosity of edge e acts with the approach speed
+    mueff[e] and is multiplied by wq[e] (kernel limited_edge_viscosity).  With x_ij = x_i - x_j,
+    dv = v_ij . x_ij (< 0: approaching) and the jumps that the two ends' star velocity
+    gradients G (star_velocity_gradient, the linear fit of the neighbouring edges'
+    differences) predict along the edge, a_i = x_ij . G_i x_ij, a_j = x_ij . G_j x_ij:
+
+    mode 0 ("csw", Caramana, Shashkov & Whalen 1998, eq. 31 in van Leer form): CSW compare an
+        edge's velocity jump with the jumps along its neighbouring edges; here r_i = a_i / dv,
+        r_j = a_j / dv, psi = max(0, min(1, (r_i + r_j) / 2, 2 r_i, 2 r_j)); wq = 1 - psi,
+        mueff = -dv / |x_ij|.
+    mode 1 ("vanleer", the limited linear reconstruction of Frontiere, Raskin & Owen 2017
+        and Rosswog 2015 on the same ratios): the velocities reconstructed to the edge's
+        midpoint, v_i - phi G_i x_ij / 2 and v_j + phi G_j x_ij / 2, with the van Leer limiter
+        phi = max(0, min(1, 4 s / (1 + s)^2)), s = a_i / a_j; the jump that is left,
+        dv' = dv - phi (a_i + a_j) / 2, drives the viscosity: mueff = max(0, -dv') / |x_ij|,
+        wq = 1.
+
+    In a linear velocity field (uniform compression, shear, rotation) a_i = a_j = dv: psi = 1,
+    dv' = 0, no viscosity; in a smooth field what is left is of second order in the spacing
+    (csw: wq; vanleer: mueff, so that the quadratic term is of fourth order); at a shock the
+    edge's jump is much larger than what the ends' gradients predict and the viscosity acts at
+    once (no switch lag).  Receding edges (dv >= 0) get wq = mueff = 0."""
+    for e in range(pi.shape[0]):
+        i = pi[e]
+        j = pj[e]
+        dx, dy, dz, r, vdx = _edge_geometry(pos, vel, box, shift, e, i, j)
+        if vdx >= 0.0 or r == 0.0:
+            wq[e] = 0.0
+            mueff[e] = 0.0
+            continue
+        ai = _project(gradv, i, dx, dy, dz)
+        aj = _project(gradv, j, dx, dy, dz)
+        if mode == 0:
+            ri = ai / vdx
+            rj = aj / vdx
+            p = 0.5 * (ri + rj)
+            if 2.0 * ri < p:
+                p = 2.0 * ri
+            if 2.0 * rj < p:
+                p = 2.0 * rj
+            if p > 1.0:
+                p = 1.0
+            if p < 0.0:
+                p = 0.0
+            wq[e] = 1.0 - p
+            mueff[e] = -vdx / r
+        else:
+            phi = 0.0
+            if ai * aj > 0.0:
+                sr = ai / aj
+                phi = 4.0 * sr / ((1.0 + sr) * (1.0 + sr))
+                if phi > 1.0:
+                    phi = 1.0
+            d = vdx - 0.5 * phi * (ai + aj)
+            wq[e] = 1.0
+            mueff[e] = -d / r if d < 0.0 else 0.0
+
+
+@jit
+def limited_edge_viscosity(pos, box, pi, pj, shift, svol, vel, wq, mueff, rho, cs, alpha,
+                           beta_over_alpha, mass, acc, dudt, q):
+    """edge_viscosity with the limiter of edge_limiter: on an approaching edge
+    q_ij = wq rho_ij (alpha_ij c_ij mueff + beta_ij mueff^2), acting along the edge with the
+    edge's share of the stars' volume as edge_viscosity's.  The same central antisymmetric
+    forces, and the heating is minus their power at the actual velocities (q A |v_ij.x_ij| /
+    |x_ij| shared equally): momentum, angular momentum and energy exact."""
+    for e in range(pi.shape[0]):
+        i = pi[e]
+        j = pj[e]
+        dx, dy, dz, r, vdx = _edge_geometry(pos, vel, box, shift, e, i, j)
+        a = 0.5 * (alpha[i] + alpha[j])
+        mu = mueff[e]
+        if vdx >= 0.0 or r == 0.0 or a <= 0.0 or svol[e] <= 0.0 or wq[e] <= 0.0 or mu <= 0.0:
+            q[e] = 0.0
+            continue
+        qe = wq[e] * 0.5 * (rho[i] + rho[j]) * (a * 0.5 * (cs[i] + cs[j]) * mu
+                                                + beta_over_alpha * a * mu * mu)
+        q[e] = qe
+        f = qe * svol[e] / (2.0 * r * r)
+        acc[i, 0] += f * dx / mass[i]
+        acc[i, 1] += f * dy / mass[i]
+        acc[i, 2] += f * dz / mass[i]
+        acc[j, 0] -= f * dx / mass[j]
+        acc[j, 1] -= f * dy / mass[j]
+        acc[j, 2] -= f * dz / mass[j]
+        h = 0.5 * f * (-vdx)
+        dudt[i] += h / mass[i]
+        dudt[j] += h / mass[j]

@@ -370,3 +370,53 @@ def knn_brute(pos, box, m):
 def pair_dx(pos, box, pi, pj):
     s = _min_image_shift(pos[pi] - pos[pj], box)
     return pos[pi] - (pos[pj] + s * box)
+
+
+def star_velocity_gradient(tets, grad, vel, vstar):
+    g = np.einsum("mka,mkb->mab", vel[tets], grad)          # V_T grad(v)_T
+    out = np.zeros((vstar.size, 3, 3))
+    for k in range(4):
+        np.add.at(out, tets[:, k], g)
+    return out / vstar[:, None, None]
+
+
+def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode):
+    dx = pos[pi] - pos[pj] - shift * box
+    r = np.linalg.norm(dx, axis=1)
+    vdx = np.einsum("ij,ij->i", vel[pi] - vel[pj], dx)
+    on = (vdx < 0) & (r > 0)
+    ai = np.einsum("ea,eab,eb->e", dx, gradv[pi], dx)
+    aj = np.einsum("ea,eab,eb->e", dx, gradv[pj], dx)
+    safe = np.where(on, vdx, -1.0)
+    if mode == 0:
+        ri, rj = ai / safe, aj / safe
+        psi = np.clip(np.minimum.reduce([0.5 * (ri + rj), 2 * ri, 2 * rj]), 0.0, 1.0)
+        return np.where(on, 1.0 - psi, 0.0), np.where(on, -vdx / np.where(r > 0, r, 1.0), 0.0)
+    sr = np.where(ai * aj > 0, ai / np.where(aj != 0, aj, 1.0), 0.0)
+    phi = np.where(ai * aj > 0, np.minimum(1.0, 4 * sr / (1 + sr) ** 2), 0.0)
+    d = vdx - 0.5 * phi * (ai + aj)
+    mu = np.where(on & (d < 0), -d / np.where(r > 0, r, 1.0), 0.0)
+    return np.where(on, 1.0, 0.0), mu
+
+
+def limited_edge_viscosity(pos, box, pi, pj, shift, svol, vel, wq, mueff, rho, cs, alpha,
+                           beta_over_alpha, mass):
+    dx = pos[pi] - pos[pj] - shift * box
+    r = np.linalg.norm(dx, axis=1)
+    vdx = np.einsum("ij,ij->i", vel[pi] - vel[pj], dx)
+    a = 0.5 * (alpha[pi] + alpha[pj])
+    on = (vdx < 0) & (r > 0) & (a > 0) & (svol > 0) & (wq > 0) & (mueff > 0)
+    mu = np.where(on, mueff, 0.0)
+    q = np.where(on, wq * 0.5 * (rho[pi] + rho[pj]) * (a * 0.5 * (cs[pi] + cs[pj]) * mu
+                                                      + beta_over_alpha * a * mu ** 2), 0.0)
+    rs = np.where(r > 0, r, 1.0)
+    f = (q * svol / (2 * rs * rs))[:, None] * dx
+    n = pos.shape[0]
+    force = np.zeros((n, 3))
+    np.add.at(force, pi, f)
+    np.add.at(force, pj, -f)
+    heat = np.zeros(n)
+    h = 0.5 * q * svol / (2 * rs * rs) * (-vdx)
+    np.add.at(heat, pi, h)
+    np.add.at(heat, pj, h)
+    return force / mass[:, None], heat / mass, q

@@ -116,7 +116,7 @@ def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarra
 @register_scheme
 class DTFEScheme:
     name = "dtfe"
-    viscosities = ("none", "tess", "edge", "sph")
+    viscosities = ("none", "tess", "edge", "edge_limited", "sph")
     timers = NO_TIMERS       # the run's core.timers.Timers when in a Simulation
 
     def __init__(self, cfg, viscosity):

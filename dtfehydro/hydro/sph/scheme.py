@@ -63,7 +63,7 @@ _ARRAYS = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "h", "vsig", "div_
 @register_scheme
 class SPHScheme:
     name = "sph"
-    viscosities = ("none", "sph", "tess", "edge")
+    viscosities = ("none", "sph", "tess", "edge", "edge_limited")
     timers = NO_TIMERS       # the run's core.timers.Timers when in a Simulation
 
     def __init__(self, cfg, viscosity):

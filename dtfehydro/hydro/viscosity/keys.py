@@ -2,15 +2,17 @@
 from dtfehydro.core.params import NONNEG, Key
 from dtfehydro.hydro import catalog
 
-_ALL = ("viscosity:tess", "viscosity:edge", "viscosity:sph")
-_SWITCHED = ("viscosity:tess", "viscosity:edge")
+_ALL = ("viscosity:tess", "viscosity:edge", "viscosity:edge_limited", "viscosity:sph")
+_SWITCHED = ("viscosity:tess", "viscosity:edge", "viscosity:edge_limited")
 KEYS = {
     "viscosity": [
         Key("model", str, "tess", "artificial viscosity",
             choices=lambda: tuple(catalog.VISCOSITY_MODELS),
             details="`none`, `tess` (a viscous pressure per compressing tetrahedron, with "
                     "`switch`), `edge` (pairwise Monaghan-type viscosity on the Delaunay edges, "
-                    "with `switch`; docs/method.md section 4, item 4) or `sph` (Monaghan 1992 "
+                    "with `switch`; docs/method.md section 4, item 4), `edge_limited` (the edge viscosity "
+                    "times 1 - psi, psi the Caramana, Shashkov & Whalen 1998 limiter from the "
+                    "star velocity gradients: off in linear and smooth compression) or `sph` (Monaghan 1992 "
                     "Pi_ij on the SPH pairs, constant alpha, beta times the Balsara factor); "
                     "every model works with both hydro methods; the default depends on the "
                     "method (SPH: `sph`)"),
@@ -26,6 +28,13 @@ KEYS = {
             check=NONNEG, used_by=_ALL),
         Key("switch", str, "cd", "viscosity switch (cd: Cullen & Dehnen)", choices=("none", "cd"),
             used_by=_SWITCHED),
+        Key("limiter", str, "vanleer", "edge_limited viscosity: 'csw' (q times 1 - psi, the "
+            "Caramana, Shashkov & Whalen 1998 limiter) or 'vanleer' (the jump left after a "
+            "van Leer-limited linear reconstruction to the edge midpoint drives q)",
+            choices=("csw", "vanleer"), used_by=("viscosity:edge_limited",)),
+        Key("limiter_switch", str, "none", "edge_limited viscosity: the Cullen & Dehnen switch "
+            "on top of the CSW limiter ('cd') or the constant alpha ('none')",
+            choices=("none", "cd"), used_by=("viscosity:edge_limited",)),
         Key("alpha_min", float, 0.0, "floor of the switched alpha", dim="dimensionless",
             check=NONNEG, used_by=_SWITCHED, details="<= alpha"),
         Key("decay", float, 0.2, "decay-time coefficient of the switch", dim="dimensionless",

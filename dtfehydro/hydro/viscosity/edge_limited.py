@@ -1,0 +1,68 @@
+"""``viscosity.model = "edge_limited"``: the Delaunay-edge viscosity with the limiter of
+Caramana, Shashkov & Whalen (1998, J. Comput. Phys. 144, 70) in place of a time-dependent
+switch.
+
+Every approaching edge gets q_ij = (1 - psi_ij) rho_ij (alpha c_ij mu + beta mu^2)
+(kernels/viscosity.limited_edge_viscosity), psi_ij from the ratio of the edge's velocity jump
+to the jumps its two ends' star velocity gradients predict along it
+(kernels/viscosity.edge_limiter, star_velocity_gradient).  psi = 1 in any linear velocity
+field (uniform or self-similar compression, shear, rotation): no viscosity and no heating
+there; at a shock the jump is not predicted by the neighbourhood and the full alpha acts at
+once (no switch lag).  ``switch = "cd"`` multiplies in the Cullen & Dehnen alpha as well;
+the default ``"none"`` uses the constant alpha, beta: the limiter is the switch.  Momentum,
+angular momentum and energy exact (central antisymmetric pair forces, heating minus their
+power).  The time step is the edge viscosity's (edge_signal_timestep at the full alpha)."""
+from __future__ import annotations
+
+import numpy as np
+
+from dtfehydro.geometry.tessellation import delaunay_edges
+from dtfehydro.hydro.base import alpha_of, register_viscosity
+from dtfehydro.hydro.viscosity.none import ViscosityDefaults
+from dtfehydro.hydro.viscosity.switch import CullenDehnenSwitch
+from dtfehydro.kernels.viscosity import (edge_limiter, edge_signal_timestep, edge_volume_sum,
+                                         limited_edge_viscosity, star_velocity_gradient)
+
+
+@register_viscosity
+class LimitedEdgeViscosity(ViscosityDefaults):
+    name = "edge_limited"
+    needs_mesh = True
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        self.mode = {"csw": 0, "vanleer": 1}[cfg.viscosity.limiter]
+        mode = cfg.viscosity.limiter_switch
+        self.switched = mode == "cd"
+        self.switch = CullenDehnenSwitch(cfg.viscosity) if self.switched else None
+
+    def _alpha(self, state):
+        return alpha_of(state, self.alpha) if self.switched else np.full(state.n, self.alpha)
+
+    def limiter(self, pos, box, ed, vel, mesh):
+        """(wq, mueff) per edge: the limiter's factor and approach speed (edge_limiter)."""
+        gv = np.empty((pos.shape[0], 3, 3))
+        star_velocity_gradient(mesh.tess.tets, mesh.grad, vel, mesh.vstar, gv)
+        wq = np.empty(ed.n_edges)
+        mueff = np.empty(ed.n_edges)
+        edge_limiter(pos, box, ed.pi, ed.pj, ed.shift, vel, gv, self.mode, wq, mueff)
+        return wq, mueff
+
+    def apply(self, ctx, folded: bool) -> None:
+        m = ctx.mesh
+        tess = m.tess
+        ed = delaunay_edges(tess)
+        svol = np.empty(ed.n_edges)
+        edge_volume_sum(ed.tet_edge, m.vol, svol)
+        wq, mueff = self.limiter(ctx.pos, tess.box, ed, ctx.vel, m)
+        q = np.empty(ed.n_edges)
+        limited_edge_viscosity(ctx.pos, tess.box, ed.pi, ed.pj, ed.shift, svol, ctx.vel, wq,
+                               mueff,
+                               ctx.rho, ctx.cs, self._alpha(ctx.state), self.boa,
+                               ctx.state.mass, ctx.acc, ctx.dudt, q)
+        ctx.out["q_edge"] = q
+
+    def courant(self, state, mesh, cs, spacing) -> float:
+        ed = delaunay_edges(mesh.tess)
+        return float(edge_signal_timestep(state.pos, mesh.tess.box, ed.pi, ed.pj, ed.shift,
+                                          state.vel, spacing, cs, self._alpha(state), self.boa))
