@@ -261,7 +261,7 @@ def _project(g, i, dx, dy, dz):
 
 
 @jit
-def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, wq, mueff):
+def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, eps, wq, mueff):
     """The limiter of every Delaunay edge: the viscosity of edge e acts with the approach speed
     mueff[e] and is multiplied by wq[e] (kernel limited_edge_viscosity).  With x_ij = x_i - x_j,
     dv = v_ij . x_ij (< 0: approaching) and the jumps that the two ends' star velocity
@@ -277,7 +277,9 @@ def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, wq, mueff):
         midpoint, v_i - phi G_i x_ij / 2 and v_j + phi G_j x_ij / 2, with the van Leer limiter
         phi = max(0, min(1, 4 s / (1 + s)^2)), s = a_i / a_j; the jump that is left,
         dv' = dv - phi (a_i + a_j) / 2, drives the viscosity: mueff = max(0, -dv') / |x_ij|,
-        wq = 1.
+        wq = 1.  A dead zone eps: mueff = max(0, -dv' - eps |dv|) / |x_ij| (what is left of a
+        smooth flow's jump after the reconstruction is a fraction ~ (l / L)^2 of it; at a
+        shock it is most of it).
 
     In a linear velocity field (uniform compression, shear, rotation) a_i = a_j = dv: psi = 1,
     dv' = 0, no viscosity; in a smooth field what is left is of second order in the spacing
@@ -315,7 +317,7 @@ def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, wq, mueff):
                 phi = 4.0 * sr / ((1.0 + sr) * (1.0 + sr))
                 if phi > 1.0:
                     phi = 1.0
-            d = vdx - 0.5 * phi * (ai + aj)
+            d = vdx - 0.5 * phi * (ai + aj) - eps * vdx
             wq[e] = 1.0
             mueff[e] = -d / r if d < 0.0 else 0.0
 

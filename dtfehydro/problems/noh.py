@@ -26,7 +26,7 @@ from dtfehydro.problems._common import check_gamma, make_state, positive_float, 
 
 NAME = "noh"
 PARAMS = {
-    "n": 24,               # BCC cells per side (N = 2 n^3)
+    "n": 12,               # BCC cells per side (N = 2 n^3; the deck: 24)
     "box_half": 1.0,       # half side of the periodic box (centre at box_half)
     "p0": 1e-6,            # initial pressure (rho0 = 1): a cold inflow
     "lattice": "bcc",      # "bcc" | "glass"
@@ -96,4 +96,4 @@ def exact(params: dict, gamma: float, t: float, pos: np.ndarray) -> dict:
     vr = np.where(inside, 0.0, -V0)
     # post-shock: v = 0, u = v0^2 / 2 (the inflow's kinetic energy), P = (gamma - 1) rho u
     P = np.where(inside, (g - 1) * rho_post * 0.5 * V0 ** 2, p0 * (rho_pre / RHO0) ** g)
-    return {"rho": rho, "vel": vr[:, None] * rhat, "P": P, "r": r}
+    return {"rho": rho, "vel": vr[:, None] * rhat, "P": P}

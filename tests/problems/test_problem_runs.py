@@ -16,6 +16,7 @@ SMALL = {
     "sedov": ["problem.n=6", "problem.r_inj_cells=1.0"],
     "gresho": ["problem.n=8", "problem.n_z=2"],
     "noise": ["problem.n=4", "problem.lattice=bcc"],
+    "noh": ["problem.n=4"],
 }
 
 

@@ -125,7 +125,7 @@ def test_out_of_range(tmp_path):
 
 def test_choices(tmp_path):
     msg = error(tmp_path, GOOD + "[viscosity]\nmodel = 'tes'\n")
-    assert "[viscosity] model = 'tes': must be one of 'none', 'tess', 'edge', 'sph' (did you mean 'tess'?)" in msg
+    assert "[viscosity] model = 'tes': must be one of 'none', 'tess', 'edge', 'edge_limited', 'sph' (did you mean 'tess'?)" in msg
 
 
 def test_missing_required(tmp_path):

@@ -21,8 +21,8 @@ def _edges(s):
     return d, ed, sv
 
 
-@pytest.mark.parametrize("mode", [0, 1])
-def test_limited_edge_kernels_match_twins(random_state, mode):
+@pytest.mark.parametrize("mode,eps", [(0, 0.0), (1, 0.0), (1, 0.2)])
+def test_limited_edge_kernels_match_twins(random_state, mode, eps):
     s = random_state
     d, ed, sv = _edges(s)
     gv = np.empty((s.n, 3, 3))
@@ -30,8 +30,8 @@ def test_limited_edge_kernels_match_twins(random_state, mode):
     np.testing.assert_allclose(gv, twins.star_velocity_gradient(d.tess.tets, d.grad, s.vel,
                                                                 d.vstar), rtol=1e-10, atol=1e-12)
     wq, mu = np.empty(ed.n_edges), np.empty(ed.n_edges)
-    KV.edge_limiter(s.pos, s.box, ed.pi, ed.pj, ed.shift, s.vel, gv, mode, wq, mu)
-    wq2, mu2 = twins.edge_limiter(s.pos, s.box, ed.pi, ed.pj, ed.shift, s.vel, gv, mode)
+    KV.edge_limiter(s.pos, s.box, ed.pi, ed.pj, ed.shift, s.vel, gv, mode, eps, wq, mu)
+    wq2, mu2 = twins.edge_limiter(s.pos, s.box, ed.pi, ed.pj, ed.shift, s.vel, gv, mode, eps)
     np.testing.assert_allclose(wq, wq2, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(mu, mu2, rtol=1e-10, atol=1e-12)
     assert np.all((wq >= 0) & (wq <= 1)) and np.all(mu >= 0)
@@ -73,7 +73,7 @@ def test_limiter_vanishes_in_linear_compression(mode):
     ed = delaunay_edges(tess)
     wq, mu = np.empty(ed.n_edges), np.empty(ed.n_edges)
     KV.edge_limiter(pos, box, ed.pi, ed.pj, ed.shift, vel, gv, {"csw": 0, "vanleer": 1}[mode],
-                    wq, mu)
+                    0.0, wq, mu)
     both = inner[ed.pi] & inner[ed.pj]
     dx = pos[ed.pi] - pos[ed.pj] - ed.shift * box
     approaching = np.einsum("ij,ij->i", vel[ed.pi] - vel[ed.pj], dx) < 0
@@ -96,3 +96,4 @@ def test_edge_limited_in_both_schemes_conserves(random_state, method):
     assert heat > 0
     assert np.abs(f.sum(axis=0)).max() < 1e-11 * np.abs(f).sum()
     assert abs(np.sum(f * s.vel) + heat) < 1e-11 * heat
+

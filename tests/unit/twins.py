@@ -380,7 +380,7 @@ def star_velocity_gradient(tets, grad, vel, vstar):
     return out / vstar[:, None, None]
 
 
-def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode):
+def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, eps=0.0):
     dx = pos[pi] - pos[pj] - shift * box
     r = np.linalg.norm(dx, axis=1)
     vdx = np.einsum("ij,ij->i", vel[pi] - vel[pj], dx)
@@ -394,7 +394,7 @@ def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode):
         return np.where(on, 1.0 - psi, 0.0), np.where(on, -vdx / np.where(r > 0, r, 1.0), 0.0)
     sr = np.where(ai * aj > 0, ai / np.where(aj != 0, aj, 1.0), 0.0)
     phi = np.where(ai * aj > 0, np.minimum(1.0, 4 * sr / (1 + sr) ** 2), 0.0)
-    d = vdx - 0.5 * phi * (ai + aj)
+    d = vdx - 0.5 * phi * (ai + aj) - eps * vdx
     mu = np.where(on & (d < 0), -d / np.where(r > 0, r, 1.0), 0.0)
     return np.where(on, 1.0, 0.0), mu
 

@@ -32,6 +32,7 @@ class LimitedEdgeViscosity(ViscosityDefaults):
     def __init__(self, cfg):
         super().__init__(cfg)
         self.mode = {"csw": 0, "vanleer": 1}[cfg.viscosity.limiter]
+        self.eps = cfg.viscosity.limiter_threshold
         mode = cfg.viscosity.limiter_switch
         self.switched = mode == "cd"
         self.switch = CullenDehnenSwitch(cfg.viscosity) if self.switched else None
@@ -45,7 +46,7 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         star_velocity_gradient(mesh.tess.tets, mesh.grad, vel, mesh.vstar, gv)
         wq = np.empty(ed.n_edges)
         mueff = np.empty(ed.n_edges)
-        edge_limiter(pos, box, ed.pi, ed.pj, ed.shift, vel, gv, self.mode, wq, mueff)
+        edge_limiter(pos, box, ed.pi, ed.pj, ed.shift, vel, gv, self.mode, self.eps, wq, mueff)
         return wq, mueff
 
     def apply(self, ctx, folded: bool) -> None:

@@ -10,9 +10,10 @@ KEYS = {
             choices=lambda: tuple(catalog.VISCOSITY_MODELS),
             details="`none`, `tess` (a viscous pressure per compressing tetrahedron, with "
                     "`switch`), `edge` (pairwise Monaghan-type viscosity on the Delaunay edges, "
-                    "with `switch`; docs/method.md section 4, item 4), `edge_limited` (the edge viscosity "
-                    "times 1 - psi, psi the Caramana, Shashkov & Whalen 1998 limiter from the "
-                    "star velocity gradients: off in linear and smooth compression) or `sph` (Monaghan 1992 "
+                    "with `switch`; docs/method.md section 4, item 4), `edge_limited` (the edge "
+                    "viscosity with a limiter from the star velocity gradients, after Caramana, "
+                    "Shashkov & Whalen 1998: off in linear and smooth compression; `limiter`) "
+                    "or `sph` (Monaghan 1992 "
                     "Pi_ij on the SPH pairs, constant alpha, beta times the Balsara factor); "
                     "every model works with both hydro methods; the default depends on the "
                     "method (SPH: `sph`)"),
@@ -32,6 +33,11 @@ KEYS = {
             "Caramana, Shashkov & Whalen 1998 limiter) or 'vanleer' (the jump left after a "
             "van Leer-limited linear reconstruction to the edge midpoint drives q)",
             choices=("csw", "vanleer"), used_by=("viscosity:edge_limited",)),
+        Key("limiter_threshold", float, 0.1, "edge_limited viscosity, 'vanleer': the fraction "
+            "of an edge's velocity jump below which what the reconstruction leaves gets no "
+            "viscosity (a dead zone for smooth compression)", dim="dimensionless",
+            check=(lambda v: 0 <= v < 1, "must be in [0, 1)"),
+            used_by=("viscosity:edge_limited",)),
         Key("limiter_switch", str, "none", "edge_limited viscosity: the Cullen & Dehnen switch "
             "on top of the CSW limiter ('cd') or the constant alpha ('none')",
             choices=("none", "cd"), used_by=("viscosity:edge_limited",)),

@@ -1,0 +1,84 @@
+"""Shock-capturing measurements of docs/shocks.md: the 3D Noh implosion and the Sod tube,
+DTFE and SPH from the same initial conditions.
+
+    python studies/shocks/measure.py noh RUN_DIR...     # analyse finished Noh runs
+    python studies/shocks/measure.py sod N_X LABEL [--set KEY=VALUE ...]
+
+A Noh run is `dtfehydro run problems/noh.toml [--set ...]`; its last snapshot is analysed:
+plateau density = median DTFE (or SPH) density of the particles at r < 0.75 r_s (r_s = t/3),
+pre-shock entropy A/A0 = (P / rho^gamma) / (P0 / rho0^gamma) of the particles at
+1.25 r_s < r < 0.35 (ahead of the smeared shock, inside the gap edge r = 1 - t), with their
+density and radial velocity against the exact inflow.  Sod: L1(rho) over 0.5 < x < 1.5 (as
+benchmarks/validation.py) and the post-shock velocity scatter: std(v_x - v*) / v* over the
+particles of the v = v* plateau (at least 3 cells from its ends), and the transverse
+(v_y, v_z) rms / v* there.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def noh(run_dir: str, gamma: float = 5 / 3) -> dict:
+    from dtfehydro.io.snapshot import read_snapshot
+    from dtfehydro.problems import noh as mod
+    snap = sorted(glob.glob(str(Path(run_dir) / "snapshot_*.h5")))[-1]
+    s = read_snapshot(snap)
+    cfgp = s["config"]["problem"]
+    half, p0 = float(cfgp.get("box_half", 1.0)), float(cfgp.get("p0", 1e-6))
+    t = float(s["time"])
+    r, rhat = mod.radial(s["pos"], half)
+    vr = np.einsum("ij,ij->i", s["vel"], rhat)
+    rho, u = s["rho"], s["u"]
+    A = (gamma - 1) * rho * u / rho ** gamma / p0
+    rs = t / 3
+    plat = r < 0.75 * rs
+    pre = (r > 1.25 * rs) & (r < 0.35)
+    return {"run": run_dir, "N": int(rho.size), "t": t,
+            "plateau_rho": float(np.median(rho[plat])), "n_plateau": int(plat.sum()),
+            "preshock_A": float(np.median(A[pre])),
+            "preshock_A_p90": float(np.percentile(A[pre], 90)),
+            "preshock_rho_over_exact": float(np.median(rho[pre] / (1 + t / r[pre]) ** 2)),
+            "preshock_vr": float(np.median(vr[pre]))}
+
+
+def sod(n_x: int, label: str, extra=()) -> dict:
+    from validation import REGISTRY, run_deck
+    sim, cfg, wall = run_deck("sod", [f"problem.n_x={n_x}", "output.snapshot_dt=0"] + list(extra))
+    s, d = sim.state, sim.deriv
+    mod = REGISTRY["sod"]
+    P, g = dict(cfg.problem.params), cfg.hydro.gamma
+    ex = mod.exact(P, g, s.t, s.pos)
+    x = s.pos[:, 0]
+    win = (x > 0.5) & (x < 1.5)
+    vx = ex["vel"][:, 0]
+    vstar = vx[win][np.argmax(np.abs(vx[win]))]
+    plat = win & (np.abs(vx - vstar) < 1e-6 * abs(vstar))
+    for sh in (-3, 3):
+        p2 = s.pos.copy()
+        p2[:, 0] += sh / n_x
+        plat &= np.abs(mod.exact(P, g, s.t, p2)["vel"][:, 0] - vstar) < 1e-6 * abs(vstar)
+    return {"n_x": n_x, "label": label, "N": s.n,
+            "L1_rho": float(np.mean(np.abs(d.rho[win] - ex["rho"][win]))),
+            "v_scatter": float(np.std(s.vel[plat, 0] - vstar) / abs(vstar)),
+            "v_trans": float(np.sqrt(np.mean(s.vel[plat, 1] ** 2 + s.vel[plat, 2] ** 2))
+                             / abs(vstar)),
+            "energy_drift": float(sim.history[-1]["rel_e_err"]), "steps": s.step,
+            "wall_s": wall}
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "noh":
+        for d in sys.argv[2:]:
+            print(json.dumps(noh(d)))
+    else:
+        args = sys.argv[4:]
+        extra = [a for a in args if a != "--set"]
+        print(json.dumps(sod(int(sys.argv[2]), sys.argv[3], extra)))
