@@ -28,17 +28,27 @@ SMALL = {
 }
 SPH = ["hydro.method=sph", "viscosity.model=sph"]
 
+# The DTFE default viscosity was "tess" until the edge_limited model became the default
+# (issue 12).  Cases whose old checkpoints must restart bitwise (RESTART_CASES), and the
+# variants of the tess model, keep "tess" pinned here, so that their golden files (and the
+# old checkpoints) stay valid; "sod-dtfe-default" follows the current default.
+TESS = ["viscosity.model=tess"]
+_PINNED = {"sod": TESS, "ism_small": TESS}
+
 CASES: list[tuple[str, str, list[str]]] = []
 for _deck in SMALL:
-    CASES.append((f"{_deck}-dtfe", _deck, []))
+    CASES.append((f"{_deck}-dtfe", _deck, list(_PINNED.get(_deck, []))))
     CASES.append((f"{_deck}-sph", _deck, SPH))
 CASES += [
+    ("sod-dtfe-default", "sod", []),
     ("sod-dtfe-edge", "sod", ["viscosity.model=edge"]),
     ("sod-dtfe-sphvisc", "sod", ["viscosity.model=sph"]),
-    ("sod-dtfe-work-noswitch", "sod", ["viscosity.heating=work", "viscosity.switch=none"]),
+    ("sod-dtfe-work-noswitch", "sod", TESS + ["viscosity.heating=work",
+                                              "viscosity.switch=none"]),
     ("sod-dtfe-plain-cond", "sod", ["hydro.flip_remap=none", "hydro.regularise=0",
                                     "hydro.conduction=0.1", "viscosity.model=none"]),
-    ("sod-dtfe-remap-half", "sod", ["hydro.remap_fraction=0.5", "viscosity.alpha_min=0.1"]),
+    ("sod-dtfe-remap-half", "sod", TESS + ["hydro.remap_fraction=0.5",
+                                           "viscosity.alpha_min=0.1"]),
     ("sod-sph-tessvisc", "sod", ["hydro.method=sph", "viscosity.model=tess"]),
     ("sod-sph-edgevisc", "sod", ["hydro.method=sph", "viscosity.model=edge"]),
     ("sod-sph-nobalsara", "sod", SPH + ["viscosity.balsara=false", "hydro.n_neighbours=32"]),

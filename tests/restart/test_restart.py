@@ -22,9 +22,9 @@ from dtfehydro.io.checkpoint import (CheckpointError, latest_checkpoint, list_ch
 from dtfehydro.io.snapshot import SnapshotError, read_snapshot
 
 DECK = Path(__file__).resolve().parents[2] / "problems" / "sod.toml"
-# 576 particles, 13 steps, snapshots at t = 0, 0.02, 0.04, 0.06
+# 576 particles, 10 steps (the default edge_limited viscosity), snapshots at t = 0 ... 0.06
 SMALL = ["problem.n_x=16", "problem.n_yz=2", "run.t_end=0.06", "output.snapshot_dt=0.02"]
-VISCOSITY = {"tess": [], "none": ["viscosity.model=none"],
+VISCOSITY = {"tess": ["viscosity.model=tess"], "edge_limited": [], "none": ["viscosity.model=none"],
              "sph": ["hydro.method=sph", "viscosity.model=sph", "hydro.n_neighbours=32"]}
 
 
@@ -85,7 +85,7 @@ def reference(tmp_path_factory):
     return get
 
 
-@pytest.mark.parametrize("visc", ["tess", "none", "sph"])
+@pytest.mark.parametrize("visc", ["tess", "none", "sph", "edge_limited"])
 def test_restart_is_bitwise(visc, tmp_path, reference, caplog):
     ref = reference(visc)
     out = tmp_path / "run"
@@ -114,7 +114,7 @@ def test_stop_file_checkpoints_and_restarts_bitwise(tmp_path, reference):
     assert not (out / "stop").exists()                       # consumed
     assert [p.name for p in list_checkpoints(out / "checkpoints")] == ["checkpoint_000005.h5"]
     assert restart(out) == 0
-    assert_same_run(reference("tess"), out)
+    assert_same_run(reference("edge_limited"), out)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -132,7 +132,7 @@ def test_signal_checkpoints_and_restarts_bitwise(sig, tmp_path, reference, monke
     assert run(out) == 128 + sig                # 143 for SIGTERM, 130 for SIGINT
     assert [p.name for p in list_checkpoints(out / "checkpoints")] == ["checkpoint_000004.h5"]
     assert restart(out) == 0
-    assert_same_run(reference("tess"), out)
+    assert_same_run(reference("edge_limited"), out)
 
 
 def test_wall_limit_checkpoints_and_exits_0(tmp_path):
@@ -169,7 +169,7 @@ def test_kill_9_during_checkpoint_write_leaves_a_restartable_run(tmp_path, refer
     assert (out / "checkpoints" / "checkpoint_000006.h5.tmp").exists()   # the torn write
     assert restart(out) == 0
     assert not list((out / "checkpoints").glob("*.tmp"))
-    assert_same_run(reference("tess"), out)
+    assert_same_run(reference("edge_limited"), out)
 
 
 def test_damaged_newest_checkpoint_falls_back(tmp_path, reference, caplog):
@@ -184,7 +184,7 @@ def test_damaged_newest_checkpoint_falls_back(tmp_path, reference, caplog):
     assert f"skipping damaged checkpoint: {newest}" in caplog.text
     assert "falling back to the previous good checkpoint" in caplog.text
     assert "checkpoint_000006.h5" in caplog.text
-    assert_same_run(reference("tess"), out)
+    assert_same_run(reference("edge_limited"), out)
 
 
 def _flip_bytes(path, dataset):
@@ -234,7 +234,7 @@ def test_snapshot_write_is_independent_of_checkpoint_settings(tmp_path, referenc
     out = tmp_path / "run"
     assert run(out, "checkpoint.every_steps=1", "checkpoint.keep=2") == 0
     assert len(list_checkpoints(out / "checkpoints")) == 2
-    assert_same_run(reference("tess"), out)
+    assert_same_run(reference("edge_limited"), out)
 
 
 
@@ -268,7 +268,7 @@ def test_every_tessellation_backend_gives_bitwise_the_same_run(settings, tmp_pat
     3 slabs along it) give bitwise the same run as the default (numba)."""
     import dtfehydro.geometry.tessellation as T
     monkeypatch.setattr(T, "PARALLEL_MIN", 10)
-    ref = reference("tess")
+    ref = reference("edge_limited")
     out = tmp_path / "run"
     assert run(out, *settings) == 0
     assert_same_run(ref, out)

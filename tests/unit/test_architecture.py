@@ -108,4 +108,4 @@ def test_unused_keys_warn_and_sph_twin_defaults(tmp_path):
     cfg = load_config(deck, ["hydro.method=sph", "viscosity.model=tess"])
     assert cfg.viscosity.model == "tess" and not cfg.warnings
     cfg = load_config(deck, ["hydro.regularise=0.3"])
-    assert cfg.viscosity.model == "tess" and cfg.run.name == "noise" and not cfg.warnings
+    assert cfg.viscosity.model == "edge_limited" and cfg.run.name == "noise" and not cfg.warnings

@@ -72,7 +72,7 @@ def test_check_prints_resolved_toml(tmp_path, fake, capsys):
     import tomllib
     d = tomllib.loads(out)
     assert d["problem"] == {"type": "fake", "n": 8, "rho": 1.0}
-    assert d["run"]["name"] == "d" and d["viscosity"]["model"] == "tess"
+    assert d["run"]["name"] == "d" and d["viscosity"]["model"] == "edge_limited"
 
 
 def test_check_error_exit_2(tmp_path, fake, capsys):

@@ -57,7 +57,7 @@ def test_defaults_filled(tmp_path):
     assert cfg.hydro.method == "dtfe" and cfg.hydro.gamma == 5.0 / 3.0
     v = cfg.viscosity
     assert (v.model, v.alpha, v.beta, v.switch, v.alpha_min, v.decay) == \
-        ("tess", 1.0, 2.0, "cd", 0.0, 0.2)
+        ("edge_limited", 1.0, 2.0, "cd", 0.0, 0.2)
     assert cfg.tessellation.margin == 3.0
     assert cfg.tessellation.backend == os.environ.get("DTFEHYDRO_TESSELLATION_BACKEND", "numba")
     assert cfg.problem.type == "fake"

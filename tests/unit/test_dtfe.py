@@ -136,7 +136,7 @@ def test_uniform_pressure_gives_zero_acceleration(random_state):
     assert np.max(np.abs(d.acc)) < 1e-12 * scale
 
 
-@pytest.mark.parametrize("visc", ["none", "tess", "edge"])
+@pytest.mark.parametrize("visc", ["none", "tess", "edge", "edge_limited"])
 def test_momentum_and_energy_rates_vanish(random_state, visc):
     s = random_state
     s.extra["alpha"] = np.random.default_rng(2).random(s.n)

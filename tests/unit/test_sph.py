@@ -138,7 +138,7 @@ def test_kernel_normalised_and_gradient_consistent():
 
 
 COMBOS = [("sph", "none"), ("sph", "sph"), ("sph", "tess"), ("sph", "edge"), ("dtfe", "sph"),
-          ("dtfe", "edge")]
+          ("dtfe", "edge"), ("dtfe", "edge_limited"), ("sph", "edge_limited")]
 
 
 @pytest.mark.parametrize("method,visc", COMBOS)

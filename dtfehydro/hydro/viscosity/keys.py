@@ -6,7 +6,7 @@ _ALL = ("viscosity:tess", "viscosity:edge", "viscosity:edge_limited", "viscosity
 _SWITCHED = ("viscosity:tess", "viscosity:edge", "viscosity:edge_limited")
 KEYS = {
     "viscosity": [
-        Key("model", str, "tess", "artificial viscosity",
+        Key("model", str, "edge_limited", "artificial viscosity",
             choices=lambda: tuple(catalog.VISCOSITY_MODELS),
             details="`none`, `tess` (a viscous pressure per compressing tetrahedron, with "
                     "`switch`), `edge` (pairwise Monaghan-type viscosity on the Delaunay edges, "
@@ -16,7 +16,7 @@ KEYS = {
                     "or `sph` (Monaghan 1992 "
                     "Pi_ij on the SPH pairs, constant alpha, beta times the Balsara factor); "
                     "every model works with both hydro methods; the default depends on the "
-                    "method (SPH: `sph`)"),
+                    "method (DTFE: `edge_limited`; SPH: `sph`)"),
         Key("balsara", bool, True, "SPH-kernel viscosity: Balsara (1995) shear factor",
             used_by=("sph", "viscosity:sph")),
         Key("heating", str, "equal", "tess viscosity: how a tetrahedron's viscous heat is shared "
