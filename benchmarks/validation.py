@@ -393,6 +393,39 @@ def _summary(res: dict) -> list:
     return out + [""]
 
 
+# measured by studies/shocks/measure.py (docs/shocks.md), not by this script: kept verbatim
+SHOCKS_SECTION = """## Shock capturing: DTFE (edge_limited) and SPH side by side (issue 12)
+
+Measured with studies/shocks/measure.py (details, more rows and the method: docs/shocks.md);
+not yet rerun by this script.  The DTFE default viscosity is now `edge_limited` (the
+Delaunay-edge viscosity with a CSW-type limiter); the other DTFE rows of this page were
+measured with the previous default (`tess` with the CD switch).  Same initial conditions and N
+for both methods.
+
+| quantity | DTFE | SPH | better |
+|---|---|---|---|
+| Noh 3D, N = 27,648, t = 0.6: plateau density (exact 64) | 52.4 | 26.6 | DTFE |
+| Noh 3D, N = 27,648: pre-shock entropy A/A0 (median; exact 1) | 1.04 | 7.2e3 | DTFE |
+| Noh 3D, N = 27,648: pre-shock density / exact | 1.009 | 1.18 | DTFE |
+| Noh 3D, N = 27,648: pre-shock v_r (exact -1) | -1.000 | -0.90 | DTFE |
+| Sod, n_x = 64: L1(rho) | 0.0180 | 0.0073 | SPH |
+| Sod, n_x = 128: L1(rho) (DTFE: threshold 0) | 0.0141 | 0.0067 | SPH |
+| Sod, n_x = 64: post-shock v_x scatter / v* | 3.4% | 1.6% | SPH |
+| Sod, n_x = 128: post-shock v_x scatter / v* (DTFE: threshold 0) | 2.0% | 1.2% | SPH |
+| Sod, n_x = 64: post-shock transverse v / v* | 0.47% | 1.1% | DTFE |
+| noise, glass at rest, 5 crossings: transverse v_rms / c_s | 1.6e-4 | 1.05e-2 | DTFE |
+| noise, glass at rest: energy drift | -4.9e-8 | +1.0e-6 | DTFE |
+| noise, glass at rest: DTFE density scatter (start 3.2%) | 16.6% | (SPH density 0.9%) | SPH |
+
+With the old default (`tess`) the Noh shock does not form (N = 3456: the run blows up at
+t = 0.52; N = 27,648: plateau ~3, issue 12), and Sod n_x = 64 gives L1 0.0189, v_x scatter
+5.5%, transverse 2.4%.  The Sod deficit is in the rarefaction, not at the shock
+(docs/shocks.md).
+
+![Noh](figures/noh.png)
+"""
+
+
 def write_page(res: dict) -> None:
     g = lambda k, f="{:.3g}": (lambda r: f.format(r[k]))  # noqa: E731
     parts = ["# Validation\n",
@@ -406,6 +439,7 @@ def write_page(res: dict) -> None:
              "box volumes, exact uniform density on BCC, kernels equal to their NumPy twins) "
              "are unit tests: tests/unit/test_dtfe.py, tests/unit/test_kernels.py.\n"]
     parts += _summary(res)
+    parts += [SHOCKS_SECTION]
     parts += ["## What SPH numbers are sensible, and where that comes from\n",
               "The SPH mode is the standard scheme (Hernquist & Katz 1989 symmetrised density, "
               "M4 cubic spline with 40 neighbours, Monaghan 1992 viscosity with the Balsara 1995 "
