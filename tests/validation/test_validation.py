@@ -47,7 +47,7 @@ def test_gresho_l1_decreases_with_resolution():
 
 def test_default_cure_controls_flip_noise():
     plain = V.noise("plain (no remap, no viscosity)", n=10, t_end=3.0)
-    cured = V.noise("remap + regularise 0.5 + CD viscosity", n=10, t_end=3.0)
+    cured = V.noise("default (remap + regularise 0.5 + edge_limited)", n=10, t_end=3.0)
     assert cured["v_trans_final"] < 0.2 * plain["v_trans_final"]
     assert abs(cured["energy_drift"]) < 1e-4
 
