@@ -419,6 +419,10 @@ for both methods.
 | noise, glass at rest, 5 crossings: transverse v_rms / c_s | 1.6e-4 | 1.05e-2 | DTFE |
 | noise, glass at rest: energy drift | -4.9e-8 | +1.0e-6 | DTFE |
 | noise, glass at rest: DTFE density scatter (start 3.2%) | 16.6% | (SPH density 0.9%) | SPH |
+| 1% sound wave on the glass: damping per period | 4.9% | 10.3% | DTFE |
+| 1% sound wave on the glass: phase speed / c_s | 0.979 | 0.996 | SPH |
+| Sedov, n = 16: R_KE / R - 1 (edge_limited; the deck's edge: -1.2%) | +0.46% | -0.23% | SPH |
+| Sedov, n = 16: kinetic share of E (exact 0.283; edge: 0.313) | 0.346 | | |
 
 With the old default (`tess`) the Noh shock does not form (N = 3456: the run blows up at
 t = 0.52; N = 27,648: plateau ~3, issue 12), and Sod n_x = 64 gives L1 0.0189, v_x scatter
