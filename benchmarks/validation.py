@@ -412,9 +412,9 @@ for both methods.
 | Noh 3D, N = 27,648: pre-shock density / exact | 1.009 | 1.18 | DTFE |
 | Noh 3D, N = 27,648: pre-shock v_r (exact -1) | -1.000 | -0.90 | DTFE |
 | Sod, n_x = 64: L1(rho) | 0.0180 | 0.0073 | SPH |
-| Sod, n_x = 128: L1(rho) (DTFE: threshold 0) | 0.0141 | 0.0067 | SPH |
+| Sod, n_x = 128: L1(rho) | 0.0149 | 0.0067 | SPH |
 | Sod, n_x = 64: post-shock v_x scatter / v* | 3.4% | 1.6% | SPH |
-| Sod, n_x = 128: post-shock v_x scatter / v* (DTFE: threshold 0) | 2.0% | 1.2% | SPH |
+| Sod, n_x = 128: post-shock v_x scatter / v* | 2.5% | 1.2% | SPH |
 | Sod, n_x = 64: post-shock transverse v / v* | 0.47% | 1.1% | DTFE |
 | noise, glass at rest, 5 crossings: transverse v_rms / c_s | 1.6e-4 | 1.05e-2 | DTFE |
 | noise, glass at rest: energy drift | -4.9e-8 | +1.0e-6 | DTFE |
