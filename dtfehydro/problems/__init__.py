@@ -6,7 +6,7 @@ See docs/architecture.md ("Problems" contract).  ``REGISTRY`` maps the deck's
 ``--problem module.py`` or the entry-point group ``dtfehydro.problems``
 (dtfehydro/problems/plugins.py, docs/howto-own-problem.md).
 """
-from dtfehydro.problems import gresho, ism, noise, sedov, sod, soundwave
+from dtfehydro.problems import gresho, ism, noh, noise, sedov, sod, soundwave
 from dtfehydro.problems._common import inline_param_docs as _inline_param_docs
 from dtfehydro.problems.plugins import ProblemRegistry
 
@@ -15,6 +15,7 @@ REGISTRY = ProblemRegistry({
     "sod": sod,
     "sedov": sedov,
     "gresho": gresho,
+    "noh": noh,
     "noise": noise,
     "ism": ism,
 })

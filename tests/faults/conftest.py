@@ -12,7 +12,10 @@ from dtfehydro.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 DECK = ROOT / "problems" / "sod.toml"
-SMALL = ["problem.n_x=16", "problem.n_yz=2", "run.t_end=0.06", "output.snapshot_dt=0.02"]
+# the switched tess viscosity: its checkpoints carry per-particle switch state (State/extra),
+# which the damage tests rename and flip
+SMALL = ["problem.n_x=16", "problem.n_yz=2", "run.t_end=0.06", "output.snapshot_dt=0.02",
+         "viscosity.model=tess"]
 
 
 def sets(settings):
