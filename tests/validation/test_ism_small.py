@@ -23,10 +23,11 @@ def _spread(snap):
     return hi - lo
 
 
-# minima at 15 Myr (mass below 1000 K, volume above 5000 K, rho_max/rho_min), ~25% under the
+# minima at 15 Myr (mass below 1000 K, volume above 5000 K, rho_max/rho_min), under the
 # measured values (docs/ism.md): the instability's growth from glass noise is not bitwise
-# portable across tessellation backends and thread counts
-LIMITS = {"dtfe": (0.4, 0.5, 100.0), "sph": (0.3, 0.35, 10.0)}
+# portable across tessellation backends and thread counts.  DTFE (default edge_limited
+# viscosity) must pass the issue's own two-phase test (contrast >= 1e3; measured 2.3e3)
+LIMITS = {"dtfe": (0.4, 0.5, 1000.0), "sph": (0.3, 0.35, 10.0)}
 
 
 @pytest.mark.parametrize("mode_id,mode", [("dtfe", []),
@@ -49,9 +50,8 @@ def test_ism_small_separates_into_two_phases(mode_id, mode, tmp_path):
     # ... and then the instability spreads temperatures and densities apart
     assert _spread(snaps[15.0]) > 1.5 * _spread(snaps[5.0])
     assert s15["rho_max"] > s5["rho_max"] and s15["rho_min"] < s5["rho_min"]
-    # two phases by mass and volume by 15 Myr (docs/ism.md), measured at 8k: DTFE 0.51 of the
-    # mass below 1000 K, 0.66 of the volume above 5000 K, contrast 226; SPH (slower to
-    # condense) 0.39, 0.46, 23
+    # two phases by 15 Myr (docs/ism.md), measured at 8k: DTFE 0.48 of the mass below 1000 K,
+    # 0.69 of the volume above 5000 K, contrast 2.3e3; SPH (slower to condense) 0.39, 0.46, 23
     lim = LIMITS[mode_id]
     assert s15["mass_below_1000"] >= lim[0] and s15["volume_warm"] >= lim[1]
     assert s15["contrast"] >= lim[2]
