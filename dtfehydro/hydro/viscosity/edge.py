@@ -12,6 +12,21 @@ from dtfehydro.hydro.viscosity.switch import CullenDehnenSwitch
 from dtfehydro.kernels.viscosity import edge_signal_timestep, edge_viscosity, edge_volume_sum
 
 
+def edges_and_volumes(mesh):
+    """The Delaunay edges of the mesh and the summed volume of the tetrahedra around each."""
+    ed = delaunay_edges(mesh.tess)
+    svol = np.empty(ed.n_edges)
+    edge_volume_sum(ed.tet_edge, mesh.vol, svol)
+    return ed, svol
+
+
+def edge_courant(state, mesh, spacing, cs, alpha, boa) -> float:
+    """The edge viscosity's signal-speed time step (before the cfl factor)."""
+    ed = delaunay_edges(mesh.tess)
+    return float(edge_signal_timestep(state.pos, mesh.tess.box, ed.pi, ed.pj, ed.shift,
+                                      state.vel, spacing, cs, alpha, boa))
+
+
 @register_viscosity
 class EdgeViscosity(ViscosityDefaults):
     name = "edge"
@@ -23,19 +38,13 @@ class EdgeViscosity(ViscosityDefaults):
         self.switch = CullenDehnenSwitch(cfg.viscosity)
 
     def apply(self, ctx, folded: bool) -> None:
-        m = ctx.mesh
-        tess = m.tess
-        ed = delaunay_edges(tess)
-        svol = np.empty(ed.n_edges)
-        edge_volume_sum(ed.tet_edge, m.vol, svol)
+        ed, svol = edges_and_volumes(ctx.mesh)
         q = np.empty(ed.n_edges)
-        edge_viscosity(ctx.pos, tess.box, ed.pi, ed.pj, ed.shift, svol, ctx.vel, ctx.rho, ctx.cs,
+        edge_viscosity(ctx.pos, ctx.mesh.tess.box, ed.pi, ed.pj, ed.shift, svol, ctx.vel,
+                       ctx.rho, ctx.cs,
                        alpha_of(ctx.state, self.alpha), self.boa, ctx.state.mass, ctx.acc,
                        ctx.dudt, q)
         ctx.out["q_edge"] = q
 
     def courant(self, state, mesh, cs, spacing) -> float:
-        ed = delaunay_edges(mesh.tess)
-        return float(edge_signal_timestep(state.pos, mesh.tess.box, ed.pi, ed.pj, ed.shift,
-                                          state.vel, spacing, cs, alpha_of(state, self.alpha),
-                                          self.boa))
+        return edge_courant(state, mesh, spacing, cs, alpha_of(state, self.alpha), self.boa)

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtfehydro.geometry.tessellation import delaunay_edges
 from dtfehydro.hydro.base import alpha_of, register_viscosity
 from dtfehydro.hydro.viscosity.none import ViscosityDefaults
 from dtfehydro.hydro.viscosity.switch import CullenDehnenSwitch
-from dtfehydro.kernels.viscosity import (edge_limiter, edge_signal_timestep, edge_volume_sum,
-                                         limited_edge_viscosity, star_velocity_gradient)
+from dtfehydro.hydro.viscosity.edge import edge_courant, edges_and_volumes
+from dtfehydro.kernels.viscosity import (edge_limiter, limited_edge_viscosity,
+                                         star_velocity_gradient)
 
 
 @register_viscosity
@@ -52,9 +52,7 @@ class LimitedEdgeViscosity(ViscosityDefaults):
     def apply(self, ctx, folded: bool) -> None:
         m = ctx.mesh
         tess = m.tess
-        ed = delaunay_edges(tess)
-        svol = np.empty(ed.n_edges)
-        edge_volume_sum(ed.tet_edge, m.vol, svol)
+        ed, svol = edges_and_volumes(m)
         wq, mueff = self.limiter(ctx.pos, tess.box, ed, ctx.vel, m)
         q = np.empty(ed.n_edges)
         limited_edge_viscosity(ctx.pos, tess.box, ed.pi, ed.pj, ed.shift, svol, ctx.vel, wq,
@@ -64,6 +62,4 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         ctx.out["q_edge"] = q
 
     def courant(self, state, mesh, cs, spacing) -> float:
-        ed = delaunay_edges(mesh.tess)
-        return float(edge_signal_timestep(state.pos, mesh.tess.box, ed.pi, ed.pj, ed.shift,
-                                          state.vel, spacing, cs, self._alpha(state), self.boa))
+        return edge_courant(state, mesh, spacing, cs, self._alpha(state), self.boa)
