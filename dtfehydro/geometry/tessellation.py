@@ -469,3 +469,15 @@ class FlipCounter:
         elif not first:
             self.changed = 0
         self.keys = keys
+
+    def memory(self) -> dict:
+        """What a checkpoint keeps of it (the count of the last step)."""
+        return {"changed_tets": int(self.changed)}
+
+    def recall(self, memory: dict) -> None:
+        self.changed = int(memory.get("changed_tets", 0))
+
+    def columns(self, tess: Tessellation | None) -> dict:
+        """The diagnostics.csv columns of a tessellation (zeros without one)."""
+        return {"n_tets": tess.n_tets if tess is not None else 0, "changed_tets": self.changed,
+                "margin": tess.margin if tess is not None else 0.0}

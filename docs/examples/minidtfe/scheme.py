@@ -70,14 +70,13 @@ class MiniDTFE:
         self.flips.observe(d.mesh.tess, first)
 
     def memory(self):
-        return {"changed_tets": self.flips.changed}
+        return self.flips.memory()
 
     def recall(self, memory):
-        self.flips.changed = int(memory.get("changed_tets", 0))
+        self.flips.recall(memory)
 
     def diagnostics(self, state, d):
-        t = d.mesh.tess
-        return {"n_tets": t.n_tets, "changed_tets": self.flips.changed, "margin": t.margin}
+        return self.flips.columns(d.mesh.tess)
 
     def checkpoint_arrays(self, d):
         arrays, scalars = dataclass_arrays(d, skip=("mesh",))

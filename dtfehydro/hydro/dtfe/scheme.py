@@ -236,17 +236,16 @@ class DTFEScheme:
         }
 
     def memory(self) -> dict:
-        return {"changed_tets": int(self.flips.changed)}
+        return self.flips.memory()
 
     def recall(self, memory: dict) -> None:
-        self.flips.changed = int(memory.get("changed_tets", 0))
+        self.flips.recall(memory)
 
     def observe(self, d: DTFEDerivatives, first: bool = False) -> None:
         self.flips.observe(d.tess, first)
 
-    def diagnostics(self, state: ParticleState, d: DTFEDerivatives) -> dict:
-        return {"n_tets": d.tess.n_tets, "changed_tets": self.flips.changed,
-                "margin": d.tess.margin}
+    def diagnostics(self, state, d: DTFEDerivatives) -> dict:
+        return self.flips.columns(d.tess)
 
     def checkpoint_arrays(self, d: DTFEDerivatives):
         arrays, scalars = dataclass_arrays(d, skip=("mesh",))

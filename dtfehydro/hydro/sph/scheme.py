@@ -134,18 +134,16 @@ class SPHScheme:
         return f
 
     def memory(self) -> dict:
-        return {"changed_tets": int(self.flips.changed)}
+        return self.flips.memory()
 
     def recall(self, memory: dict) -> None:
-        self.flips.changed = int(memory.get("changed_tets", 0))
+        self.flips.recall(memory)
 
     def observe(self, d: SPHDerivatives, first: bool = False) -> None:
         self.flips.observe(d.mesh.tess if d.mesh is not None else None, first)
 
     def diagnostics(self, state, d: SPHDerivatives) -> dict:
-        t = d.mesh.tess if d.mesh is not None else None
-        return {"n_tets": t.n_tets if t is not None else 0, "changed_tets": self.flips.changed,
-                "margin": t.margin if t is not None else 0.0}
+        return self.flips.columns(d.mesh.tess if d.mesh is not None else None)
 
     def checkpoint_arrays(self, d: SPHDerivatives):
         return dataclass_arrays(d, skip=("mesh",))
