@@ -229,3 +229,23 @@ def test_noise_glass():
     assert np.sum(st.mass) == pytest.approx(1.0)
     assert np.all(st.pos >= 0) and np.all(st.pos < 1)
     assert np.array_equal(st.ids, np.arange(128))
+
+
+def test_noise_narrow_box_wave():
+    """problem.width: a 1 x w x w box with 2 n^3 w^2 particles; the wave's density is
+    rho0 (1 + A sin kx) along x there too (the DTFE density of the BCC IC); bad widths are
+    refused with the key named."""
+    from dtfehydro.geometry.tessellation import periodic_delaunay
+    from dtfehydro.geometry.volumes import star_volumes, tet_volumes
+    mod = REGISTRY["noise"]
+    st = mod.make_ic(params("noise", lattice="bcc", n=16, width=0.25, amplitude=0.01), G)
+    assert st.n == 2 * 16 * 4 * 4
+    np.testing.assert_array_equal(st.box, [1.0, 0.25, 0.25])
+    assert np.sum(st.mass) == pytest.approx(0.0625)
+    tess = periodic_delaunay(st.pos, st.box, backend="numba", threads=1)
+    rho = 4 * st.mass / star_volumes(tess, tet_volumes(tess, st.pos)[0])
+    exact = 1 + 0.01 * np.sin(2 * np.pi * st.pos[:, 0])
+    assert np.max(np.abs(rho - exact)) < 2e-4          # second order: ~ A (k dx)^2
+    for bad in (0.3, 0.0, 1.5, 0.0625):
+        with pytest.raises(ValueError, match="width"):
+            mod.make_ic(params("noise", lattice="bcc", n=16, width=bad), G)

@@ -128,3 +128,71 @@ def test_entropy_jump_keeps_the_phases_unmixed():
     u[hot] *= 30.0
     mass_remap(mass, vel, u, vo, vn, t0.tets, t1.tets)
     assert abs(mass[hot].sum() - m_hot) > 1e-6 * m_hot
+
+
+def _cluster_setup(k_rate):
+    """The flipped pair of seed 7 (four clusters), subsonic random velocities (c ~ 1), and
+    cluster 1 (10 particles) given the velocity field k_rate (x - x_c) about its centre:
+    |k_rate| = 100 makes its velocity differences ~ 10 c."""
+    from dtfehydro.hydro.dtfe.remap import _plan
+
+    rng, t0, t1, vo, vn = _flipped_pair(seed=7, step=0.01)
+    n = vo.size
+    mass, vel, u = _fields(rng, n)
+    vel *= 0.01
+    nodes, phi, ea, eb, comp = _plan(vo, vn, t0.tets, t1.tets, 1e-12)
+    assert comp.max() >= 2 and np.count_nonzero(comp == 1) >= 5
+    return rng, t0, t1, vo, vn, mass, vel, u, nodes, comp
+
+
+def _remap_with_cluster_flow(k_rate, grad_rate):
+    rng, t0, t1, vo, vn, mass, vel, u, nodes, comp = _cluster_setup(k_rate)
+    # the positions the pair's new tessellation was built at (_flipped_pair's moved set)
+    rng2 = np.random.default_rng(7)
+    p0 = rng2.random((vo.size, 3))
+    pos = np.mod(p0 + 0.01 * vo.size ** (-1 / 3) * rng2.standard_normal((vo.size, 3)), 1.0)
+    box = np.ones(3)
+    mem = nodes[comp == 1]
+    xc = pos[mem[0]]
+    d = pos[mem] - xc
+    d -= np.round(d)
+    vel[mem] = k_rate * d
+    cs = np.sqrt(5 / 3 * 2 / 3 * u)
+    g = np.zeros((vo.size, 3, 3))
+    g[:] = grad_rate * np.eye(3)
+    ref = [a.copy() for a in (mass, vel, u)]
+    mass_remap(*ref, vo, vn, t0.tets, t1.tets)     # no switch: every cluster remapped
+    before = [a.copy() for a in (mass, vel, u)]
+    e0 = np.sum(mass * (u + 0.5 * np.sum(vel * vel, axis=1)))
+    p0 = (mass[:, None] * vel).sum(axis=0)
+    k = mass_remap(mass, vel, u, vo, vn, t0.tets, t1.tets, mach=1.0, cs=cs, pos=pos,
+                   box=box, gradv=lambda: g)
+    e1 = np.sum(mass * (u + 0.5 * np.sum(vel * vel, axis=1)))
+    assert abs(e1 - e0) < 1e-13 * e0
+    np.testing.assert_allclose((mass[:, None] * vel).sum(axis=0), p0, rtol=0,
+                               atol=1e-13 * mass.sum())
+    return k, (mass, vel, u), before, ref, nodes, comp
+
+
+@pytest.mark.parametrize("k_rate, grad_rate", [(100.0, 0.0), (-100.0, -100.0)])
+def test_remap_mach_leaves_smooth_supersonic_clusters_alone(k_rate, grad_rate):
+    """remap_mach: a cluster in smooth supersonic flow (velocity differences ~ 10 c, an
+    expansion, or a compression that the star velocity gradient predicts) is left exactly as
+    it was (the plain treatment); the other clusters are remapped exactly as without the
+    switch; mass, momentum and energy stay exact."""
+    k, new, before, ref, nodes, comp = _remap_with_cluster_flow(k_rate, grad_rate)
+    fast, slow = nodes[comp == 1], nodes[comp != 1]
+    assert k == slow.size
+    for a, b, r in zip(new, before, ref):
+        assert np.array_equal(a[fast], b[fast])                   # untouched, bitwise
+        assert not np.allclose(r[fast], b[fast])                  # (the remap would move it)
+        np.testing.assert_allclose(a[slow], r[slow], rtol=1e-12)  # as without the switch
+
+
+def test_remap_mach_remaps_at_a_shock():
+    """The same supersonic compression, but not predicted by the gradients (zero: a jump, as
+    at a shock front): the cluster is remapped as without the switch."""
+    k, new, before, ref, nodes, comp = _remap_with_cluster_flow(-100.0, 0.0)
+    assert k == nodes.size
+    for a, r in zip(new, ref):
+        np.testing.assert_allclose(a[nodes], r[nodes], rtol=1e-12)

@@ -17,6 +17,13 @@ KEYS = {
             "(0 = mass everywhere)", dim="dimensionless",
             check=(lambda v: v == 0 or v > 1, "must be 0 (off) or > 1"), used_by=_DTFE,
             details="docs/shocks.md; measured on the ISM, not the default"),
+        Key("remap_mach", float, 1.0, "mass remap: a flip cluster whose neighbours' velocity "
+            "differences exceed remap_mach times their sound speed is left alone (the plain "
+            "treatment: in supersonic relative motion the remap's momentum mixing perturbs the "
+            "flow more than the pressure jump it removes; 0 = remap everywhere)",
+            dim="dimensionless", check=NONNEG, used_by=_DTFE,
+            details="docs/shocks.md (the Noh inflow); default 1 since the third issue-12 "
+                    "session (0 before)"),
         Key("remap_fraction", float, 1.0, "fraction f of a flip's pressure jump that the remap "
             "removes (u *= (V_new/V_old)^f); 1 keeps P continuous", dim="dimensionless",
             check=(lambda v: 0 <= v <= 1, "must be in [0, 1]"), used_by=_DTFE),

@@ -133,7 +133,9 @@ def _plan(vstar_old, vstar_new, tets_old, tets_new, tol):
 
 
 def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel=(),
-               tol: float = 1e-12, entropy_jump: float = 0.0, gamma: float = 5.0 / 3.0) -> int:
+               tol: float = 1e-12, entropy_jump: float = 0.0, gamma: float = 5.0 / 3.0,
+               mach: float = 0.0, cs=None, pos=None, box=None, gradv=None,
+               smooth_eps: float = 0.1) -> int:
     """Move the mass, momentum and energy that the flips between ``tets_old`` and ``tets_new``
     re-assign (module docstring).  Updates ``mass``, ``vel``, ``u`` in place (and every array
     of ``extra_vel``, further velocity fields carried with the same mass fluxes, e.g. the
@@ -143,7 +145,14 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
     rho^gamma differ by more than this factor (a contact, a phase boundary); the volume such
     an edge moves changes the two particles' densities instead, with u rescaled to keep their
     pressures (the pressure remap, its energy residual returned within the cluster), so gas
-    of different entropy is never mixed."""
+    of different entropy is never mixed.
+
+    ``mach`` > 0 (with ``cs`` the sound speeds, ``pos`` and ``box`` the positions and
+    ``gradv`` a callable returning the star velocity gradients): a cluster in smooth
+    supersonic flow (its velocity differences along some edge exceed ``mach`` times the edge's
+    mean sound speed, and none of its edges compresses beyond what the linear reconstruction
+    predicts: no shock) is left as it is (mass, velocity and u untouched: the plain scheme's
+    treatment, ``flip_remap = "none"``), see :func:`smooth_supersonic_clusters`."""
     plan = _plan(vstar_old, vstar_new, tets_old, tets_new, tol)
     if plan is None:
         return 0
@@ -155,6 +164,16 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
     recv = np.where(give, eb, ea)
     amount = np.abs(flux)
     keep = amount > 0
+    skip = None
+    if mach > 0.0:
+        skip = smooth_supersonic_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, mach,
+                                          smooth_eps)
+        if np.all(skip):
+            return 0
+        if np.any(skip):
+            keep &= ~skip[ea]
+        else:
+            skip = None
     blocked_nodes = None
     if entropy_jump > 1.0:
         rho = 4.0 * mass[nodes] / vstar_old[nodes]
@@ -190,11 +209,59 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
             if blocked_nodes is not None:
                 u_new = _pressure_part(u_new, m_new, vol, vstar_new[nodes], blocked_nodes,
                                        comp)
+    if skip is not None:            # left exactly as they were (no round-off of p / m)
+        live = ~skip
+        nodes, u_new, m_new = nodes[live], u_new[live], m_new[live]
+        new_vel = [vn[live] for vn in new_vel]
     for field, vn in zip(fields, new_vel):
         field[nodes] = vn
     u[nodes] = u_new
     mass[nodes] = m_new
-    return int(k)
+    return int(nodes.size)
+
+
+def smooth_supersonic_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, mach,
+                               eps=0.1):
+    """Boolean per cluster node: True where the node's cluster is in smooth supersonic flow:
+    some edge (a, b) has |v_a - v_b| > mach (c_a + c_b) / 2, and no edge is shock-like (its
+    approach speed beyond what the ends' star velocity gradients predict, after the van Leer
+    limiter of the edge_limited viscosity, exceeds the dead zone eps: the test of
+    kernels.viscosity.edge_limiter, mode 1).
+
+    Why.  The two treatments of a flip perturb the velocities differently.  Left alone
+    (the plain scheme), a flip's volume jump dV / V is a pressure jump that kicks the particles
+    by ~ c dV / V.  Remapped, the moved mass mixes the momenta of neighbours whose velocities
+    differ by dv, a kick of ~ (dV / V) dv (the kinetic energy of the mixing, restored into the
+    velocity differences, is noise that the viscosity turns into heat).  Where the neighbours'
+    velocity differences are supersonic and smooth (a cold converging inflow: the Noh problem,
+    c ~ 1e-3 against dv ~ 0.1) the remap is the larger perturbation, and the pressure it
+    protects is dynamically negligible: the flip is left alone.  At a shock the mixing is
+    dissipation where dissipation belongs (a Sedov front running into cold gas); subsonic
+    flows (waves, contacts, shear layers, the ISM, the gas behind a shock) remap as before."""
+    a, b = nodes[ea], nodes[eb]
+    dvel = vel[a] - vel[b]
+    dv = np.sqrt(np.einsum("ij,ij->i", dvel, dvel))
+    fast = dv > mach * 0.5 * (cs[a] + cs[b])
+    ncomp = int(comp.max()) + 1
+    bad = np.zeros(ncomp, dtype=bool)
+    if not np.any(fast):
+        return bad[comp]
+    bad[comp[ea[fast]]] = True
+    cand = bad[comp[ea]]                     # the edges of the supersonic clusters
+    a, b, dvel = a[cand], b[cand], dvel[cand]
+    x = pos[a] - pos[b]
+    x -= box * np.round(x / box)
+    g = gradv()
+    ga = np.einsum("ij,ijk,ik->i", x, g[a], x)
+    gb = np.einsum("ij,ijk,ik->i", x, g[b], x)
+    dvx = np.einsum("ij,ij->i", dvel, x)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sr = np.where(ga * gb > 0, ga / gb, 0.0)
+        phi = np.where(ga * gb > 0, np.minimum(1.0, 4.0 * sr / (1.0 + sr) ** 2), 0.0)
+    resid = dvx - 0.5 * phi * (ga + gb) - eps * dvx
+    shock = (dvx < 0) & (resid < 0)
+    bad[comp[ea[cand][shock]]] = False
+    return bad[comp]
 
 
 def _pressure_part(u, m, v_mass, v_new, sel, comp):

@@ -30,7 +30,7 @@ from dtfehydro.hydro.base import (Derivatives, ViscosityContext, dataclass_array
                                   register_scheme)
 from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_pressure_sum,
                                         tet_signal_timestep)
-from dtfehydro.kernels.viscosity import tet_conduction
+from dtfehydro.kernels.viscosity import star_velocity_gradient, tet_conduction
 from dtfehydro.hydro.dtfe.remap import mass_remap
 
 log = logging.getLogger("dtfehydro")
@@ -125,6 +125,7 @@ class DTFEScheme:
         self.gamma = cfg.hydro.gamma
         self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
         self.entropy_jump = cfg.hydro.remap_entropy_jump
+        self.remap_mach = cfg.hydro.remap_mach
         self.conduction, self.regularise = cfg.hydro.conduction, cfg.hydro.regularise
         self.n_neighbours = cfg.hydro.n_neighbours
         self.tcfg = cfg.tessellation
@@ -165,9 +166,19 @@ class DTFEScheme:
             if carry is not None and carry.vstar_old is not None:
                 if self.flip_mode == "mass":
                     extra = (vel,) if vel is not state.vel else ()
+                    cs0 = (eos.sound_speed(state.u, self.gamma) if self.remap_mach > 0
+                           else None)
+
+                    def gradv(tets=tess.tets, grad=mesh.grad, vs=mesh.vstar):
+                        out = np.empty((state.n, 3, 3))
+                        star_velocity_gradient(tets, grad, state.vel, vs, out)
+                        return out
                     n_remapped = mass_remap(state.mass, state.vel, state.u, carry.vstar_old,
                                             mesh.vstar, carry.tets_old, tess.tets, extra,
-                                            entropy_jump=self.entropy_jump, gamma=self.gamma)
+                                            entropy_jump=self.entropy_jump, gamma=self.gamma,
+                                            mach=self.remap_mach, cs=cs0,
+                                            pos=wrapped_positions(state), box=state.box,
+                                            gradv=gradv)
                     if n_remapped:      # the volume rates at the remapped velocities
                         mesh = star_geometry(tess, state.pos, vel, (mesh.vol, mesh.grad))
                 else:
