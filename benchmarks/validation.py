@@ -122,7 +122,9 @@ def noh(n: int, extra=(), label: str = ""):
     """3D Noh implosion (problems/noh.toml) with n^3 BCC cells at t = 0.6: plateau density =
     median density at r < 0.75 r_s (r_s = t/3; exact 64), and ahead of the shock (1.25 r_s < r
     < 0.35, inside the gap edge r = 1 - t) the entropy A/A0 = (P / rho^gamma) / (P0 / rho0^gamma)
-    (exact 1), the density over the exact (1 + t/r)^2 and the radial velocity (exact -1)."""
+    (exact 1), the density over the exact (1 + t/r)^2 and the radial velocity (exact -1).
+    The unshocked inflow's entropy, A/A0 over 0.30 < r < 0.35: at n = 24 that band starts
+    ~3 compressed spacings ahead of the shock (at n = 16 it is inside the smeared shock)."""
     from dtfehydro.problems import noh as mod
     sim, cfg, wall = run_deck("noh", [f"problem.n={n}", "output.snapshot_dt=0"] + list(extra))
     s, d = sim.state, sim.deriv
@@ -140,11 +142,13 @@ def noh(n: int, extra=(), label: str = ""):
     return {"n": n, "method": _method(extra), "label": label or str(n), "N": s.n, "t": t,
             "plateau_rho": float(np.median(d.rho[inner])),
             "preshock_A": float(np.median(A[pre])),
+            "inflow_A": float(np.median(A[(r > 0.30) & (r < 0.35)])),
             "preshock_rho": float(np.median(d.rho[pre] / (1 + t / r[pre]) ** 2)),
             "preshock_vr": float(np.median(vr[pre])),
             "energy_drift": _energy_drift(sim), "steps": s.step,
             "wall_per_step": wall / max(s.step, 1),
-            "profile": (r[keep].tolist(), d.rho[keep].tolist(), vr[keep].tolist())}
+            "profile": (r[keep].tolist(), d.rho[keep].tolist(), vr[keep].tolist(),
+                        A[keep].tolist())}
 
 
 # --- Sedov ----------------------------------------------------------------------------------
@@ -320,19 +324,27 @@ def _plots(res: dict) -> None:
         fig.savefig(FIG / "sod.png", dpi=100)
         plt.close(fig)
     if "noh" in res:
-        fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+        fig, axs = plt.subplots(1, 3, figsize=(15, 4))
         re = np.linspace(1e-3, 0.5, 400)
         t = res["noh"][0]["t"]
         rho_ex = np.where(re < t / 3, 64.0, (1 + t / re) ** 2)
-        for r in res["noh"]:
-            rr, rho, vr = (np.array(v) for v in r["profile"])
+        shown = [r for r in res["noh"] if r["n"] == max(q["n"] for q in res["noh"])]
+        for r in shown:
+            rr, rho, vr = (np.array(v) for v in r["profile"][:3])
             lab = f"{_m(r)}, n = {r.get('label', r['n'])}"
             axs[0].plot(rr, rho, ".", ms=1.2, alpha=0.4, label=lab)
             axs[1].plot(rr, vr, ".", ms=1.2, alpha=0.4, label=lab)
+            if len(r["profile"]) > 3:
+                axs[2].semilogy(rr, np.maximum(np.array(r["profile"][3]), 1e-2), ".", ms=1.2,
+                                alpha=0.4, label=lab)
         axs[0].plot(re, rho_ex, "k-", lw=0.8, label="exact")
         axs[1].plot(re, np.where(re < t / 3, 0.0, -1.0), "k-", lw=0.8, label="exact")
+        axs[2].axhline(1.0, color="k", lw=0.8, label="exact (inflow)")
+        axs[2].axvspan(0.30, 0.35, color="0.85", zorder=0)
+        axs[2].set_ylim(0.1, 1e6)
         axs[0].set_ylabel("density")
         axs[1].set_ylabel("radial velocity")
+        axs[2].set_ylabel("entropy A / A0 (grey: the inflow band)")
         for ax in axs:
             ax.set_xlabel("r")
         axs[0].legend(markerscale=6, fontsize=8)
@@ -439,11 +451,13 @@ def _row_value(res, key, method, match, field, variant=None):
 SUMMARY = [
     ("Noh 3D, n = 16 (N = 8192), t = 0.6: plateau density (exact 64)", "noh", {"n": 16},
      "plateau_rho", "{:.1f}", _closer(64.0)),
-    ("Noh 3D, n = 16: pre-shock entropy A/A0 (median; exact 1)", "noh", {"n": 16},
-     "preshock_A", "{:.3g}", _log_closer(1.0)),
-    ("Noh 3D, n = 16: pre-shock density / exact", "noh", {"n": 16}, "preshock_rho",
+    ("Noh 3D, n = 24 (N = 27,648): plateau density (exact 64)", "noh", {"n": 24},
+     "plateau_rho", "{:.1f}", _closer(64.0)),
+    ("Noh 3D, n = 24: inflow entropy A/A0, 0.30 < r < 0.35 (median; exact 1)", "noh",
+     {"n": 24}, "inflow_A", "{:.3g}", _log_closer(1.0)),
+    ("Noh 3D, n = 24: pre-shock density / exact", "noh", {"n": 24}, "preshock_rho",
      "{:.3f}", _closer(1.0)),
-    ("Noh 3D, n = 16: pre-shock v_r (exact -1)", "noh", {"n": 16}, "preshock_vr",
+    ("Noh 3D, n = 24: pre-shock v_r (exact -1)", "noh", {"n": 24}, "preshock_vr",
      "{:.3f}", _closer(-1.0)),
     ("Sod, n_x = 64: L1(rho)", "sod", {"n_x": 64}, "L1_rho", "{:.4f}", _LOWER),
     ("Sod, n_x = 128: L1(rho)", "sod", {"n_x": 128}, "L1_rho", "{:.4f}", _LOWER),
@@ -494,6 +508,15 @@ def _summary(res: dict) -> list:
             s_ = _row_value(res, key, None, None, field, "SPH")
             if d is not None and s_ is not None:
                 rows.append((f"{name}: {lab}", d, s_, fmt, better))
+    for nc in (24, 48):
+        wr = {r["method"]: r for r in res.get("wave_res", []) if r["cells"] == nc}
+        if "dtfe" in wr and "sph" in wr:
+            for lab, field, fmt, better in (
+                    ("phase speed / c_s", "phase_speed", "{:.4f}", _closer(1.0)),
+                    ("damping per period", "damping_per_period", "{:+.3f}", _LOWER)):
+                rows.append((f"1% sound wave on a glass, {nc} cells per wavelength "
+                             f"(N = {wr['dtfe']['N']}): {lab}", wr["dtfe"][field],
+                             wr["sph"][field], fmt, better))
     sqkh_rows = []
     if "square" in res or "kh" in res:
         import validation_sqkh as sq
@@ -650,11 +673,16 @@ def write_page(res: dict) -> None:
                   "onto the centre of a periodic box of side 2 (BCC n^3 cells), t = 0.6: exact "
                   "shock at r = 0.2 with density 64 behind it, the inflow on its initial adiabat "
                   "with density (1 + t/r)^2. Plateau: median density at r < 0.15; pre-shock: "
-                  "0.25 < r < 0.35 (A = P / rho^gamma over its initial value).\n",
+                  "0.25 < r < 0.35 (A = P / rho^gamma over its initial value); inflow: "
+                  "0.30 < r < 0.35, the gas at least ~3 compressed spacings ahead of the shock "
+                  "at n = 24 (at n = 16 both bands lie inside the smeared shock, whose heating "
+                  "they measure). `remap_mach 0`: the mass remap also in the supersonic inflow "
+                  "(the default before `hydro.remap_mach`); plain: no remap.\n",
                   _table(res["noh"], [("method", _m), ("n", lambda r: r.get("label", str(r["n"]))),
                                       ("N", g("N", "{}")),
                                       ("plateau rho", g("plateau_rho", "{:.1f}")),
                                       ("pre-shock A/A0", g("preshock_A", "{:.3g}")),
+                                      ("inflow A/A0", g("inflow_A", "{:.3g}")),
                                       ("pre-shock rho/exact", g("preshock_rho", "{:.3f}")),
                                       ("pre-shock v_r", g("preshock_vr", "{:.3f}")),
                                       ("steps", g("steps", "{}")),
@@ -747,6 +775,25 @@ def write_page(res: dict) -> None:
         cols += [("s/step", g("wall_per_step", "{:.3f}"))]
         parts += [f"## {title}\n", text + f" N = {res[key][0]['N']}.\n", _table(res[key], cols),
                   f"\n![{key}](figures/{key}.png)\n"]
+    if "wave_res" in res:
+        parts += ["## Sound wave on a glass: resolution\n",
+                  "The 1% wave of the previous section on glasses of 24 and 48 cells per "
+                  "wavelength in narrow periodic boxes 1 x w x w (`problem.width` w = 0.25 and "
+                  "0.125: 6 cells across), DTFE and SPH from the same glass, three periods. "
+                  "At 12 cells per wavelength (the section above) the DTFE phase error, ~2.5%, "
+                  "is the scheme's own dispersion: the same wave on the BCC lattice at 12 cells "
+                  "runs at 0.981 c_s without any flip (the plain scheme on the glass keeps "
+                  "0.997 only because its flip noise, 20% of c_s, carries the wave).\n",
+                  _table(res["wave_res"], [("method", _m), ("cells / wavelength", g("cells", "{}")),
+                                           ("N", g("N", "{}")),
+                                           ("phase speed / c_s", g("phase_speed", "{:.4f}")),
+                                           ("damping / period", g("damping_per_period", "{:+.3f}")),
+                                           ("v_trans,rms / c_s", g("v_trans_final", "{:.2e}")),
+                                           ("density scatter start -> end",
+                                            lambda r: f"{r['scatter_initial']:.3f} -> "
+                                                      f"{r['scatter_final']:.3f}"),
+                                           ("energy drift", g("energy_drift", "{:+.1e}")),
+                                           ("s/step", g("wall_per_step", "{:.3f}"))]), ""]
     if "square" in res or "kh" in res:
         import validation_sqkh as sq
         parts += [sq.section(res), sq.NOTES]
@@ -792,7 +839,10 @@ def main(argv=None):
                           "64, plain (no remap, compression-only viscosity)"),
                       sod(64, SPH), sod(128, SPH)]
     if "noh" in which:
-        new["noh"] = [noh(16), noh(16, SPH)]
+        new["noh"] = [noh(16), noh(24),
+                      noh(24, ["hydro.remap_mach=0"], "24, remap_mach 0 (remap everywhere)"),
+                      noh(24, ["hydro.flip_remap=none"], "24, plain (no remap)"),
+                      noh(16, SPH), noh(24, SPH)]
     if "sedov" in which:
         new["sedov"] = [sedov(12), sedov(16), sedov(32),
                         sedov(16, ["viscosity.model=edge_limited"], "16, edge_limited"),
@@ -807,6 +857,12 @@ def main(argv=None):
     if "noise" in which:
         new["noise_rest"] = [noise(v) for v in NOISE_VARIANTS]
         new["noise_wave"] = [noise(v, t_end=3.0, amplitude=0.01) for v in NOISE_VARIANTS]
+    if "noise" in which or "waveres" in which:   # the glass wave at 24 and 48 cells/wavelength
+        new["wave_res"] = [dict(noise(v, n=nc, t_end=3.0, amplitude=0.01,
+                                      extra=[f"problem.width={w}"]), cells=nc,
+                                method="sph" if v.startswith("SPH") else "dtfe")
+                           for nc, w in ((24, 0.25), (48, 0.125))
+                           for v in (DEFAULT_VARIANT, "SPH mode (SPH viscosity, Balsara)")]
     if "energy" in which or "noise" in which:
         new["energy_dt"] = [energy_convergence(v) for v in
                             ("plain (no remap, no viscosity)", DEFAULT_VARIANT)]
