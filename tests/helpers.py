@@ -6,7 +6,7 @@ _SECTION = {"gamma": "hydro", "method": "hydro", "flip_remap": "hydro", "remap_f
             "conduction": "hydro", "regularise": "hydro", "n_neighbours": "hydro",
             "viscosity": "viscosity", "alpha": "viscosity", "beta": "viscosity",
             "switch": "viscosity", "alpha_min": "viscosity", "decay": "viscosity",
-            "heating": "viscosity", "balsara": "viscosity",
+            "heating": "viscosity", "balsara": "viscosity", "limiter_balsara": "viscosity",
             "margin": "tessellation", "backend": "tessellation", "threads": "tessellation"}
 
 

@@ -351,3 +351,35 @@ def test_tessellation_is_canonical_whatever_the_margin_and_order():
     assert st.margin_hint > 1.0 and t1.retries >= 1
     t2 = scheme(margin=1.0).tessellate(st)        # starts from the hint: no retry
     assert t2.retries == 0 and np.array_equal(t1.tets, t2.tets)
+
+
+def test_balsara_factor_of_the_edge_limited_viscosity():
+    """viscosity.limiter_balsara: the factor is 1 in pure compression, 0 in pure rotation and
+    shear's vorticity half, and it only scales the limited viscosity down (momentum and
+    energy exact as without it)."""
+    from dtfehydro.hydro.viscosity.edge_limited import balsara_factor
+    g = np.zeros((4, 3, 3))
+    g[0] = -np.eye(3)                                      # uniform compression
+    g[1] = [[0, -1, 0], [1, 0, 0], [0, 0, 0]]              # rigid rotation
+    g[2] = [[0, 1, 0], [0, 0, 0], [0, 0, 0]]               # simple shear: |curl| = 1
+    g[3] = [[-1, 0, 0], [0, 0, 0], [0, 0, 0]]              # 1D compression
+    f = balsara_factor(g, np.ones(4))
+    np.testing.assert_allclose(f, [1.0, 0.0, 0.0, 1.0], atol=1e-3)
+    assert f[1] == 0.0 and 0.999 < f[0] <= 1.0
+
+
+@pytest.mark.parametrize("flag", [False, True])
+def test_balsara_limited_viscosity_conserves_and_is_weaker(random_state, flag):
+    from tests.helpers import scheme as mk
+    s = random_state
+    d0 = mk(viscosity="none").evaluate(s)
+    d1 = mk(viscosity="edge_limited", limiter_balsara=flag).evaluate(s)
+    f = s.mass[:, None] * (d1.acc - d0.acc)
+    fs = np.sum(np.abs(f))
+    assert fs > 0 and np.all(np.abs(f.sum(axis=0)) < 1e-13 * fs)
+    heat = np.sum(s.mass * (d1.dudt - d0.dudt))
+    assert heat > 0 and abs(heat + np.sum(f * s.vel)) < 1e-12 * heat
+    if flag:
+        dref = mk(viscosity="edge_limited").evaluate(s)
+        assert heat < np.sum(s.mass * (dref.dudt - d0.dudt))
+        assert np.all(np.abs(d1.q_edge) <= np.abs(dref.q_edge) * (1 + 1e-12) + 1e-300)

@@ -24,6 +24,17 @@ from dtfehydro.kernels.viscosity import (edge_limiter, limited_edge_viscosity,
                                          star_velocity_gradient)
 
 
+def balsara_factor(gv, vstar, cs=None):
+    """The Balsara (1995) shear factor of every particle from its star velocity gradient G:
+    |div v| / (|div v| + |curl v| + 1e-4 |G|_F + tiny); ~1 in compression (a shock),
+    ~0 in shear and rotation (a shear layer, a vortex), 1/2 where the two are equal."""
+    div = np.abs(gv[:, 0, 0] + gv[:, 1, 1] + gv[:, 2, 2])
+    curl = np.sqrt((gv[:, 2, 1] - gv[:, 1, 2]) ** 2 + (gv[:, 0, 2] - gv[:, 2, 0]) ** 2
+                   + (gv[:, 1, 0] - gv[:, 0, 1]) ** 2)
+    norm = np.sqrt(np.einsum("ijk,ijk->i", gv, gv))
+    return div / (div + curl + 1e-4 * norm + 1e-300)
+
+
 @register_viscosity
 class LimitedEdgeViscosity(ViscosityDefaults):
     name = "edge_limited"
@@ -34,6 +45,7 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         self.mode = {"csw": 0, "vanleer": 1}[cfg.viscosity.limiter]
         self.eps = cfg.viscosity.limiter_threshold
         self.expand = cfg.viscosity.limiter_expansion
+        self.balsara = cfg.viscosity.limiter_balsara
         mode = cfg.viscosity.limiter_switch
         self.switched = mode == "cd"
         self.switch = CullenDehnenSwitch(cfg.viscosity) if self.switched else None
@@ -49,6 +61,9 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         mueff = np.empty(ed.n_edges)
         edge_limiter(pos, box, ed.pi, ed.pj, ed.shift, vel, gv, self.mode, self.eps,
                      self.expand > 0, wq, mueff)
+        if self.balsara:
+            f = balsara_factor(gv, mesh.vstar)
+            wq *= 0.5 * (f[ed.pi] + f[ed.pj])
         return wq, mueff
 
     def apply(self, ctx, folded: bool) -> None:

@@ -42,6 +42,11 @@ KEYS = {
             "linear term on receding edges whose separation exceeds what the reconstruction "
             "predicts (the kinks of rarefactions; 0 = compression only)", dim="dimensionless",
             check=NONNEG, used_by=("viscosity:edge_limited",)),
+        Key("limiter_balsara", bool, False, "edge_limited viscosity: q times the mean Balsara "
+            "(1995) factor |div v| / (|div v| + |curl v|) of the edge's two ends, from the star "
+            "velocity gradients (less viscosity in shear layers and vortices)",
+            used_by=("viscosity:edge_limited",),
+            details="measured on the Kelvin-Helmholtz test, docs/shocks.md; off by default"),
         Key("limiter_switch", str, "none", "edge_limited viscosity: the Cullen & Dehnen switch "
             "on top of the CSW limiter ('cd') or the constant alpha ('none')",
             choices=("none", "cd"), used_by=("viscosity:edge_limited",)),
