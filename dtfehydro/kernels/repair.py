@@ -35,6 +35,13 @@ tessellation's jitter; every tetrahedron is kept in the frame of its smallest-id
    triangulation of the ring polygon joined to a and to b, the first fan whose tetrahedra
    are all positive; only for faces still waiting after ER_ROUND rounds (used earlier, it
    and the 2-3 flips undid each other until the flip budget ran out).
+   Where u holds t's four vertices (a pillow: with inverted tetrahedra in the complex, a
+   2-3 flip can create the edge pq that an inverted w = (a, b, p, q) already holds, and its
+   new (a, b, q, p) is w's twin, glued to it; the pair has zero signed volume), a 2-0 flip
+   removes both and glues their outer faces in pairs (2-3 flip and 2-0 flip together are the
+   3-2 flip of t, u and w).  Not where the two share three faces: the vertex those hold lies
+   in no other tetrahedron and would be lost (the face waits).  These pillows were the
+   fall-backs of the 64k bench (status 3; docs/performance.md).
    Otherwise (two negatives, a zero, or no positive fan) the face waits; the outer faces
    of every new tetrahedron are stacked.  When the stack is empty the waiting faces are
    tested again, for at most MAX_ROUNDS rounds; a face still waiting then, more than
@@ -156,6 +163,90 @@ def _same_vertex(tv, ts, t, k, v, s0, s1, s2):
 
 
 @jit
+def _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair):  # noqa: C901
+    """A 2-0 flip of the pillow t, u = tn[t, k] (u holds t's four vertices with t's shifts,
+    in t's frame; one of the two is inverted: the pair has zero signed volume).  Such pairs
+    arise where a 2-3 flip creates the edge pq that the complex already holds (around an
+    inverted tetrahedron w = (a, b, p, q), the new (a, b, q, p) is w's twin): removing both
+    is the 3-2 flip the 2-3 flip and w amount to.  The faces of t and u that are not shared
+    between them come in pairs of the same three vertices (with their shifts); the outer
+    neighbours of each pair are glued together.  pair (3, 10) receives for every pair: (o,
+    jo, o2, jo2, translation o -> t (3), translation o2 -> t (3)).  Returns the number of
+    pairs, or -1 where t and u are not such a pillow (a shared face through another
+    translation, an unmatched face, a neighbour met twice) or share three faces (the vertex
+    the three hold is in no other tetrahedron: the collapse would drop it; the face waits, and
+    the caller rebuilds if it stays)."""
+    u = tn[t, k]
+    if u == t:
+        return -1
+    t0 = tr[t, k, 0]
+    t1 = tr[t, k, 1]
+    t2 = tr[t, k, 2]
+    np_ = 0
+    nu = 0
+    for sl in range(4):
+        if tn[t, sl] == u:
+            if tr[t, sl, 0] != t0 or tr[t, sl, 1] != t1 or tr[t, sl, 2] != t2:
+                return -1
+            continue
+        if np_ >= 3:
+            return -1
+        pair[np_, 0] = tn[t, sl]
+        pair[np_, 1] = tj[t, sl]
+        for d in range(3):
+            pair[np_, 4 + d] = tr[t, sl, d]
+        pair[np_, 2] = -1
+        np_ += 1
+    for su in range(4):
+        if tn[u, su] == t:
+            continue
+        nu += 1
+        # the face of t with u's three vertices of face su (in t's frame)
+        match = -1
+        for r in range(np_):
+            # t's face r is opposite the slot of t whose vertex is not in it: find that slot
+            sl = -1
+            cnt = 0
+            for x in range(4):
+                if tn[t, x] != u:
+                    if cnt == r:
+                        sl = x
+                    cnt += 1
+            same = 0
+            for c3 in range(3):
+                fa = _FACE[su, c3]
+                for c4 in range(3):
+                    fb = _FACE[sl, c4]
+                    if tv[u, fa] == tv[t, fb] and ts[u, fa, 0] + t0 == ts[t, fb, 0] and \
+                            ts[u, fa, 1] + t1 == ts[t, fb, 1] and \
+                            ts[u, fa, 2] + t2 == ts[t, fb, 2]:
+                        same += 1
+                        break
+            if same == 3:
+                match = r
+                break
+        if match < 0 or pair[match, 2] >= 0:
+            return -1
+        pair[match, 2] = tn[u, su]
+        pair[match, 3] = tj[u, su]
+        for d in range(3):
+            pair[match, 7 + d] = tr[u, su, d] + tr[t, k, d]
+    if nu != np_ or np_ < 2:
+        # one pair left: t and u share the three faces around one vertex, which lies in no
+        # other tetrahedron; the collapse would drop it from the triangulation
+        return -1
+    for r in range(np_):
+        o = pair[r, 0]
+        o2 = pair[r, 2]
+        if o2 < 0 or o == t or o == u or o2 == t or o2 == u or o == o2:
+            return -1
+        for r2 in range(r):
+            if pair[r2, 0] == o or pair[r2, 2] == o2 or pair[r2, 0] == o2 or pair[r2, 2] == o:
+                return -1
+    return np_
+
+
+@jit
 def repair_init(tets, shifts, tv, ts, tn, tj, tr, ap, aps, alive):  # noqa: C901
     """The work structure of a repair from a tessellation in canonical form (tets (M,4),
     shifts (M,4,3): every tetrahedron in the frame of its vertex 0, the smallest id): tv
@@ -243,10 +334,10 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     structure of :func:`repair_init` (or of the last repair).  pos (n,3) the new positions in
     [0, L); jit_ (n,3) the jitter offsets; ids (n,) particle ids; wrap (n,3) int64: the box
     shifts added to each particle since the work structure's positions (old position +
-    displacement = new position + wrap L); max_flips: the most flips allowed.  On success the alive rows are the
-    repaired tessellation, each in the frame of its smallest-id vertex.  stats (5,) int64
-    receives (flips 2-3, flips 3-2, faces that failed the first test, rounds, edge
-    removals).  Returns the
+    displacement = new position + wrap L); max_flips: the most flips allowed.  On success the
+    alive rows are the repaired tessellation, each in the frame of its smallest-id vertex.
+    stats (6,) int64 receives (flips 2-3, flips 3-2, faces that failed the first test, rounds,
+    edge removals, 2-0 flips).  Returns the
     status: 0 done, 1 a tetrahedron inverted and stayed, 2 out of room, 3 a face could not be
     flipped, 4 too many flips, 5 not a closed triangulation (the work structure is then
     spoilt)."""
@@ -319,6 +410,8 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     fv = np.empty(5, dtype=np.int64)              # a, b, c, p, q: particles
     fs = np.empty((5, 3), dtype=np.int64)         # ... shifts in t's frame
     o3 = np.empty(3)
+    pair = np.empty((3, 10), dtype=np.int64)   # 2-0 flips: the glued outer faces
+    npillow = 0
     rounds = 0
     while True:
         while nst > 0:
@@ -347,8 +440,45 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                 _coord(pos, box, jit_, fv[r], fs[r, 0], fs[r, 1], fs[r, 2], loc, r)
             if fv[3] == fv[4] and fs[3, 0] == fs[4, 0] and fs[3, 1] == fs[4, 1] \
                     and fs[3, 2] == fs[4, 2]:
-                wait[nwait] = e
-                nwait += 1
+                # ---- 2-0 flip: t and u are a pillow (the same four vertices, one of them
+                # inverted); both go, their outer faces are glued in pairs
+                npair = _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair)
+                if npair < 0:
+                    wait[nwait] = e
+                    nwait += 1
+                    continue
+                flips += 1
+                if flips > max_flips:
+                    return 4
+                for r in range(npair):
+                    o = pair[r, 0]
+                    jo = pair[r, 1]
+                    o2 = pair[r, 2]
+                    jo2 = pair[r, 3]
+                    tn[o, jo] = o2
+                    tj[o, jo] = jo2
+                    tn[o2, jo2] = o
+                    tj[o2, jo2] = jo
+                    ap[o, jo] = tv[o2, jo2]
+                    ap[o2, jo2] = tv[o, jo]
+                    for d in range(3):
+                        # frame of o2 -> frame of o: o2 -> t, then t -> o
+                        tr[o, jo, d] = pair[r, 7 + d] - pair[r, 4 + d]
+                        tr[o2, jo2, d] = -tr[o, jo, d]
+                        aps[o, jo, d] = ts[o2, jo2, d] + tr[o, jo, d]
+                        aps[o2, jo2, d] = ts[o, jo, d] + tr[o2, jo2, d]
+                    if nst >= stack.size:
+                        return 2
+                    stack[nst] = 4 * o + jo
+                    nst += 1
+                for xi in range(2):
+                    x = t if xi == 0 else np.int64(u)
+                    alive[x] = 0
+                    ninv -= inv[x]
+                    inv[x] = 0
+                    free[nfree] = x
+                    nfree += 1
+                npillow += 1
                 continue
             # (a, b, c, p) is t in its own orientation: positive unless t is inverted
             if inv[t] == 0 and inv[u] == 0 and insphere(loc, 0, 1, 2, 3, 4, nexact) <= 0:
@@ -727,6 +857,7 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
         rounds += 1
         if rounds > MAX_ROUNDS:
             stats[3] = rounds
+            stats[5] = npillow
             return 3
         if rounds == ER_ROUND:
             # the edge removals get a budget of their own (they can cycle with 2-3 flips)
@@ -736,6 +867,7 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
         nst = nwait
         nwait = 0
     stats[3] = rounds
+    stats[5] = npillow
     return 0
 
 

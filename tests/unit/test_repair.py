@@ -169,15 +169,36 @@ def test_whole_runs_bitwise_equal_with_repair_on_and_off(tmp_path, deck, setting
     assert _strip_wall(d_on) == _strip_wall(d_off)
 
 
-def test_edge_removal_rescues_a_stuck_repair():
-    """Larger steps on the glass (0.03 spacings): a face that waits through the rounds is
-    freed by an edge removal (the n-to-2(n-2) flip) at least once; every step equals the
-    rebuild."""
+def test_pillows_are_collapsed_by_2_0_flips():
+    """Random points moving 0.03 spacings per step: inverted slivers make 2-3 flips create
+    pillows (two tetrahedra on the same four vertices, one inverted); the 2-0 flip removes
+    them, so every step is repaired (before it, 4 of these 5 steps fell back to a rebuild)
+    and every step equals the rebuild."""
     rng = np.random.default_rng(11)
-    pos, box = SETS["glass"](rng)
+    pos, box = SETS["random"](rng)
     n = pos.shape[0]
     ids = rng.permutation(n) + 7
     vel = 0.03 * (1.0 / n) ** (1 / 3) * rng.normal(size=pos.shape)
+    prev = periodic_delaunay(pos, box, ids=ids)
+    repaired, pillows = 0, 0
+    for _ in range(5):
+        pos = np.mod(pos + vel, box)
+        prev = periodic_delaunay(pos, box, ids=ids, previous=prev, check_repair=False)
+        _same(prev, periodic_delaunay(pos, box, ids=ids))
+        repaired += prev.repaired
+        pillows += prev.flips[4] if prev.repaired else 0
+    assert repaired == 5 and pillows > 0
+
+
+def test_edge_removal_rescues_a_stuck_repair():
+    """Larger steps in the slab (0.05 spacings): a face that waits through the rounds is
+    freed by an edge removal (the n-to-2(n-2) flip) at least once; every step equals the
+    rebuild."""
+    rng = np.random.default_rng(11)
+    pos, box = SETS["slab"](rng)
+    n = pos.shape[0]
+    ids = rng.permutation(n) + 7
+    vel = 0.05 * (np.prod(box) / n) ** (1 / 3) * rng.normal(size=pos.shape)
     prev = periodic_delaunay(pos, box, ids=ids)
     removals = 0
     for _ in range(5):
