@@ -38,7 +38,8 @@ from scipy.spatial import Delaunay
 
 from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
 from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
-                               periodic_volume, rows_sorted, sorted_rows4, unique_edges)
+                               periodic_volume, rows_sorted, sorted_rows4, touched_unmatched,
+                               unique_edges, unmatched_flags)
 from dtfehydro.kernels.repair import repair_flips, repair_init, repaired_select
 from dtfehydro.core.cpu import usable_cores
 from dtfehydro.geometry.keys import (BACKENDS, DEFAULT_BACKEND, MARGIN,  # noqa: F401
@@ -604,6 +605,42 @@ def changed_tets(old_keys: np.ndarray, new_keys: np.ndarray) -> int:
     """Number of tetrahedra in the new tessellation that were not in the old one (keys from
     :func:`tet_keys`; a merge of the two sorted lists, each old tetrahedron matching one new)."""
     return int(count_unmatched(old_keys, new_keys))
+
+
+def changed_tetrahedra(tets_old: np.ndarray, tets_new: np.ndarray, touched: np.ndarray):
+    """hydro/dtfe/remap.changed_tetrahedra (its NumPy twin, the same outputs bitwise) by a
+    merge: the vertex rows (sorted) of the tetrahedra of each connectivity that the other one
+    lacks, among those with a vertex in ``touched`` (a boolean mask over the particles), in
+    row order.  Canonical tessellations of particles whose ids ascend with the index list
+    their sorted rows in order already (:func:`tet_keys`); otherwise they are sorted here.
+    Returns (old_only, new_only), (k,4) int64 arrays."""
+    keys, flags, perms = [], [], []
+    for t in (tets_old, tets_new):
+        t = np.ascontiguousarray(t, dtype=np.int64)
+        sv = np.empty(t.shape, dtype=np.int64)
+        sorted_rows4(t, sv)
+        perm = None
+        if not rows_sorted(sv):
+            perm = np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))
+        keys.append(sv)
+        perms.append(perm)
+        flags.append(np.empty(t.shape[0], dtype=np.uint8))
+    a = keys[0] if perms[0] is None else keys[0][perms[0]]
+    b = keys[1] if perms[1] is None else keys[1][perms[1]]
+    fa, fb = (np.empty(x.shape[0], dtype=np.uint8) for x in (a, b))
+    unmatched_flags(a, b, fa, fb)
+    for f, fs, perm in ((flags[0], fa, perms[0]), (flags[1], fb, perms[1])):
+        if perm is None:
+            f[:] = fs
+        else:
+            f[perm] = fs
+    touched = np.ascontiguousarray(touched, dtype=np.bool_)
+    out = []
+    for t, sv, f in zip((tets_old, tets_new), keys, flags):
+        rows = np.empty((int(f.sum()), 4), dtype=np.int64)
+        k = touched_unmatched(np.ascontiguousarray(t, dtype=np.int64), sv, f, touched, rows)
+        out.append(rows[:k].copy() if k < rows.shape[0] else rows)
+    return out[0], out[1]
 
 
 def _changed_tets_numpy(old_tess: Tessellation, new_tess: Tessellation) -> int:

@@ -380,3 +380,47 @@ def unique_edges(tets, shifts, n, pi, pj, sh, tet_edge):  # noqa: C901
                 nu += 1
             tet_edge[k // 6, k % 6] = nu - 1
     return nu
+
+
+@jit
+def unmatched_flags(a, b, fa, fb):
+    """Merge of two lexicographically sorted (M,4) row lists: fa[i] = 1 where row a[i] occurs
+    nowhere in b, fb[j] = 1 where b[j] occurs nowhere in a (set semantics: equal rows all
+    match), else 0."""
+    i = 0
+    j = 0
+    na = a.shape[0]
+    nb = b.shape[0]
+    while i < na or j < nb:
+        if j >= nb or (i < na and _row_less(a, i, b, j)):
+            fa[i] = 1
+            i += 1
+        elif i >= na or _row_less(b, j, a, i):
+            fb[j] = 1
+            j += 1
+        else:
+            # a run of equal rows on both sides
+            i0 = i
+            j0 = j
+            while i < na and not _row_less(a, i0, a, i) and not _row_less(a, i, a, i0):
+                fa[i] = 0
+                i += 1
+            while j < nb and not _row_less(b, j0, b, j) and not _row_less(b, j, b, j0):
+                fb[j] = 0
+                j += 1
+
+
+@jit
+def touched_unmatched(tets, keys, flags, touched, out):
+    """out receives, in row order, keys[t] (the sorted vertex row of tets[t]) for every t with
+    flags[t] = 1 and a vertex in ``touched``; returns their number."""
+    k = 0
+    for t in range(tets.shape[0]):
+        if flags[t] == 0:
+            continue
+        if touched[tets[t, 0]] or touched[tets[t, 1]] or touched[tets[t, 2]] \
+                or touched[tets[t, 3]]:
+            for c in range(4):
+                out[k, c] = keys[t, c]
+            k += 1
+    return k

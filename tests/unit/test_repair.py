@@ -247,3 +247,29 @@ def test_repaired_select_matches_its_twin():
         assert np.array_equal(shf[out[0]], s2[ref[0]])
         for a, b in zip(out[1:], ref[1:]):
             assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("case", ["canonical", "permuted-ids", "tiny-box", "none-touched"])
+def test_changed_tetrahedra_matches_the_remap_twin(case):
+    """geometry.tessellation.changed_tetrahedra (a merge of the sorted vertex rows) against
+    hydro/dtfe/remap.changed_tetrahedra (NumPy, np.isin): the same rows in the same order,
+    bitwise, for canonical tessellations with ascending and permuted ids, a tiny box (the same
+    four particles through several images: repeated rows) and an empty mask."""
+    from dtfehydro.hydro.dtfe.remap import changed_tetrahedra as twin
+    rng = np.random.default_rng(21)
+    n = 14 if case == "tiny-box" else 900
+    pos = rng.random((n, 3))
+    ids = rng.permutation(n) if case == "permuted-ids" else None
+    a = periodic_delaunay(pos, 1.0, ids=ids)
+    pos2 = np.mod(pos + 0.05 * n ** (-1 / 3) * rng.normal(size=pos.shape), 1.0)
+    b = periodic_delaunay(pos2, 1.0, ids=ids)
+    touched = (rng.random(n) < 0.4) if case != "none-touched" else np.zeros(n, dtype=bool)
+    got = T.changed_tetrahedra(a.tets, b.tets, touched)
+    want = twin(a.tets, b.tets, touched)
+    for g, w in zip(got, want):
+        assert g.dtype == w.dtype and np.array_equal(g, w)
+    if case != "none-touched":
+        assert got[0].shape[0] > 0 and got[1].shape[0] > 0
+    if case == "tiny-box":
+        keys = np.sort(a.tets, axis=1)
+        assert np.unique(keys, axis=0).shape[0] < keys.shape[0]     # repeated rows
