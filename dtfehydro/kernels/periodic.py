@@ -311,9 +311,10 @@ def unique_edges(tets, shifts, n, pi, pj, sh, tet_edge):  # noqa: C901
     outputs are too short.
 
     One counting sort by pi, then inside each bucket (the ~40 tetrahedron edges whose lower
-    particle is pi) an insertion sort by the key (pj, shift code) in a small buffer; only the
-    lower particle and the key are stored per tetrahedron edge (issue 17: the 6M-row
-    temporaries had made this 0.5 s per step at 64k)."""
+    particle is pi) the distinct keys (pj, shift code) by linear search and their ranks; only
+    the lower particle and the key are stored per tetrahedron edge (issue 17: the 6M-row
+    temporaries had made this 0.5 s per step at 64k; the bucket insertion sort 0.125 s, the
+    distinct keys 0.084 s)."""
     m = tets.shape[0]
     ne = 6 * m
     ei = np.empty(ne, dtype=np.int32)
@@ -341,44 +342,57 @@ def unique_edges(tets, shifts, n, pi, pj, sh, tet_edge):  # noqa: C901
             count[i + 1] += 1
     for i in range(n):
         count[i + 1] += count[i]
-    # the keys travel with the rows (no gather of key[order[q]] afterwards)
-    order = np.empty(ne, dtype=np.int64)
-    okey = np.empty(ne, dtype=np.int64)
+    order = np.empty(ne, dtype=np.int32)
     fill = count[:n].copy()
+    bmax = 0
+    for i in range(n):
+        bmax = max(bmax, count[i + 1] - count[i])
     for k in range(ne):
         f = fill[ei[k]]
         order[f] = k
-        okey[f] = key[k]
         fill[ei[k]] = f + 1
+    # per bucket: the distinct keys by linear search (a bucket holds ~40 tetrahedron edges of
+    # ~8 distinct edges), their ranks among themselves, then the rows and tet_edge
+    uk = np.empty(bmax, dtype=np.int64)
+    loc = np.empty(bmax, dtype=np.int64)
+    rank = np.empty(bmax, dtype=np.int64)
     cap = pi.shape[0]
     nu = 0
     for i in range(n):
         lo = count[i]
         hi = count[i + 1]
-        for q in range(lo + 1, hi):
-            k = order[q]
-            v = okey[q]
-            r = q - 1
-            while r >= lo and okey[r] > v:
-                okey[r + 1] = okey[r]
-                order[r + 1] = order[r]
-                r -= 1
-            okey[r + 1] = v
-            order[r + 1] = k
+        nl = 0
+        for q in range(lo, hi):
+            v = key[order[q]]
+            r = 0
+            while r < nl and uk[r] != v:
+                r += 1
+            if r == nl:
+                uk[nl] = v
+                nl += 1
+            loc[q - lo] = r
+        for r in range(nl):
+            c = 0
+            v = uk[r]
+            for r2 in range(nl):
+                if uk[r2] < v:
+                    c += 1
+            rank[r] = c
+        if nu + nl > cap:
+            return -2
+        for r in range(nl):
+            v = uk[r]
+            o = nu + rank[r]
+            pi[o] = i
+            pj[o] = v >> 22
+            c = v & 0x3FFFFF
+            sh[o, 0] = (c >> 14) - 64
+            sh[o, 1] = ((c >> 7) & 127) - 64
+            sh[o, 2] = (c & 127) - 64
         for q in range(lo, hi):
             k = order[q]
-            v = okey[q]
-            if q == lo or v != okey[q - 1]:
-                if nu >= cap:
-                    return -2
-                pi[nu] = i
-                pj[nu] = v >> 22
-                c = v & 0x3FFFFF
-                sh[nu, 0] = (c >> 14) - 64
-                sh[nu, 1] = ((c >> 7) & 127) - 64
-                sh[nu, 2] = (c & 127) - 64
-                nu += 1
-            tet_edge[k // 6, k % 6] = nu - 1
+            tet_edge[k // 6, k % 6] = nu + rank[loc[q - lo]]
+        nu += nl
     return nu
 
 
