@@ -539,7 +539,9 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
     hi = box + d - JITTER * s
     sv, sid = np.empty((k, 4), dtype=np.int64), np.empty((k, 4), dtype=np.int64)
     code, neg = np.empty(k, dtype=np.int64), np.empty(k, dtype=np.uint8)
-    orig, shf = np.empty(4 * k, dtype=np.int64), np.empty((4 * k, 3), dtype=np.int64)
+    # int32 particles and int8 shifts (the work structure's types): a quarter of the memory
+    # of int64 temporaries, fresh pages at every step
+    orig, shf = np.empty(4 * k, dtype=np.int32), np.empty((4 * k, 3), dtype=np.int8)
     nk, nbad, dup = repaired_select(pos, box, jit, ids, tv, ts, alive, lo, hi, sv, sid, code,
                                     neg, orig, shf)
     if dup or nbad or nk != k:

@@ -353,15 +353,24 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     ninv = 0
     stack = np.empty(4 * cap + 64, dtype=np.int64)
     nst = 0
+    # the particles that wrapped (a few per step): only their shifts change
+    n = wrap.shape[0]
+    wrapped = np.zeros(n, dtype=np.uint8)
+    for v in range(n):
+        if wrap[v, 0] != 0 or wrap[v, 1] != 0 or wrap[v, 2] != 0:
+            wrapped[v] = 1
     for t in range(cap):
         if alive[t] == 0:
             continue
         for k in range(4):
             v = tv[t, k]
+            if wrapped[v]:
+                for d in range(3):
+                    ts[t, k, d] += wrap[v, d]
             w = ap[t, k]
-            for d in range(3):
-                ts[t, k, d] += wrap[v, d]
-                aps[t, k, d] += wrap[w, d]
+            if wrapped[w]:
+                for d in range(3):
+                    aps[t, k, d] += wrap[w, d]
         _normalise(ids, tv, ts, tn, tj, tr, aps, t)
         _load_tet(pos, box, jit_, tv, ts, t, loc)
         if orient(loc, 0, 1, 2, 3, nexact) <= 0:
