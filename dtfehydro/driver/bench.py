@@ -119,7 +119,7 @@ def bench(n_target: int, reps: int, qhull: bool = True, before: bool = True) -> 
 
     def ratio_of(a, b):
         return float(np.median(np.array([r["step"] for r in a]) /
-                               np.array([r["step"] for r in b]))) if a else float("nan")
+                               np.array([r["step"] for r in b]))) if a and b else float("nan")
 
     t_step, t_sph = med(td, "step"), med(ts, "step")
     parts = {k: med(td, k) for k in ("tessellation", "density", "forces", "viscosity")}

@@ -37,9 +37,9 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
-from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
-                               periodic_volume, rows_sorted, sorted_rows4, touched_unmatched,
-                               unique_edges, unmatched_flags)
+from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, edges_lookup, edges_merge,
+                               image_points, keep_periodic, periodic_volume, rows_sorted,
+                               sorted_rows4, touched_unmatched, unique_edges, unmatched_flags)
 from dtfehydro.kernels.repair import repair_flips, repair_init, repaired_select
 from dtfehydro.core.cpu import usable_cores
 from dtfehydro.geometry.keys import (BACKENDS, DEFAULT_BACKEND, MARGIN,  # noqa: F401
@@ -105,6 +105,8 @@ class Tessellation:
     ids: np.ndarray = None
     _jit: np.ndarray = None        # the jitter offsets of the ids (code length)
     _work: tuple = None            # the repair's work structure (kernels/repair.py), if any
+    _edge_seed: tuple = None       # (the previous tessellation's Edges, the particles' wraps
+    #                                since): delaunay_edges starts from them
 
     @property
     def n_tets(self) -> int:
@@ -141,6 +143,12 @@ def delaunay_edges(tess: Tessellation) -> Edges:
     numba kernel (kernels/periodic.unique_edges), :func:`_delaunay_edges_numpy` its twin."""
     if tess._edges is not None:
         return tess._edges
+    seed, tess._edge_seed = tess._edge_seed, None
+    if seed is not None:
+        ed = _edges_from_previous(tess, *seed)
+        if ed is not None:
+            tess._edges = ed
+            return ed
     m = tess.n_tets
     tet_edge = np.empty((m, 6), dtype=np.int64)
     # a triangulation of the 3-torus has exactly N + M edges (Euler); room for 6M otherwise
@@ -156,6 +164,46 @@ def delaunay_edges(tess: Tessellation) -> Edges:
         pi, pj, sh = pi[:ne].copy(), pj[:ne].copy(), sh[:ne].copy()
     tess._edges = Edges(pi, pj, sh, tet_edge)
     return tess._edges
+
+
+EDGE_NEW_MAX = 0.1      # the most tetrahedron edges not among the previous edges (of 6M)
+
+
+def _edges_from_previous(tess: Tessellation, old: Edges, wrap: np.ndarray) -> Edges | None:
+    """:func:`delaunay_edges` of a repaired tessellation from the previous tessellation's
+    edges (kernels/periodic.edges_lookup, edges_merge): every tetrahedron edge is looked up
+    among the old edges of its lower particle (their shifts moved by the particles' wraps),
+    the few new ones sorted and merged in, the old ones no tetrahedron uses dropped: the same
+    sorted unique edge list and tet_edge as unique_edges, bitwise (tests/unit/test_repair.py).
+    None where that does not apply (a shift out of range, old keys out of order after the
+    wraps, too many new edges): the caller builds the list from scratch."""
+    n, m = tess.n_particles, tess.n_tets
+    if old.pi.shape[0] and int(old.pj.max()) >= n:
+        return None
+    ne_old = old.pi.shape[0]
+    okey = np.empty(ne_old, dtype=np.int64)
+    start = np.empty(n + 1, dtype=np.int64)
+    used = np.empty(ne_old, dtype=np.uint8)
+    tet_edge = np.empty((m, 6), dtype=np.int64)
+    cap = int(EDGE_NEW_MAX * 6 * m) + 64
+    new_i, new_key = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    new_at = np.empty(cap, dtype=np.int64)
+    nn = edges_lookup(tess.tets, tess.shifts, n, old.pi, old.pj, old.shift,
+                      np.ascontiguousarray(wrap, dtype=np.int64), okey, start, used, tet_edge,
+                      new_i, new_key, new_at)
+    if nn < 0:
+        if nn == -1:
+            raise ValueError("delaunay_edges: box shift out of range")
+        return None
+    new_i, new_key = new_i[:nn], new_key[:nn]
+    order = np.lexsort((new_key, new_i)).astype(np.int64)
+    size = int(used.sum()) + nn
+    pi, pj = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+    sh = np.empty((size, 3), dtype=np.int64)
+    ne = edges_merge(old.pi, okey, used, new_i, new_key, order, nn, tet_edge, pi, pj, sh)
+    if ne < size:
+        pi, pj, sh = pi[:ne].copy(), pj[:ne].copy(), sh[:ne].copy()
+    return Edges(pi, pj, sh, tet_edge)
 
 
 def _delaunay_edges_numpy(tess: Tessellation) -> Edges:
@@ -567,6 +615,8 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
         log.debug("tessellation repair: %s; rebuilding", exc)
         return None
     tess._work = work
+    if previous._edges is not None:
+        tess._edge_seed = (previous._edges, wrap)
     return tess
 
 

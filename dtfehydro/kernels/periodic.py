@@ -438,3 +438,140 @@ def touched_unmatched(tets, keys, flags, touched, out):
                 out[k, c] = keys[t, c]
             k += 1
     return k
+
+
+@jit
+def _edge_key(tets, shifts, t, e):
+    """(lower particle, key (pj << 22 | shift code)) of edge e of tetrahedron t, in the order
+    (0,1) (0,2) (0,3) (1,2) (1,3) (2,3); key -1 if a shift exceeds 60."""
+    if e < 3:
+        a = 0
+        b = e + 1
+    elif e < 5:
+        a = 1
+        b = e - 1
+    else:
+        a = 2
+        b = 3
+    i = tets[t, a]
+    j = tets[t, b]
+    s0 = np.int64(shifts[t, b, 0]) - shifts[t, a, 0]
+    s1 = np.int64(shifts[t, b, 1]) - shifts[t, a, 1]
+    s2 = np.int64(shifts[t, b, 2]) - shifts[t, a, 2]
+    if i > j:
+        i, j = j, i
+        s0 = -s0
+        s1 = -s1
+        s2 = -s2
+    if abs(s0) > 60 or abs(s1) > 60 or abs(s2) > 60:
+        return i, np.int64(-1)
+    return i, (np.int64(j) << 22) | (((s0 + 64) << 14) | ((s1 + 64) << 7) | (s2 + 64))
+
+
+@jit
+def edges_lookup(tets, shifts, n, old_pi, old_pj, old_sh, wrap, okey, start, used,
+                 tet_edge, new_i, new_key, new_at):  # noqa: C901
+    """The first half of :func:`unique_edges` from the previous tessellation's edges (issue
+    17: a repaired tessellation keeps almost all of them).  old_pi, old_pj (E,), old_sh (E,3):
+    the previous edges, sorted by (pi, pj, shift); wrap (n,3): the box shifts the particles
+    gained since (old position + displacement = new position + wrap L), so an old edge's shift
+    becomes sh + wrap[pj] - wrap[pi].  okey (E,), start (n+1,), used (E,) uint8 are work
+    arrays.  Every tetrahedron edge is looked up among the old edges of its lower particle:
+    found, tet_edge receives the old edge's index; else -1 - r, r its row in new_i (its lower
+    particle), new_key (its key), new_at (6 t + e), whose length bounds the number of such
+    edges.  Returns the number of those, -1 if a shift exceeds 60, -2 if there are more than
+    new_i holds, -3 if an old edge's key leaves its range or the wrapped old keys are no
+    longer in order (the caller then runs unique_edges)."""
+    ne_old = old_pi.shape[0]
+    for i in range(n + 1):
+        start[i] = 0
+    for e in range(ne_old):
+        i = old_pi[e]
+        j = old_pj[e]
+        s0 = old_sh[e, 0] + wrap[j, 0] - wrap[i, 0]
+        s1 = old_sh[e, 1] + wrap[j, 1] - wrap[i, 1]
+        s2 = old_sh[e, 2] + wrap[j, 2] - wrap[i, 2]
+        if abs(s0) > 60 or abs(s1) > 60 or abs(s2) > 60 or i >= n or j >= n:
+            return -3
+        okey[e] = (np.int64(j) << 22) | (((s0 + 64) << 14) | ((s1 + 64) << 7) | (s2 + 64))
+        if e > 0 and old_pi[e - 1] == i and okey[e - 1] >= okey[e]:
+            return -3
+        if e > 0 and old_pi[e - 1] > i:
+            return -3
+        start[i + 1] += 1
+        used[e] = 0
+    for i in range(n):
+        start[i + 1] += start[i]
+    m = tets.shape[0]
+    cap = new_i.shape[0]
+    nn = 0
+    for t in range(m):
+        for e in range(6):
+            i, key = _edge_key(tets, shifts, t, e)
+            if key < 0:
+                return -1
+            q = start[i]
+            hi = start[i + 1]
+            while q < hi and okey[q] != key:
+                q += 1
+            if q < hi:
+                tet_edge[t, e] = q
+                used[q] = 1
+            else:
+                if nn >= cap:
+                    return -2
+                new_i[nn] = i
+                new_key[nn] = key
+                new_at[nn] = 6 * t + e
+                tet_edge[t, e] = -1 - nn
+                nn += 1
+    return nn
+
+
+@jit
+def edges_merge(old_pi, okey, used, new_i, new_key, order, n_new, tet_edge, pi, pj, sh):
+    """The second half: the old edges still used and the new ones (rows of new_i / new_key,
+    ``order`` their sort by (lower particle, key), repeated rows the same edge) merged in
+    (pi, key) order into pi, pj, sh; tet_edge's old indices and -1 - r rows renumbered.
+    Returns the number of edges."""
+    ne_old = old_pi.shape[0]
+    remap_old = np.empty(ne_old, dtype=np.int64)
+    remap_new = np.empty(n_new, dtype=np.int64)
+    a = 0
+    b = 0
+    nu = 0
+    while a < ne_old or b < n_new:
+        if a < ne_old and used[a] == 0:
+            a += 1
+            continue
+        take_old = b >= n_new
+        if not take_old and a < ne_old:
+            r = order[b]
+            take_old = old_pi[a] < new_i[r] or (old_pi[a] == new_i[r] and okey[a] < new_key[r])
+        if take_old:
+            i = old_pi[a]
+            v = okey[a]
+            remap_old[a] = nu
+            a += 1
+        else:
+            r = order[b]
+            i = new_i[r]
+            v = new_key[r]
+            remap_new[r] = nu
+            b += 1
+            # the same edge met again (another tetrahedron around it)
+            while b < n_new and new_i[order[b]] == i and new_key[order[b]] == v:
+                remap_new[order[b]] = nu
+                b += 1
+        pi[nu] = i
+        pj[nu] = v >> 22
+        c = v & 0x3FFFFF
+        sh[nu, 0] = (c >> 14) - 64
+        sh[nu, 1] = ((c >> 7) & 127) - 64
+        sh[nu, 2] = (c & 127) - 64
+        nu += 1
+    for t in range(tet_edge.shape[0]):
+        for e in range(6):
+            x = tet_edge[t, e]
+            tet_edge[t, e] = remap_old[x] if x >= 0 else remap_new[-1 - x]
+    return nu

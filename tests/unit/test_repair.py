@@ -273,3 +273,52 @@ def test_changed_tetrahedra_matches_the_remap_twin(case):
     if case == "tiny-box":
         keys = np.sort(a.tets, axis=1)
         assert np.unique(keys, axis=0).shape[0] < keys.shape[0]     # repeated rows
+
+
+@pytest.mark.parametrize("name,amp", [("random", 0.01), ("glass", 0.03), ("slab", 0.01),
+                                      ("perturbed-bcc", 0.05)])
+def test_edges_from_the_previous_edges_are_bitwise_the_full_list(name, amp):
+    """delaunay_edges of a repaired tessellation starts from the previous tessellation's edges
+    (lookup, the new ones merged in, the unused dropped; shifts moved by the wraps): the same
+    pi, pj, shift and tet_edge arrays, bitwise, as unique_edges from scratch (its twin), step
+    after step, with particles crossing the box faces."""
+    rng = np.random.default_rng(13)
+    pos, box = SETS[name](rng)
+    n = pos.shape[0]
+    ids = rng.permutation(n) + 7
+    sp = (np.prod(box) / n) ** (1 / 3)
+    vel = amp * sp * rng.normal(size=pos.shape)
+    near = pos[:, 0] < 0.1 * sp
+    vel[near, 0] = -0.03 * sp                          # these cross x = 0 (and wrap)
+    prev = periodic_delaunay(pos, box, ids=ids)
+    T.delaunay_edges(prev)
+    seeded, wrapped = 0, 0
+    for _ in range(5):
+        pos = np.mod(pos + vel, box)
+        tess = periodic_delaunay(pos, box, ids=ids, previous=prev, check_repair=False)
+        if tess._edge_seed is not None:
+            seeded += 1
+            wrapped += int(np.count_nonzero(tess._edge_seed[1]))
+        got = T.delaunay_edges(tess)
+        tess._edges = None
+        want = T.delaunay_edges(tess)                  # from scratch
+        for f in ("pi", "pj", "shift", "tet_edge"):
+            g, w = getattr(got, f), getattr(want, f)
+            assert g.dtype == w.dtype and np.array_equal(g, w), f
+        tess._edges = got
+        prev = tess
+    assert seeded >= 4 and wrapped > 0
+
+
+def test_edges_from_the_previous_decline_shifts_out_of_range():
+    rng = np.random.default_rng(3)
+    pos = rng.random((400, 3))
+    prev = periodic_delaunay(pos, 1.0)
+    old = T.delaunay_edges(prev)
+    tess = periodic_delaunay(pos, 1.0)
+    wrap = np.zeros((400, 3), dtype=np.int64)
+    wrap[old.pj[0]] = 70                                 # an old edge's shift leaves the range
+    assert T._edges_from_previous(tess, old, wrap) is None
+    ok = T._edges_from_previous(tess, old, np.zeros((400, 3), dtype=np.int64))
+    ref = T.delaunay_edges(tess)
+    assert np.array_equal(ok.tet_edge, ref.tet_edge) and np.array_equal(ok.shift, ref.shift)
