@@ -362,16 +362,19 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     for t in range(cap):
         if alive[t] == 0:
             continue
+        moved = False
         for k in range(4):
             v = tv[t, k]
             if wrapped[v]:
+                moved = True
                 for d in range(3):
                     ts[t, k, d] += wrap[v, d]
             w = ap[t, k]
             if wrapped[w]:
                 for d in range(3):
                     aps[t, k, d] += wrap[w, d]
-        _normalise(ids, tv, ts, tn, tj, tr, aps, t)
+        if moved:       # else its smallest-id vertex still has shift 0
+            _normalise(ids, tv, ts, tn, tj, tr, aps, t)
         _load_tet(pos, box, jit_, tv, ts, t, loc)
         if orient(loc, 0, 1, 2, 3, nexact) <= 0:
             inv[t] = 1
