@@ -40,7 +40,7 @@ from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
 from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, edges_lookup, edges_merge,
                                image_points, keep_periodic, periodic_volume, rows_sorted,
                                sorted_rows4, touched_unmatched, unique_edges, unmatched_flags)
-from dtfehydro.kernels.repair import repair_flips, repair_init, repaired_select
+from dtfehydro.kernels.repair import repair_flips, repair_init, repaired_canonical
 from dtfehydro.core.cpu import usable_cores
 from dtfehydro.geometry.keys import (BACKENDS, DEFAULT_BACKEND, MARGIN,  # noqa: F401
                                      REBUILD_EVERY, repair_check_default)
@@ -105,6 +105,7 @@ class Tessellation:
     ids: np.ndarray = None
     _jit: np.ndarray = None        # the jitter offsets of the ids (code length)
     _work: tuple = None            # the repair's work structure (kernels/repair.py), if any
+    _rank: np.ndarray = None       # the rank of every particle's id (the canonical order)
     _edge_seed: tuple = None       # (the previous tessellation's Edges, the particles' wraps
     #                                since): delaunay_edges starts from them
 
@@ -585,21 +586,29 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
     d = margin * s
     lo = np.full(3, -d + JITTER * s)
     hi = box + d - JITTER * s
-    sv, sid = np.empty((k, 4), dtype=np.int64), np.empty((k, 4), dtype=np.int64)
-    code, neg = np.empty(k, dtype=np.int64), np.empty(k, dtype=np.uint8)
-    # int32 particles and int8 shifts (the work structure's types): a quarter of the memory
-    # of int64 temporaries, fresh pages at every step
-    orig, shf = np.empty(4 * k, dtype=np.int32), np.empty((4 * k, 3), dtype=np.int8)
-    nk, nbad, dup = repaired_select(pos, box, jit, ids, tv, ts, alive, lo, hi, sv, sid, code,
-                                    neg, orig, shf)
+    if previous._rank is not None and previous._rank.shape[0] == n:
+        rank = previous._rank                      # the same ids (checked above)
+    else:
+        rank = np.empty(n, dtype=np.int64)
+        rank[np.argsort(ids, kind="stable")] = np.arange(n)
+    # the rebuild's selection, canonical order and volume sum in one kernel (its twin is
+    # repaired_select + canonical_order + periodic_volume: tests/unit/test_repair.py)
+    cap = alive.shape[0]
+    perm, code, neg = (np.empty(cap, dtype=np.uint8), np.empty(cap, dtype=np.int64),
+                       np.empty(cap, dtype=np.uint8))
+    count, order = np.empty(n + 1, dtype=np.int64), np.empty(k, dtype=np.int64)
+    vid = np.empty((k, 4), dtype=np.int64)
+    vsh = np.empty((k, 4, 3), dtype=np.int8)
+    nk, nbad, dup, vol = repaired_canonical(pos, box, jit, ids, rank, tv, ts, alive, lo, hi,
+                                            perm, code, neg, count, order, vid, vsh)
     if dup or nbad or nk != k:
         log.debug("tessellation repair: %d circumspheres leave the margin; rebuilding", nbad)
         return None
-    rank = np.empty(n, dtype=np.int64)
-    rank[np.argsort(ids, kind="stable")] = np.arange(n)
-    vid = np.empty((k, 4), dtype=np.int64)
-    vsh = np.empty((k, 4, 3), dtype=np.int8)
-    canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh)
+    vbox = float(np.prod(box))
+    if abs(vol - vbox) > 1e-8 * vbox:
+        log.debug("tessellation repair: the periodic tetrahedra cover %.15g of a box of "
+                  "volume %.15g; rebuilding", vol, vbox)
+        return None
     kmax = np.ceil(d / box).astype(np.int64)
     n_images = image_points(pos, box, d, kmax, np.empty((0, 3)), np.empty(0, dtype=np.int64),
                             np.empty((0, 3), dtype=np.int64)) - n
@@ -608,12 +617,7 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
                                                      int(stats[2]), int(stats[4]),
                                                      int(stats[5])),
                         pos=pos.copy(), ids=ids.copy())
-    tess._jit = jit
-    try:
-        _check_volume(tess, pos)
-    except TessellationError as exc:
-        log.debug("tessellation repair: %s; rebuilding", exc)
-        return None
+    tess._jit, tess._rank = jit, rank
     tess._work = work
     if previous._edges is not None:
         tess._edge_seed = (previous._edges, wrap)

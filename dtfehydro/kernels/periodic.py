@@ -191,22 +191,28 @@ def periodic_volume(pos, box, tets, shifts):
     """Sum of the signed volumes of the periodic tetrahedra (true positions), in order."""
     tot = 0.0
     for t in range(tets.shape[0]):
-        i0 = tets[t, 0]; i1 = tets[t, 1]; i2 = tets[t, 2]; i3 = tets[t, 3]
-        x0 = pos[i0, 0] + shifts[t, 0, 0] * box[0]
-        y0 = pos[i0, 1] + shifts[t, 0, 1] * box[1]
-        z0 = pos[i0, 2] + shifts[t, 0, 2] * box[2]
-        e1x = pos[i1, 0] + shifts[t, 1, 0] * box[0] - x0
-        e1y = pos[i1, 1] + shifts[t, 1, 1] * box[1] - y0
-        e1z = pos[i1, 2] + shifts[t, 1, 2] * box[2] - z0
-        e2x = pos[i2, 0] + shifts[t, 2, 0] * box[0] - x0
-        e2y = pos[i2, 1] + shifts[t, 2, 1] * box[1] - y0
-        e2z = pos[i2, 2] + shifts[t, 2, 2] * box[2] - z0
-        e3x = pos[i3, 0] + shifts[t, 3, 0] * box[0] - x0
-        e3y = pos[i3, 1] + shifts[t, 3, 1] * box[1] - y0
-        e3z = pos[i3, 2] + shifts[t, 3, 2] * box[2] - z0
-        tot += (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
-                + e1z * (e2x * e3y - e2y * e3x)) / 6.0
+        tot += signed_volume(pos, box, tets, shifts, t)
     return tot
+
+
+@jit
+def signed_volume(pos, box, tets, shifts, t):
+    """The signed volume of periodic tetrahedron t (true positions)."""
+    i0 = tets[t, 0]; i1 = tets[t, 1]; i2 = tets[t, 2]; i3 = tets[t, 3]
+    x0 = pos[i0, 0] + shifts[t, 0, 0] * box[0]
+    y0 = pos[i0, 1] + shifts[t, 0, 1] * box[1]
+    z0 = pos[i0, 2] + shifts[t, 0, 2] * box[2]
+    e1x = pos[i1, 0] + shifts[t, 1, 0] * box[0] - x0
+    e1y = pos[i1, 1] + shifts[t, 1, 1] * box[1] - y0
+    e1z = pos[i1, 2] + shifts[t, 1, 2] * box[2] - z0
+    e2x = pos[i2, 0] + shifts[t, 2, 0] * box[0] - x0
+    e2y = pos[i2, 1] + shifts[t, 2, 1] * box[1] - y0
+    e2z = pos[i2, 2] + shifts[t, 2, 2] * box[2] - z0
+    e3x = pos[i3, 0] + shifts[t, 3, 0] * box[0] - x0
+    e3y = pos[i3, 1] + shifts[t, 3, 1] * box[1] - y0
+    e3z = pos[i3, 2] + shifts[t, 3, 2] * box[2] - z0
+    return (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
+            + e1z * (e2x * e3y - e2y * e3x)) / 6.0
 
 
 @jit

@@ -57,7 +57,7 @@ import numpy as np
 
 from dtfehydro.kernels import jit
 from dtfehydro.kernels.delaunay import insphere, orient
-from dtfehydro.kernels.periodic import circumsphere_inside
+from dtfehydro.kernels.periodic import circumsphere_inside, signed_volume
 
 MAX_ROUNDS = 4
 MAX_RING = 8          # edge removal: edges of up to this degree
@@ -968,3 +968,110 @@ def repaired_select(pos, box, jit_, ids, tv, ts, alive, lo, hi,  # noqa: C901
         neg[nk] = 1 if det < 0.0 else 0
         nk += 1
     return nk, nbad, dup
+
+
+@jit
+def _slot_id(ids, tv, perm, t, k):
+    """The id of the k-th smallest-id vertex of slot t (perm: the packed vertex order)."""
+    return ids[tv[t, (perm[t] >> (2 * k)) & 3]]
+
+
+@jit
+def _slot_before(ids, tv, perm, code, a, b):
+    """kernels/periodic._before for slots a and b: by the ids of vertices 1-3, then the
+    shift code."""
+    for k in range(1, 4):
+        ia = _slot_id(ids, tv, perm, a, k)
+        ib = _slot_id(ids, tv, perm, b, k)
+        if ia != ib:
+            return ia < ib
+    return code[a] < code[b]
+
+
+@jit
+def repaired_canonical(pos, box, jit_, ids, rank, tv, ts, alive, lo, hi,  # noqa: C901
+                       perm, code, neg, count, order, vid, vsh):
+    """:func:`repaired_select` and kernels/periodic.canonical_order (bucket_order,
+    canonical_rows) and periodic_volume in one, read straight from the work structure (no
+    per-vertex temporaries; the twin is that chain: tests/unit/test_repair.py).  Per alive
+    slot: the vertices by ascending id (packed in perm (C,) uint8, 2 bits each), the
+    circumsphere check against [lo, hi] and the jittered orientation (neg), the shift code;
+    then a counting sort of the slots by the rank of their smallest id (count (n+1,), order
+    (K,)), an insertion sort in each bucket by (ids of vertices 1-3, code), and vid (K,4) /
+    vsh (K,4,3) written in that order with vertices 2 and 3 swapped where neg.  Returns (K,
+    number of circumspheres outside, 1 if a tetrahedron joins a particle to its own image, the
+    sum of the signed volumes in order: periodic_volume's arithmetic)."""
+    n = rank.shape[0]
+    nk = 0
+    nbad = 0
+    dup = 0
+    srt = np.empty(4, dtype=np.int64)
+    p = np.empty((4, 3))
+    for i in range(n + 1):
+        count[i] = 0
+    for t in range(alive.size):
+        if alive[t] == 0:
+            continue
+        for k in range(4):
+            srt[k] = k
+        for k in range(1, 4):
+            v = srt[k]
+            j = k - 1
+            while j >= 0 and ids[tv[t, srt[j]]] > ids[tv[t, v]]:
+                srt[j + 1] = srt[j]
+                j -= 1
+            srt[j + 1] = v
+        for k in range(1, 4):
+            if tv[t, srt[k]] == tv[t, srt[k - 1]]:
+                dup = 1
+        for k in range(4):
+            sl = srt[k]
+            _coord(pos, box, jit_, tv[t, sl], ts[t, sl, 0], ts[t, sl, 1], ts[t, sl, 2], p, k)
+        ok, det = circumsphere_inside(p, lo, hi)
+        if not ok:
+            nbad += 1
+        c = 0
+        for k in range(1, 4):
+            sl = srt[k]
+            for a3 in range(3):
+                c = c * 16 + (ts[t, sl, a3] + 8)
+        code[t] = c
+        neg[t] = 1 if det < 0.0 else 0
+        perm[t] = np.uint8(srt[0] | (srt[1] << 2) | (srt[2] << 4) | (srt[3] << 6))
+        count[rank[tv[t, srt[0]]] + 1] += 1
+        nk += 1
+    if dup or nbad or nk != order.shape[0]:
+        return nk, nbad, dup, 0.0
+    for i in range(n):
+        count[i + 1] += count[i]
+    fill = count[:n].copy()
+    for t in range(alive.size):
+        if alive[t] == 0:
+            continue
+        b = rank[tv[t, perm[t] & 3]]
+        order[fill[b]] = t
+        fill[b] += 1
+    for b in range(n):
+        lo_ = count[b]
+        hi_ = count[b + 1]
+        for k in range(lo_ + 1, hi_):
+            v = order[k]
+            j = k - 1
+            while j >= lo_ and _slot_before(ids, tv, perm, code, v, order[j]):
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = v
+    tot = 0.0
+    for o in range(nk):
+        t = order[o]
+        pm = perm[t]
+        for k in range(4):
+            kk = k
+            if neg[t] == 1 and k >= 2:
+                kk = 5 - k          # 2 <-> 3
+            sl = (pm >> (2 * k)) & 3
+            vid[o, kk] = tv[t, sl]
+            for a3 in range(3):
+                vsh[o, kk, a3] = ts[t, sl, a3]
+        tot += signed_volume(pos, box, vid, vsh, o)
+    return nk, nbad, dup, tot

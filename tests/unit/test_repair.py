@@ -322,3 +322,54 @@ def test_edges_from_the_previous_decline_shifts_out_of_range():
     ok = T._edges_from_previous(tess, old, np.zeros((400, 3), dtype=np.int64))
     ref = T.delaunay_edges(tess)
     assert np.array_equal(ok.tet_edge, ref.tet_edge) and np.array_equal(ok.shift, ref.shift)
+
+
+@pytest.mark.parametrize("name", ["random", "permuted", "tiny-box"])
+def test_repaired_canonical_matches_its_twin(name):
+    """repaired_canonical (selection, canonical order and volume sum in one kernel, read from
+    the work structure) against its twin, the chain repaired_select -> canonical_order ->
+    periodic_volume: the same rows, shifts, volume sum (bitwise), circumsphere count; on
+    ascending and permuted ids and a tiny box (the same four particles through several
+    images: the shift-code tie-break)."""
+    from dtfehydro.kernels.periodic import canonical_order, periodic_volume
+    from dtfehydro.kernels.repair import repaired_canonical, repaired_select
+    rng = np.random.default_rng(17)
+    n = 14 if name == "tiny-box" else 700
+    pos = rng.random((n, 3))
+    ids = rng.permutation(n) + 3 if name == "permuted" else np.arange(n)
+    prev = periodic_delaunay(pos, 1.0, ids=ids)
+    pos2 = np.mod(pos + 0.003 * n ** (-1 / 3) * rng.normal(size=pos.shape), 1.0)
+    tess = repair_tessellation(prev, pos2, 1.0, ids=ids)
+    assert tess is not None
+    tv, ts, _, _, _, _, _, alive = tess._work
+    k = int(alive.sum())
+    jit, box = tess._jit, np.ones(3)
+    rank = np.empty(n, dtype=np.int64)
+    rank[np.argsort(ids, kind="stable")] = np.arange(n)
+    for margin in (3.0, 0.3):                      # passes / some circumspheres outside
+        d = margin * n ** (-1 / 3)
+        lo, hi = np.full(3, -d), box + d
+        cap = alive.shape[0]
+        vid, vsh = np.empty((k, 4), np.int64), np.empty((k, 4, 3), np.int8)
+        got = repaired_canonical(pos2, box, jit, ids, rank, tv, ts, alive, lo, hi,
+                                 np.empty(cap, np.uint8), np.empty(cap, np.int64),
+                                 np.empty(cap, np.uint8), np.empty(n + 1, np.int64),
+                                 np.empty(k, np.int64), vid, vsh)
+        sv, sid = np.empty((k, 4), np.int64), np.empty((k, 4), np.int64)
+        code, neg = np.empty(k, np.int64), np.empty(k, np.uint8)
+        orig, shf = np.empty(4 * k, np.int64), np.empty((4 * k, 3), np.int64)
+        nk, nbad, dup = repaired_select(pos2, box, jit, ids, tv, ts, alive, lo, hi, sv, sid,
+                                        code, neg, orig, shf)
+        assert (got[0], got[1], got[2]) == (nk, nbad, dup) and nk == k
+        if margin == 3.0:
+            assert nbad == 0
+            wid, wsh = np.empty((k, 4), np.int64), np.empty((k, 4, 3), np.int8)
+            canonical_order(sv, sid, code, neg, orig, shf, rank, n, wid, wsh)
+            assert np.array_equal(vid, wid) and np.array_equal(vsh, wsh)
+            assert got[3] == periodic_volume(pos2, box, wid, wsh)
+            assert np.array_equal(vid, tess.tets) and np.array_equal(vsh, tess.shifts)
+        else:
+            assert nbad > 0
+    if name == "tiny-box":
+        keys = np.sort(tess.tets, axis=1)
+        assert np.unique(keys, axis=0).shape[0] < keys.shape[0]      # repeated rows
