@@ -99,8 +99,8 @@ class Tessellation:
     # many repairs since the last rebuild, the flips and the positions and ids it was built for
     repaired: bool = False
     age: int = 0
-    flips: tuple = (0, 0, 0, 0, 0)  # (2-3 flips, 3-2 flips, faces that failed the first test,
-    #                                  edge removals, 2-0 flips of pillows)
+    flips: tuple = (0, 0, 0, 0, 0, 0)  # (2-3 flips, 3-2 flips, faces that failed the first
+    #                      test, edge removals, 2-0 flips of pillows, of which vertex re-insertions)
     pos: np.ndarray = None         # a copy of the positions (for the next repair)
     ids: np.ndarray = None
     _jit: np.ndarray = None        # the jitter offsets of the ids (code length)
@@ -575,7 +575,7 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
             log.debug("tessellation repair: the previous tessellation is not closed")
             return None
     tv, ts, tn, tj, tr, ap, aps, alive = work
-    stats = np.zeros(6, dtype=np.int64)
+    stats = np.zeros(7, dtype=np.int64)
     status = repair_flips(pos, box, jit, ids, wrap, int(REPAIR_MAX_FLIPS * m) + 64, *work,
                           stats)
     if status != 0:
@@ -615,7 +615,7 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
     tess = Tessellation(vid, vsh, box, n, d, int(n_images), 0, repaired=True,
                         age=previous.age + 1, flips=(int(stats[0]), int(stats[1]),
                                                      int(stats[2]), int(stats[4]),
-                                                     int(stats[5])),
+                                                     int(stats[5]), int(stats[6])),
                         pos=pos.copy(), ids=ids.copy())
     tess._jit, tess._rank = jit, rank
     tess._work = work

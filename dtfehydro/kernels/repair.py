@@ -39,9 +39,13 @@ tessellation's jitter; every tetrahedron is kept in the frame of its smallest-id
    2-3 flip can create the edge pq that an inverted w = (a, b, p, q) already holds, and its
    new (a, b, q, p) is w's twin, glued to it; the pair has zero signed volume), a 2-0 flip
    removes both and glues their outer faces in pairs (2-3 flip and 2-0 flip together are the
-   3-2 flip of t, u and w).  Not where the two share three faces: the vertex those hold lies
-   in no other tetrahedron and would be lost (the face waits).  These pillows were the
-   fall-backs of the 64k bench (status 3; docs/performance.md).
+   3-2 flip of t, u and w).  Where the two share the three faces around a vertex p, the
+   collapse glues their fourth faces' neighbours, and a walk from there (MAX_WALK steps,
+   from a rotating face, never straight back) looks for p: it ends at a tetrahedron holding
+   p as a vertex (p's link had two parts; the collapse was all) or at the tetrahedron c
+   that holds p inside, which is split at p (a 1-4 flip; a walk that does not end gives up,
+   status 3).  These pillows were the fall-backs of the 64k bench (status 3;
+   docs/performance.md).
    Otherwise (two negatives, a zero, or no positive fan) the face waits; the outer faces
    of every new tetrahedron are stacked.  When the stack is empty the waiting faces are
    tested again, for at most MAX_ROUNDS rounds; a face still waiting then, more than
@@ -61,6 +65,7 @@ from dtfehydro.kernels.periodic import circumsphere_inside, signed_volume
 
 MAX_ROUNDS = 4
 MAX_RING = 8          # edge removal: edges of up to this degree
+MAX_WALK = 256        # the walk that locates a re-inserted vertex
 ER_ROUND = 2          # edge removal only from this round of the waiting faces on (earlier, it
 #                       and the 2-3 flips can undo each other)
 
@@ -173,9 +178,10 @@ def _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair):  # noqa: C901
     neighbours of each pair are glued together.  pair (3, 10) receives for every pair: (o,
     jo, o2, jo2, translation o -> t (3), translation o2 -> t (3)).  Returns the number of
     pairs, or -1 where t and u are not such a pillow (a shared face through another
-    translation, an unmatched face, a neighbour met twice) or share three faces (the vertex
-    the three hold is in no other tetrahedron: the collapse would drop it; the face waits, and
-    the caller rebuilds if it stays)."""
+    translation, an unmatched face, a neighbour met twice), or -2 where they share three
+    faces (pair[0] filled): the vertex p the three hold is in no other tetrahedron, and the
+    collapse would drop it; the caller re-inserts p into the neighbour across the fourth face
+    that holds it."""
     u = tn[t, k]
     if u == t:
         return -1
@@ -231,9 +237,7 @@ def _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair):  # noqa: C901
         pair[match, 3] = tj[u, su]
         for d in range(3):
             pair[match, 7 + d] = tr[u, su, d] + tr[t, k, d]
-    if nu != np_ or np_ < 2:
-        # one pair left: t and u share the three faces around one vertex, which lies in no
-        # other tetrahedron; the collapse would drop it from the triangulation
+    if nu != np_:
         return -1
     for r in range(np_):
         o = pair[r, 0]
@@ -243,7 +247,34 @@ def _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair):  # noqa: C901
         for r2 in range(r):
             if pair[r2, 0] == o or pair[r2, 2] == o2 or pair[r2, 0] == o2 or pair[r2, 2] == o:
                 return -1
+    if np_ == 1:
+        # t and u share the three faces around one vertex, which lies in no other
+        # tetrahedron: the collapse would drop it (the caller re-inserts it)
+        return -2
     return np_
+
+
+@jit
+def _glue_pairs(pair, npair, tv, ts, tn, tj, tr, ap, aps):
+    """Glue the outer neighbours of a collapsed pillow (rows of :func:`_pillow_pairs`): o's
+    face jo and o2's face jo2 become neighbours, with the translation o2 -> o."""
+    for r in range(npair):
+        o = pair[r, 0]
+        jo = pair[r, 1]
+        o2 = pair[r, 2]
+        jo2 = pair[r, 3]
+        tn[o, jo] = o2
+        tj[o, jo] = jo2
+        tn[o2, jo2] = o
+        tj[o2, jo2] = jo
+        ap[o, jo] = tv[o2, jo2]
+        ap[o2, jo2] = tv[o, jo]
+        for d in range(3):
+            # frame of o2 -> frame of o: o2 -> t, then t -> o
+            tr[o, jo, d] = pair[r, 7 + d] - pair[r, 4 + d]
+            tr[o2, jo2, d] = -tr[o, jo, d]
+            aps[o, jo, d] = ts[o2, jo2, d] + tr[o, jo, d]
+            aps[o2, jo2, d] = ts[o, jo, d] + tr[o2, jo2, d]
 
 
 @jit
@@ -336,8 +367,8 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     shifts added to each particle since the work structure's positions (old position +
     displacement = new position + wrap L); max_flips: the most flips allowed.  On success the
     alive rows are the repaired tessellation, each in the frame of its smallest-id vertex.
-    stats (6,) int64 receives (flips 2-3, flips 3-2, faces that failed the first test, rounds,
-    edge removals, 2-0 flips).  Returns the
+    stats (7,) int64 receives (flips 2-3, flips 3-2, faces that failed the first test, rounds,
+    edge removals, 2-0 flips, of which vertex re-insertions).  Returns the
     status: 0 done, 1 a tetrahedron inverted and stayed, 2 out of room, 3 a face could not be
     flipped, 4 too many flips, 5 not a closed triangulation (the work structure is then
     spoilt)."""
@@ -424,6 +455,7 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     o3 = np.empty(3)
     pair = np.empty((3, 10), dtype=np.int64)   # 2-0 flips: the glued outer faces
     npillow = 0
+    nsplit = 0
     rounds = 0
     while True:
         while nst > 0:
@@ -433,6 +465,8 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
             k = e & 3
             if alive[t] == 0:
                 continue
+            special = False
+            npair = 0
             u = tn[t, k]
             j = tj[t, k]
             # the five vertices in t's frame: the face (in an order with (a,b,c,p) positive),
@@ -455,33 +489,113 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                 # ---- 2-0 flip: t and u are a pillow (the same four vertices, one of them
                 # inverted); both go, their outer faces are glued in pairs
                 npair = _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair)
-                if npair < 0:
+                if npair == -2:
+                    # t and u share the three faces around their vertex p, which lies in no
+                    # other tetrahedron: glue their fourth faces' neighbours, locate p by a
+                    # walk from u's neighbour, and split the tetrahedron c holding it (a 1-4
+                    # flip, below); the complex is changed from here on, so a walk that does
+                    # not end gives up (status 3)
+                    kp = -1
+                    for sl in range(4):
+                        if tn[t, sl] != u:
+                            kp = sl
+                    pv = tv[t, kp]
+                    ps0 = ts[t, kp, 0]
+                    ps1 = ts[t, kp, 1]
+                    ps2 = ts[t, kp, 2]
+                    _glue_pairs(pair, 1, tv, ts, tn, tj, tr, ap, aps)
+                    if nst >= stack.size:
+                        return 2
+                    stack[nst] = 4 * pair[0, 0] + pair[0, 1]
+                    nst += 1
+                    for xi in range(2):
+                        x = t if xi == 0 else np.int64(u)
+                        alive[x] = 0
+                        ninv -= inv[x]
+                        inv[x] = 0
+                        free[nfree] = x
+                        nfree += 1
+                    c = pair[0, 2]
+                    c0 = pair[0, 7]
+                    c1 = pair[0, 8]
+                    c2 = pair[0, 9]
+                    inside = False
+                    came = -1                    # the face of c the walk entered by
+                    present = False
+                    for step in range(MAX_WALK):
+                        # p is a vertex of c: it was in other tetrahedra too (its link had
+                        # two parts), nothing to re-insert
+                        for sl in range(4):
+                            if tv[c, sl] == pv and ts[c, sl, 0] + c0 == ps0 and \
+                                    ts[c, sl, 1] + c1 == ps1 and ts[c, sl, 2] + c2 == ps2:
+                                present = True
+                        if present:
+                            break
+                        nxt = -1
+                        for r_ in range(4):
+                            # the faces from a rotating start, not back (a plain walk can
+                            # cycle in a triangulation that is not Delaunay yet)
+                            r = (r_ + step) & 3
+                            if r == came:
+                                continue
+                            for sl in range(4):
+                                if sl == r:
+                                    _coord(pos, box, jit_, pv, ps0 - c0, ps1 - c1, ps2 - c2,
+                                           loc, sl)
+                                else:
+                                    _coord(pos, box, jit_, tv[c, sl], ts[c, sl, 0],
+                                           ts[c, sl, 1], ts[c, sl, 2], loc, sl)
+                            if orient(loc, 0, 1, 2, 3, nexact) <= 0:
+                                nxt = r
+                                break
+                        if nxt < 0:
+                            inside = True
+                            break
+                        c0 += tr[c, nxt, 0]
+                        c1 += tr[c, nxt, 1]
+                        c2 += tr[c, nxt, 2]
+                        came = tj[c, nxt]
+                        c = tn[c, nxt]
+                        if alive[c] == 0 or inv[c] == 1:
+                            break
+                    if present:
+                        flips += 1
+                        if flips > max_flips:
+                            return 4
+                        npillow += 1
+                        continue
+                    if not inside:
+                        return 3
+                    rem[0] = c
+                    rem_tr[0, 0] = c0
+                    rem_tr[0, 1] = c1
+                    rem_tr[0, 2] = c2
+                    for r in range(4):
+                        for sl in range(4):
+                            if sl == r:
+                                nv[r, sl] = pv
+                                nsh[r, sl, 0] = ps0
+                                nsh[r, sl, 1] = ps1
+                                nsh[r, sl, 2] = ps2
+                            else:
+                                nv[r, sl] = tv[c, sl]
+                                for d in range(3):
+                                    nsh[r, sl, d] = ts[c, sl, d] + rem_tr[0, d]
+                    special = True
+                elif npair < 0:
                     wait[nwait] = e
                     nwait += 1
                     continue
+            if fv[3] == fv[4] and fs[3, 0] == fs[4, 0] and fs[3, 1] == fs[4, 1] \
+                    and fs[3, 2] == fs[4, 2] and not special:
                 flips += 1
                 if flips > max_flips:
                     return 4
+                _glue_pairs(pair, npair, tv, ts, tn, tj, tr, ap, aps)
                 for r in range(npair):
-                    o = pair[r, 0]
-                    jo = pair[r, 1]
-                    o2 = pair[r, 2]
-                    jo2 = pair[r, 3]
-                    tn[o, jo] = o2
-                    tj[o, jo] = jo2
-                    tn[o2, jo2] = o
-                    tj[o2, jo2] = jo
-                    ap[o, jo] = tv[o2, jo2]
-                    ap[o2, jo2] = tv[o, jo]
-                    for d in range(3):
-                        # frame of o2 -> frame of o: o2 -> t, then t -> o
-                        tr[o, jo, d] = pair[r, 7 + d] - pair[r, 4 + d]
-                        tr[o2, jo2, d] = -tr[o, jo, d]
-                        aps[o, jo, d] = ts[o2, jo2, d] + tr[o, jo, d]
-                        aps[o2, jo2, d] = ts[o, jo, d] + tr[o2, jo2, d]
                     if nst >= stack.size:
                         return 2
-                    stack[nst] = 4 * o + jo
+                    stack[nst] = 4 * pair[r, 0] + pair[r, 1]
                     nst += 1
                 for xi in range(2):
                     x = t if xi == 0 else np.int64(u)
@@ -493,7 +607,8 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                 npillow += 1
                 continue
             # (a, b, c, p) is t in its own orientation: positive unless t is inverted
-            if inv[t] == 0 and inv[u] == 0 and insphere(loc, 0, 1, 2, 3, 4, nexact) <= 0:
+            if not special and inv[t] == 0 and inv[u] == 0 and \
+                    insphere(loc, 0, 1, 2, 3, 4, nexact) <= 0:
                 continue                               # locally Delaunay by now
             # (a,b,q,p), (b,c,q,p), (c,a,q,p)
             o3[0] = orient(loc, 0, 1, 4, 3, nexact)
@@ -510,7 +625,10 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                     nzero += 1
             nrem = 0
             nnew = 0
-            if nneg == 0 and nzero == 0:
+            if special:
+                nrem = 1                # the vertex re-insertion prepared above
+                nnew = 4
+            elif nneg == 0 and nzero == 0:
                 # ---- 2-3 flip
                 rem[0] = t
                 rem[1] = u
@@ -745,7 +863,7 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                     next_ += 1
             # a removed tetrahedron next to another through a second face (tiny boxes), or
             # an outer face count other than 6: leave the face
-            if bad or next_ != (6 if nrem <= 3 else 2 * nrem):
+            if bad or next_ != (4 if special else (6 if nrem <= 3 else 2 * nrem)):
                 wait[nwait] = e
                 nwait += 1
                 continue
@@ -855,7 +973,10 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                         return 2
                     stack[nst] = 4 * new[r] + sl
                     nst += 1
-            if nrem > 3:
+            if special:
+                npillow += 1
+                nsplit += 1
+            elif nrem > 3:
                 stats[4] += 1
             elif nnew == 3:
                 stats[0] += 1
@@ -870,6 +991,7 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
         if rounds > MAX_ROUNDS:
             stats[3] = rounds
             stats[5] = npillow
+            stats[6] = nsplit
             return 3
         if rounds == ER_ROUND:
             # the edge removals get a budget of their own (they can cycle with 2-3 flips)
@@ -880,6 +1002,7 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
         nwait = 0
     stats[3] = rounds
     stats[5] = npillow
+    stats[6] = nsplit
     return 0
 
 

@@ -373,3 +373,26 @@ def test_repaired_canonical_matches_its_twin(name):
     if name == "tiny-box":
         keys = np.sort(tess.tets, axis=1)
         assert np.unique(keys, axis=0).shape[0] < keys.shape[0]      # repeated rows
+
+
+def test_a_vertex_dropped_by_a_pillow_is_re_inserted():
+    """Random points moving 0.05 spacings per step: some pillows share the three faces around
+    a vertex whose every other tetrahedron the flips have removed; the collapse drops it, and
+    it is located by a walk and re-inserted (a 1-4 split); elsewhere the vertex still has
+    tetrahedra and the collapse alone does.  Every repaired step equals the rebuild, and the
+    repair serves 4 of the 5 steps (none of them before the pillow flips)."""
+    rng = np.random.default_rng(11)
+    pos, box = SETS["random"](rng)
+    n = pos.shape[0]
+    ids = rng.permutation(n) + 7
+    vel = 0.05 * (1.0 / n) ** (1 / 3) * rng.normal(size=pos.shape)
+    prev = periodic_delaunay(pos, box, ids=ids)
+    repaired, splits = 0, 0
+    for _ in range(5):
+        pos = np.mod(pos + vel, box)
+        prev = periodic_delaunay(pos, box, ids=ids, previous=prev, check_repair=False)
+        _same(prev, periodic_delaunay(pos, box, ids=ids))
+        if prev.repaired:
+            repaired += 1
+            splits += prev.flips[5]
+    assert repaired >= 4 and splits > 0
