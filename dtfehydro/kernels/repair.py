@@ -179,9 +179,9 @@ def _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair):  # noqa: C901
     jo, o2, jo2, translation o -> t (3), translation o2 -> t (3)).  Returns the number of
     pairs, or -1 where t and u are not such a pillow (a shared face through another
     translation, an unmatched face, a neighbour met twice), or -2 where they share three
-    faces (pair[0] filled): the vertex p the three hold is in no other tetrahedron, and the
-    collapse would drop it; the caller re-inserts p into the neighbour across the fourth face
-    that holds it."""
+    faces (pair[0] filled): the collapse may drop the vertex p the three hold (where p is in
+    no other tetrahedron); the caller glues the pair and looks for p by a walk, re-inserting
+    it where it is missing."""
     u = tn[t, k]
     if u == t:
         return -1
