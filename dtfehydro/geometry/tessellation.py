@@ -37,9 +37,10 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
-from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, image_points, keep_periodic,
-                               periodic_volume, rows_sorted, sorted_rows4, unique_edges)
-from dtfehydro.kernels.repair import repair_flips, repair_init, repaired_select
+from dtfehydro.kernels.periodic import (canonical_order, count_unmatched, edges_lookup, edges_merge,
+                               image_points, keep_periodic, periodic_volume, rows_sorted,
+                               sorted_rows4, touched_unmatched, unique_edges, unmatched_flags)
+from dtfehydro.kernels.repair import repair_flips, repair_init, repaired_canonical
 from dtfehydro.core.cpu import usable_cores
 from dtfehydro.geometry.keys import (BACKENDS, DEFAULT_BACKEND, MARGIN,  # noqa: F401
                                      REBUILD_EVERY, repair_check_default)
@@ -98,12 +99,15 @@ class Tessellation:
     # many repairs since the last rebuild, the flips and the positions and ids it was built for
     repaired: bool = False
     age: int = 0
-    flips: tuple = (0, 0, 0, 0)    # (2-3 flips, 3-2 flips, faces that failed the first test,
-    #                                edge removals)
+    flips: tuple = (0, 0, 0, 0, 0, 0)  # (2-3 flips, 3-2 flips, faces that failed the first
+    #                      test, edge removals, 2-0 flips of pillows, of which vertex re-insertions)
     pos: np.ndarray = None         # a copy of the positions (for the next repair)
     ids: np.ndarray = None
     _jit: np.ndarray = None        # the jitter offsets of the ids (code length)
     _work: tuple = None            # the repair's work structure (kernels/repair.py), if any
+    _rank: np.ndarray = None       # the rank of every particle's id (the canonical order)
+    _edge_seed: tuple = None       # (the previous tessellation's Edges, the particles' wraps
+    #                                since): delaunay_edges starts from them
 
     @property
     def n_tets(self) -> int:
@@ -140,6 +144,12 @@ def delaunay_edges(tess: Tessellation) -> Edges:
     numba kernel (kernels/periodic.unique_edges), :func:`_delaunay_edges_numpy` its twin."""
     if tess._edges is not None:
         return tess._edges
+    seed, tess._edge_seed = tess._edge_seed, None
+    if seed is not None:
+        ed = _edges_from_previous(tess, *seed)
+        if ed is not None:
+            tess._edges = ed
+            return ed
     m = tess.n_tets
     tet_edge = np.empty((m, 6), dtype=np.int64)
     # a triangulation of the 3-torus has exactly N + M edges (Euler); room for 6M otherwise
@@ -155,6 +165,46 @@ def delaunay_edges(tess: Tessellation) -> Edges:
         pi, pj, sh = pi[:ne].copy(), pj[:ne].copy(), sh[:ne].copy()
     tess._edges = Edges(pi, pj, sh, tet_edge)
     return tess._edges
+
+
+EDGE_NEW_MAX = 0.1      # the most tetrahedron edges not among the previous edges (of 6M)
+
+
+def _edges_from_previous(tess: Tessellation, old: Edges, wrap: np.ndarray) -> Edges | None:
+    """:func:`delaunay_edges` of a repaired tessellation from the previous tessellation's
+    edges (kernels/periodic.edges_lookup, edges_merge): every tetrahedron edge is looked up
+    among the old edges of its lower particle (their shifts moved by the particles' wraps),
+    the few new ones sorted and merged in, the old ones no tetrahedron uses dropped: the same
+    sorted unique edge list and tet_edge as unique_edges, bitwise (tests/unit/test_repair.py).
+    None where that does not apply (a shift out of range, old keys out of order after the
+    wraps, too many new edges): the caller builds the list from scratch."""
+    n, m = tess.n_particles, tess.n_tets
+    if old.pi.shape[0] and int(old.pj.max()) >= n:
+        return None
+    ne_old = old.pi.shape[0]
+    okey = np.empty(ne_old, dtype=np.int64)
+    start = np.empty(n + 1, dtype=np.int64)
+    used = np.empty(ne_old, dtype=np.uint8)
+    tet_edge = np.empty((m, 6), dtype=np.int64)
+    cap = int(EDGE_NEW_MAX * 6 * m) + 64
+    new_i, new_key = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    new_at = np.empty(cap, dtype=np.int64)
+    nn = edges_lookup(tess.tets, tess.shifts, n, old.pi, old.pj, old.shift,
+                      np.ascontiguousarray(wrap, dtype=np.int64), okey, start, used, tet_edge,
+                      new_i, new_key, new_at)
+    if nn < 0:
+        if nn == -1:
+            raise ValueError("delaunay_edges: box shift out of range")
+        return None
+    new_i, new_key = new_i[:nn], new_key[:nn]
+    order = np.lexsort((new_key, new_i)).astype(np.int64)
+    size = int(used.sum()) + nn
+    pi, pj = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+    sh = np.empty((size, 3), dtype=np.int64)
+    ne = edges_merge(old.pi, okey, used, new_i, new_key, order, nn, tet_edge, pi, pj, sh)
+    if ne < size:
+        pi, pj, sh = pi[:ne].copy(), pj[:ne].copy(), sh[:ne].copy()
+    return Edges(pi, pj, sh, tet_edge)
 
 
 def _delaunay_edges_numpy(tess: Tessellation) -> Edges:
@@ -525,7 +575,7 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
             log.debug("tessellation repair: the previous tessellation is not closed")
             return None
     tv, ts, tn, tj, tr, ap, aps, alive = work
-    stats = np.zeros(5, dtype=np.int64)
+    stats = np.zeros(7, dtype=np.int64)
     status = repair_flips(pos, box, jit, ids, wrap, int(REPAIR_MAX_FLIPS * m) + 64, *work,
                           stats)
     if status != 0:
@@ -536,33 +586,41 @@ def repair_tessellation(previous: Tessellation, pos, box, ids=None,
     d = margin * s
     lo = np.full(3, -d + JITTER * s)
     hi = box + d - JITTER * s
-    sv, sid = np.empty((k, 4), dtype=np.int64), np.empty((k, 4), dtype=np.int64)
-    code, neg = np.empty(k, dtype=np.int64), np.empty(k, dtype=np.uint8)
-    orig, shf = np.empty(4 * k, dtype=np.int64), np.empty((4 * k, 3), dtype=np.int64)
-    nk, nbad, dup = repaired_select(pos, box, jit, ids, tv, ts, alive, lo, hi, sv, sid, code,
-                                    neg, orig, shf)
+    if previous._rank is not None and previous._rank.shape[0] == n:
+        rank = previous._rank                      # the same ids (checked above)
+    else:
+        rank = np.empty(n, dtype=np.int64)
+        rank[np.argsort(ids, kind="stable")] = np.arange(n)
+    # the rebuild's selection, canonical order and volume sum in one kernel (its twin is
+    # repaired_select + canonical_order + periodic_volume: tests/unit/test_repair.py)
+    cap = alive.shape[0]
+    perm, code, neg = (np.empty(cap, dtype=np.uint8), np.empty(cap, dtype=np.int64),
+                       np.empty(cap, dtype=np.uint8))
+    count, order = np.empty(n + 1, dtype=np.int64), np.empty(k, dtype=np.int64)
+    vid = np.empty((k, 4), dtype=np.int64)
+    vsh = np.empty((k, 4, 3), dtype=np.int8)
+    nk, nbad, dup, vol = repaired_canonical(pos, box, jit, ids, rank, tv, ts, alive, lo, hi,
+                                            perm, code, neg, count, order, vid, vsh)
     if dup or nbad or nk != k:
         log.debug("tessellation repair: %d circumspheres leave the margin; rebuilding", nbad)
         return None
-    rank = np.empty(n, dtype=np.int64)
-    rank[np.argsort(ids, kind="stable")] = np.arange(n)
-    vid = np.empty((k, 4), dtype=np.int64)
-    vsh = np.empty((k, 4, 3), dtype=np.int8)
-    canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh)
+    vbox = float(np.prod(box))
+    if abs(vol - vbox) > 1e-8 * vbox:
+        log.debug("tessellation repair: the periodic tetrahedra cover %.15g of a box of "
+                  "volume %.15g; rebuilding", vol, vbox)
+        return None
     kmax = np.ceil(d / box).astype(np.int64)
     n_images = image_points(pos, box, d, kmax, np.empty((0, 3)), np.empty(0, dtype=np.int64),
                             np.empty((0, 3), dtype=np.int64)) - n
     tess = Tessellation(vid, vsh, box, n, d, int(n_images), 0, repaired=True,
                         age=previous.age + 1, flips=(int(stats[0]), int(stats[1]),
-                                                     int(stats[2]), int(stats[4])),
+                                                     int(stats[2]), int(stats[4]),
+                                                     int(stats[5]), int(stats[6])),
                         pos=pos.copy(), ids=ids.copy())
-    tess._jit = jit
-    try:
-        _check_volume(tess, pos)
-    except TessellationError as exc:
-        log.debug("tessellation repair: %s; rebuilding", exc)
-        return None
+    tess._jit, tess._rank = jit, rank
     tess._work = work
+    if previous._edges is not None:
+        tess._edge_seed = (previous._edges, wrap)
     return tess
 
 
@@ -603,6 +661,42 @@ def changed_tets(old_keys: np.ndarray, new_keys: np.ndarray) -> int:
     """Number of tetrahedra in the new tessellation that were not in the old one (keys from
     :func:`tet_keys`; a merge of the two sorted lists, each old tetrahedron matching one new)."""
     return int(count_unmatched(old_keys, new_keys))
+
+
+def changed_tetrahedra(tets_old: np.ndarray, tets_new: np.ndarray, touched: np.ndarray):
+    """hydro/dtfe/remap.changed_tetrahedra (its NumPy twin, the same outputs bitwise) by a
+    merge: the vertex rows (sorted) of the tetrahedra of each connectivity that the other one
+    lacks, among those with a vertex in ``touched`` (a boolean mask over the particles), in
+    row order.  Canonical tessellations of particles whose ids ascend with the index list
+    their sorted rows in order already (:func:`tet_keys`); otherwise they are sorted here.
+    Returns (old_only, new_only), (k,4) int64 arrays."""
+    keys, flags, perms = [], [], []
+    for t in (tets_old, tets_new):
+        t = np.ascontiguousarray(t, dtype=np.int64)
+        sv = np.empty(t.shape, dtype=np.int64)
+        sorted_rows4(t, sv)
+        perm = None
+        if not rows_sorted(sv):
+            perm = np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))
+        keys.append(sv)
+        perms.append(perm)
+        flags.append(np.empty(t.shape[0], dtype=np.uint8))
+    a = keys[0] if perms[0] is None else keys[0][perms[0]]
+    b = keys[1] if perms[1] is None else keys[1][perms[1]]
+    fa, fb = (np.empty(x.shape[0], dtype=np.uint8) for x in (a, b))
+    unmatched_flags(a, b, fa, fb)
+    for f, fs, perm in ((flags[0], fa, perms[0]), (flags[1], fb, perms[1])):
+        if perm is None:
+            f[:] = fs
+        else:
+            f[perm] = fs
+    touched = np.ascontiguousarray(touched, dtype=np.bool_)
+    out = []
+    for t, sv, f in zip((tets_old, tets_new), keys, flags):
+        rows = np.empty((int(f.sum()), 4), dtype=np.int64)
+        k = touched_unmatched(np.ascontiguousarray(t, dtype=np.int64), sv, f, touched, rows)
+        out.append(rows[:k].copy() if k < rows.shape[0] else rows)
+    return out[0], out[1]
 
 
 def _changed_tets_numpy(old_tess: Tessellation, new_tess: Tessellation) -> int:

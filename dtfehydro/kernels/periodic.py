@@ -191,22 +191,28 @@ def periodic_volume(pos, box, tets, shifts):
     """Sum of the signed volumes of the periodic tetrahedra (true positions), in order."""
     tot = 0.0
     for t in range(tets.shape[0]):
-        i0 = tets[t, 0]; i1 = tets[t, 1]; i2 = tets[t, 2]; i3 = tets[t, 3]
-        x0 = pos[i0, 0] + shifts[t, 0, 0] * box[0]
-        y0 = pos[i0, 1] + shifts[t, 0, 1] * box[1]
-        z0 = pos[i0, 2] + shifts[t, 0, 2] * box[2]
-        e1x = pos[i1, 0] + shifts[t, 1, 0] * box[0] - x0
-        e1y = pos[i1, 1] + shifts[t, 1, 1] * box[1] - y0
-        e1z = pos[i1, 2] + shifts[t, 1, 2] * box[2] - z0
-        e2x = pos[i2, 0] + shifts[t, 2, 0] * box[0] - x0
-        e2y = pos[i2, 1] + shifts[t, 2, 1] * box[1] - y0
-        e2z = pos[i2, 2] + shifts[t, 2, 2] * box[2] - z0
-        e3x = pos[i3, 0] + shifts[t, 3, 0] * box[0] - x0
-        e3y = pos[i3, 1] + shifts[t, 3, 1] * box[1] - y0
-        e3z = pos[i3, 2] + shifts[t, 3, 2] * box[2] - z0
-        tot += (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
-                + e1z * (e2x * e3y - e2y * e3x)) / 6.0
+        tot += signed_volume(pos, box, tets, shifts, t)
     return tot
+
+
+@jit
+def signed_volume(pos, box, tets, shifts, t):
+    """The signed volume of periodic tetrahedron t (true positions)."""
+    i0 = tets[t, 0]; i1 = tets[t, 1]; i2 = tets[t, 2]; i3 = tets[t, 3]
+    x0 = pos[i0, 0] + shifts[t, 0, 0] * box[0]
+    y0 = pos[i0, 1] + shifts[t, 0, 1] * box[1]
+    z0 = pos[i0, 2] + shifts[t, 0, 2] * box[2]
+    e1x = pos[i1, 0] + shifts[t, 1, 0] * box[0] - x0
+    e1y = pos[i1, 1] + shifts[t, 1, 1] * box[1] - y0
+    e1z = pos[i1, 2] + shifts[t, 1, 2] * box[2] - z0
+    e2x = pos[i2, 0] + shifts[t, 2, 0] * box[0] - x0
+    e2y = pos[i2, 1] + shifts[t, 2, 1] * box[1] - y0
+    e2z = pos[i2, 2] + shifts[t, 2, 2] * box[2] - z0
+    e3x = pos[i3, 0] + shifts[t, 3, 0] * box[0] - x0
+    e3y = pos[i3, 1] + shifts[t, 3, 1] * box[1] - y0
+    e3z = pos[i3, 2] + shifts[t, 3, 2] * box[2] - z0
+    return (e1x * (e2y * e3z - e2z * e3y) + e1y * (e2z * e3x - e2x * e3z)
+            + e1z * (e2x * e3y - e2y * e3x)) / 6.0
 
 
 @jit
@@ -311,9 +317,10 @@ def unique_edges(tets, shifts, n, pi, pj, sh, tet_edge):  # noqa: C901
     outputs are too short.
 
     One counting sort by pi, then inside each bucket (the ~40 tetrahedron edges whose lower
-    particle is pi) an insertion sort by the key (pj, shift code) in a small buffer; only the
-    lower particle and the key are stored per tetrahedron edge (issue 17: the 6M-row
-    temporaries had made this 0.5 s per step at 64k)."""
+    particle is pi) the distinct keys (pj, shift code) by linear search and their ranks; only
+    the lower particle and the key are stored per tetrahedron edge (issue 17: the 6M-row
+    temporaries had made this 0.5 s per step at 64k; the bucket insertion sort 0.125 s, the
+    distinct keys 0.084 s)."""
     m = tets.shape[0]
     ne = 6 * m
     ei = np.empty(ne, dtype=np.int32)
@@ -341,42 +348,236 @@ def unique_edges(tets, shifts, n, pi, pj, sh, tet_edge):  # noqa: C901
             count[i + 1] += 1
     for i in range(n):
         count[i + 1] += count[i]
-    # the keys travel with the rows (no gather of key[order[q]] afterwards)
-    order = np.empty(ne, dtype=np.int64)
-    okey = np.empty(ne, dtype=np.int64)
+    order = np.empty(ne, dtype=np.int32)
     fill = count[:n].copy()
+    bmax = 0
+    for i in range(n):
+        bmax = max(bmax, count[i + 1] - count[i])
     for k in range(ne):
         f = fill[ei[k]]
         order[f] = k
-        okey[f] = key[k]
         fill[ei[k]] = f + 1
+    # per bucket: the distinct keys by linear search (a bucket holds ~40 tetrahedron edges of
+    # ~8 distinct edges), their ranks among themselves, then the rows and tet_edge
+    uk = np.empty(bmax, dtype=np.int64)
+    loc = np.empty(bmax, dtype=np.int64)
+    rank = np.empty(bmax, dtype=np.int64)
     cap = pi.shape[0]
     nu = 0
     for i in range(n):
         lo = count[i]
         hi = count[i + 1]
-        for q in range(lo + 1, hi):
-            k = order[q]
-            v = okey[q]
-            r = q - 1
-            while r >= lo and okey[r] > v:
-                okey[r + 1] = okey[r]
-                order[r + 1] = order[r]
-                r -= 1
-            okey[r + 1] = v
-            order[r + 1] = k
+        nl = 0
+        for q in range(lo, hi):
+            v = key[order[q]]
+            r = 0
+            while r < nl and uk[r] != v:
+                r += 1
+            if r == nl:
+                uk[nl] = v
+                nl += 1
+            loc[q - lo] = r
+        for r in range(nl):
+            c = 0
+            v = uk[r]
+            for r2 in range(nl):
+                if uk[r2] < v:
+                    c += 1
+            rank[r] = c
+        if nu + nl > cap:
+            return -2
+        for r in range(nl):
+            v = uk[r]
+            o = nu + rank[r]
+            pi[o] = i
+            pj[o] = v >> 22
+            c = v & 0x3FFFFF
+            sh[o, 0] = (c >> 14) - 64
+            sh[o, 1] = ((c >> 7) & 127) - 64
+            sh[o, 2] = (c & 127) - 64
         for q in range(lo, hi):
             k = order[q]
-            v = okey[q]
-            if q == lo or v != okey[q - 1]:
-                if nu >= cap:
+            tet_edge[k // 6, k % 6] = nu + rank[loc[q - lo]]
+        nu += nl
+    return nu
+
+
+@jit
+def unmatched_flags(a, b, fa, fb):
+    """Merge of two lexicographically sorted (M,4) row lists: fa[i] = 1 where row a[i] occurs
+    nowhere in b, fb[j] = 1 where b[j] occurs nowhere in a (set semantics: equal rows all
+    match), else 0."""
+    i = 0
+    j = 0
+    na = a.shape[0]
+    nb = b.shape[0]
+    while i < na or j < nb:
+        if j >= nb or (i < na and _row_less(a, i, b, j)):
+            fa[i] = 1
+            i += 1
+        elif i >= na or _row_less(b, j, a, i):
+            fb[j] = 1
+            j += 1
+        else:
+            # a run of equal rows on both sides
+            i0 = i
+            j0 = j
+            while i < na and not _row_less(a, i0, a, i) and not _row_less(a, i, a, i0):
+                fa[i] = 0
+                i += 1
+            while j < nb and not _row_less(b, j0, b, j) and not _row_less(b, j, b, j0):
+                fb[j] = 0
+                j += 1
+
+
+@jit
+def touched_unmatched(tets, keys, flags, touched, out):
+    """out receives, in row order, keys[t] (the sorted vertex row of tets[t]) for every t with
+    flags[t] = 1 and a vertex in ``touched``; returns their number."""
+    k = 0
+    for t in range(tets.shape[0]):
+        if flags[t] == 0:
+            continue
+        if touched[tets[t, 0]] or touched[tets[t, 1]] or touched[tets[t, 2]] \
+                or touched[tets[t, 3]]:
+            for c in range(4):
+                out[k, c] = keys[t, c]
+            k += 1
+    return k
+
+
+@jit
+def _edge_key(tets, shifts, t, e):
+    """(lower particle, key (pj << 22 | shift code)) of edge e of tetrahedron t, in the order
+    (0,1) (0,2) (0,3) (1,2) (1,3) (2,3); key -1 if a shift exceeds 60."""
+    if e < 3:
+        a = 0
+        b = e + 1
+    elif e < 5:
+        a = 1
+        b = e - 1
+    else:
+        a = 2
+        b = 3
+    i = tets[t, a]
+    j = tets[t, b]
+    s0 = np.int64(shifts[t, b, 0]) - shifts[t, a, 0]
+    s1 = np.int64(shifts[t, b, 1]) - shifts[t, a, 1]
+    s2 = np.int64(shifts[t, b, 2]) - shifts[t, a, 2]
+    if i > j:
+        i, j = j, i
+        s0 = -s0
+        s1 = -s1
+        s2 = -s2
+    if abs(s0) > 60 or abs(s1) > 60 or abs(s2) > 60:
+        return i, np.int64(-1)
+    return i, (np.int64(j) << 22) | (((s0 + 64) << 14) | ((s1 + 64) << 7) | (s2 + 64))
+
+
+@jit
+def edges_lookup(tets, shifts, n, old_pi, old_pj, old_sh, wrap, okey, start, used,
+                 tet_edge, new_i, new_key, new_at):  # noqa: C901
+    """The first half of :func:`unique_edges` from the previous tessellation's edges (issue
+    17: a repaired tessellation keeps almost all of them).  old_pi, old_pj (E,), old_sh (E,3):
+    the previous edges, sorted by (pi, pj, shift); wrap (n,3): the box shifts the particles
+    gained since (old position + displacement = new position + wrap L), so an old edge's shift
+    becomes sh + wrap[pj] - wrap[pi].  okey (E,), start (n+1,), used (E,) uint8 are work
+    arrays.  Every tetrahedron edge is looked up among the old edges of its lower particle:
+    found, tet_edge receives the old edge's index; else -1 - r, r its row in new_i (its lower
+    particle), new_key (its key), new_at (6 t + e), whose length bounds the number of such
+    edges.  Returns the number of those, -1 if a shift exceeds 60, -2 if there are more than
+    new_i holds, -3 if an old edge's key leaves its range or the wrapped old keys are no
+    longer in order (the caller then runs unique_edges)."""
+    ne_old = old_pi.shape[0]
+    for i in range(n + 1):
+        start[i] = 0
+    for e in range(ne_old):
+        i = old_pi[e]
+        j = old_pj[e]
+        s0 = old_sh[e, 0] + wrap[j, 0] - wrap[i, 0]
+        s1 = old_sh[e, 1] + wrap[j, 1] - wrap[i, 1]
+        s2 = old_sh[e, 2] + wrap[j, 2] - wrap[i, 2]
+        if abs(s0) > 60 or abs(s1) > 60 or abs(s2) > 60 or i >= n or j >= n:
+            return -3
+        okey[e] = (np.int64(j) << 22) | (((s0 + 64) << 14) | ((s1 + 64) << 7) | (s2 + 64))
+        if e > 0 and old_pi[e - 1] == i and okey[e - 1] >= okey[e]:
+            return -3
+        if e > 0 and old_pi[e - 1] > i:
+            return -3
+        start[i + 1] += 1
+        used[e] = 0
+    for i in range(n):
+        start[i + 1] += start[i]
+    m = tets.shape[0]
+    cap = new_i.shape[0]
+    nn = 0
+    for t in range(m):
+        for e in range(6):
+            i, key = _edge_key(tets, shifts, t, e)
+            if key < 0:
+                return -1
+            q = start[i]
+            hi = start[i + 1]
+            while q < hi and okey[q] != key:
+                q += 1
+            if q < hi:
+                tet_edge[t, e] = q
+                used[q] = 1
+            else:
+                if nn >= cap:
                     return -2
-                pi[nu] = i
-                pj[nu] = v >> 22
-                c = v & 0x3FFFFF
-                sh[nu, 0] = (c >> 14) - 64
-                sh[nu, 1] = ((c >> 7) & 127) - 64
-                sh[nu, 2] = (c & 127) - 64
-                nu += 1
-            tet_edge[k // 6, k % 6] = nu - 1
+                new_i[nn] = i
+                new_key[nn] = key
+                new_at[nn] = 6 * t + e
+                tet_edge[t, e] = -1 - nn
+                nn += 1
+    return nn
+
+
+@jit
+def edges_merge(old_pi, okey, used, new_i, new_key, order, n_new, tet_edge, pi, pj, sh):
+    """The second half: the old edges still used and the new ones (rows of new_i / new_key,
+    ``order`` their sort by (lower particle, key), repeated rows the same edge) merged in
+    (pi, key) order into pi, pj, sh; tet_edge's old indices and -1 - r rows renumbered.
+    Returns the number of edges."""
+    ne_old = old_pi.shape[0]
+    remap_old = np.empty(ne_old, dtype=np.int64)
+    remap_new = np.empty(n_new, dtype=np.int64)
+    a = 0
+    b = 0
+    nu = 0
+    while a < ne_old or b < n_new:
+        if a < ne_old and used[a] == 0:
+            a += 1
+            continue
+        take_old = b >= n_new
+        if not take_old and a < ne_old:
+            r = order[b]
+            take_old = old_pi[a] < new_i[r] or (old_pi[a] == new_i[r] and okey[a] < new_key[r])
+        if take_old:
+            i = old_pi[a]
+            v = okey[a]
+            remap_old[a] = nu
+            a += 1
+        else:
+            r = order[b]
+            i = new_i[r]
+            v = new_key[r]
+            remap_new[r] = nu
+            b += 1
+            # the same edge met again (another tetrahedron around it)
+            while b < n_new and new_i[order[b]] == i and new_key[order[b]] == v:
+                remap_new[order[b]] = nu
+                b += 1
+        pi[nu] = i
+        pj[nu] = v >> 22
+        c = v & 0x3FFFFF
+        sh[nu, 0] = (c >> 14) - 64
+        sh[nu, 1] = ((c >> 7) & 127) - 64
+        sh[nu, 2] = (c & 127) - 64
+        nu += 1
+    for t in range(tet_edge.shape[0]):
+        for e in range(6):
+            x = tet_edge[t, e]
+            tet_edge[t, e] = remap_old[x] if x >= 0 else remap_new[-1 - x]
     return nu

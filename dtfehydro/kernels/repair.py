@@ -35,6 +35,17 @@ tessellation's jitter; every tetrahedron is kept in the frame of its smallest-id
    triangulation of the ring polygon joined to a and to b, the first fan whose tetrahedra
    are all positive; only for faces still waiting after ER_ROUND rounds (used earlier, it
    and the 2-3 flips undid each other until the flip budget ran out).
+   Where u holds t's four vertices (a pillow: with inverted tetrahedra in the complex, a
+   2-3 flip can create the edge pq that an inverted w = (a, b, p, q) already holds, and its
+   new (a, b, q, p) is w's twin, glued to it; the pair has zero signed volume), a 2-0 flip
+   removes both and glues their outer faces in pairs (2-3 flip and 2-0 flip together are the
+   3-2 flip of t, u and w).  Where the two share the three faces around a vertex p, the
+   collapse glues their fourth faces' neighbours, and a walk from there (MAX_WALK steps,
+   from a rotating face, never straight back) looks for p: it ends at a tetrahedron holding
+   p as a vertex (p's link had two parts; the collapse was all) or at the tetrahedron c
+   that holds p inside, which is split at p (a 1-4 flip; a walk that does not end gives up,
+   status 3).  These pillows were the fall-backs of the 64k bench (status 3;
+   docs/performance.md).
    Otherwise (two negatives, a zero, or no positive fan) the face waits; the outer faces
    of every new tetrahedron are stacked.  When the stack is empty the waiting faces are
    tested again, for at most MAX_ROUNDS rounds; a face still waiting then, more than
@@ -50,10 +61,11 @@ import numpy as np
 
 from dtfehydro.kernels import jit
 from dtfehydro.kernels.delaunay import insphere, orient
-from dtfehydro.kernels.periodic import circumsphere_inside
+from dtfehydro.kernels.periodic import circumsphere_inside, signed_volume
 
 MAX_ROUNDS = 4
 MAX_RING = 8          # edge removal: edges of up to this degree
+MAX_WALK = 256        # the walk that locates a re-inserted vertex
 ER_ROUND = 2          # edge removal only from this round of the waiting faces on (earlier, it
 #                       and the 2-3 flips can undo each other)
 
@@ -156,6 +168,116 @@ def _same_vertex(tv, ts, t, k, v, s0, s1, s2):
 
 
 @jit
+def _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair):  # noqa: C901
+    """A 2-0 flip of the pillow t, u = tn[t, k] (u holds t's four vertices with t's shifts,
+    in t's frame; one of the two is inverted: the pair has zero signed volume).  Such pairs
+    arise where a 2-3 flip creates the edge pq that the complex already holds (around an
+    inverted tetrahedron w = (a, b, p, q), the new (a, b, q, p) is w's twin): removing both
+    is the 3-2 flip the 2-3 flip and w amount to.  The faces of t and u that are not shared
+    between them come in pairs of the same three vertices (with their shifts); the outer
+    neighbours of each pair are glued together.  pair (3, 10) receives for every pair: (o,
+    jo, o2, jo2, translation o -> t (3), translation o2 -> t (3)).  Returns the number of
+    pairs, or -1 where t and u are not such a pillow (a shared face through another
+    translation, an unmatched face, a neighbour met twice), or -2 where they share three
+    faces (pair[0] filled): the collapse may drop the vertex p the three hold (where p is in
+    no other tetrahedron); the caller glues the pair and looks for p by a walk, re-inserting
+    it where it is missing."""
+    u = tn[t, k]
+    if u == t:
+        return -1
+    t0 = tr[t, k, 0]
+    t1 = tr[t, k, 1]
+    t2 = tr[t, k, 2]
+    np_ = 0
+    nu = 0
+    for sl in range(4):
+        if tn[t, sl] == u:
+            if tr[t, sl, 0] != t0 or tr[t, sl, 1] != t1 or tr[t, sl, 2] != t2:
+                return -1
+            continue
+        if np_ >= 3:
+            return -1
+        pair[np_, 0] = tn[t, sl]
+        pair[np_, 1] = tj[t, sl]
+        for d in range(3):
+            pair[np_, 4 + d] = tr[t, sl, d]
+        pair[np_, 2] = -1
+        np_ += 1
+    for su in range(4):
+        if tn[u, su] == t:
+            continue
+        nu += 1
+        # the face of t with u's three vertices of face su (in t's frame)
+        match = -1
+        for r in range(np_):
+            # t's face r is opposite the slot of t whose vertex is not in it: find that slot
+            sl = -1
+            cnt = 0
+            for x in range(4):
+                if tn[t, x] != u:
+                    if cnt == r:
+                        sl = x
+                    cnt += 1
+            same = 0
+            for c3 in range(3):
+                fa = _FACE[su, c3]
+                for c4 in range(3):
+                    fb = _FACE[sl, c4]
+                    if tv[u, fa] == tv[t, fb] and ts[u, fa, 0] + t0 == ts[t, fb, 0] and \
+                            ts[u, fa, 1] + t1 == ts[t, fb, 1] and \
+                            ts[u, fa, 2] + t2 == ts[t, fb, 2]:
+                        same += 1
+                        break
+            if same == 3:
+                match = r
+                break
+        if match < 0 or pair[match, 2] >= 0:
+            return -1
+        pair[match, 2] = tn[u, su]
+        pair[match, 3] = tj[u, su]
+        for d in range(3):
+            pair[match, 7 + d] = tr[u, su, d] + tr[t, k, d]
+    if nu != np_:
+        return -1
+    for r in range(np_):
+        o = pair[r, 0]
+        o2 = pair[r, 2]
+        if o2 < 0 or o == t or o == u or o2 == t or o2 == u or o == o2:
+            return -1
+        for r2 in range(r):
+            if pair[r2, 0] == o or pair[r2, 2] == o2 or pair[r2, 0] == o2 or pair[r2, 2] == o:
+                return -1
+    if np_ == 1:
+        # t and u share the three faces around one vertex, which lies in no other
+        # tetrahedron: the collapse would drop it (the caller re-inserts it)
+        return -2
+    return np_
+
+
+@jit
+def _glue_pairs(pair, npair, tv, ts, tn, tj, tr, ap, aps):
+    """Glue the outer neighbours of a collapsed pillow (rows of :func:`_pillow_pairs`): o's
+    face jo and o2's face jo2 become neighbours, with the translation o2 -> o."""
+    for r in range(npair):
+        o = pair[r, 0]
+        jo = pair[r, 1]
+        o2 = pair[r, 2]
+        jo2 = pair[r, 3]
+        tn[o, jo] = o2
+        tj[o, jo] = jo2
+        tn[o2, jo2] = o
+        tj[o2, jo2] = jo
+        ap[o, jo] = tv[o2, jo2]
+        ap[o2, jo2] = tv[o, jo]
+        for d in range(3):
+            # frame of o2 -> frame of o: o2 -> t, then t -> o
+            tr[o, jo, d] = pair[r, 7 + d] - pair[r, 4 + d]
+            tr[o2, jo2, d] = -tr[o, jo, d]
+            aps[o, jo, d] = ts[o2, jo2, d] + tr[o, jo, d]
+            aps[o2, jo2, d] = ts[o, jo, d] + tr[o2, jo2, d]
+
+
+@jit
 def repair_init(tets, shifts, tv, ts, tn, tj, tr, ap, aps, alive):  # noqa: C901
     """The work structure of a repair from a tessellation in canonical form (tets (M,4),
     shifts (M,4,3): every tetrahedron in the frame of its vertex 0, the smallest id): tv
@@ -243,10 +365,10 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     structure of :func:`repair_init` (or of the last repair).  pos (n,3) the new positions in
     [0, L); jit_ (n,3) the jitter offsets; ids (n,) particle ids; wrap (n,3) int64: the box
     shifts added to each particle since the work structure's positions (old position +
-    displacement = new position + wrap L); max_flips: the most flips allowed.  On success the alive rows are the
-    repaired tessellation, each in the frame of its smallest-id vertex.  stats (5,) int64
-    receives (flips 2-3, flips 3-2, faces that failed the first test, rounds, edge
-    removals).  Returns the
+    displacement = new position + wrap L); max_flips: the most flips allowed.  On success the
+    alive rows are the repaired tessellation, each in the frame of its smallest-id vertex.
+    stats (7,) int64 receives (flips 2-3, flips 3-2, faces that failed the first test, rounds,
+    edge removals, 2-0 flips, of which vertex re-insertions).  Returns the
     status: 0 done, 1 a tetrahedron inverted and stayed, 2 out of room, 3 a face could not be
     flipped, 4 too many flips, 5 not a closed triangulation (the work structure is then
     spoilt)."""
@@ -262,16 +384,28 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     ninv = 0
     stack = np.empty(4 * cap + 64, dtype=np.int64)
     nst = 0
+    # the particles that wrapped (a few per step): only their shifts change
+    n = wrap.shape[0]
+    wrapped = np.zeros(n, dtype=np.uint8)
+    for v in range(n):
+        if wrap[v, 0] != 0 or wrap[v, 1] != 0 or wrap[v, 2] != 0:
+            wrapped[v] = 1
     for t in range(cap):
         if alive[t] == 0:
             continue
+        moved = False
         for k in range(4):
             v = tv[t, k]
+            if wrapped[v]:
+                moved = True
+                for d in range(3):
+                    ts[t, k, d] += wrap[v, d]
             w = ap[t, k]
-            for d in range(3):
-                ts[t, k, d] += wrap[v, d]
-                aps[t, k, d] += wrap[w, d]
-        _normalise(ids, tv, ts, tn, tj, tr, aps, t)
+            if wrapped[w]:
+                for d in range(3):
+                    aps[t, k, d] += wrap[w, d]
+        if moved:       # else its smallest-id vertex still has shift 0
+            _normalise(ids, tv, ts, tn, tj, tr, aps, t)
         _load_tet(pos, box, jit_, tv, ts, t, loc)
         if orient(loc, 0, 1, 2, 3, nexact) <= 0:
             inv[t] = 1
@@ -319,6 +453,9 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
     fv = np.empty(5, dtype=np.int64)              # a, b, c, p, q: particles
     fs = np.empty((5, 3), dtype=np.int64)         # ... shifts in t's frame
     o3 = np.empty(3)
+    pair = np.empty((3, 10), dtype=np.int64)   # 2-0 flips: the glued outer faces
+    npillow = 0
+    nsplit = 0
     rounds = 0
     while True:
         while nst > 0:
@@ -328,6 +465,8 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
             k = e & 3
             if alive[t] == 0:
                 continue
+            special = False
+            npair = 0
             u = tn[t, k]
             j = tj[t, k]
             # the five vertices in t's frame: the face (in an order with (a,b,c,p) positive),
@@ -347,11 +486,129 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                 _coord(pos, box, jit_, fv[r], fs[r, 0], fs[r, 1], fs[r, 2], loc, r)
             if fv[3] == fv[4] and fs[3, 0] == fs[4, 0] and fs[3, 1] == fs[4, 1] \
                     and fs[3, 2] == fs[4, 2]:
-                wait[nwait] = e
-                nwait += 1
+                # ---- 2-0 flip: t and u are a pillow (the same four vertices, one of them
+                # inverted); both go, their outer faces are glued in pairs
+                npair = _pillow_pairs(t, k, tv, ts, tn, tj, tr, pair)
+                if npair == -2:
+                    # t and u share the three faces around their vertex p, which lies in no
+                    # other tetrahedron: glue their fourth faces' neighbours, locate p by a
+                    # walk from u's neighbour, and split the tetrahedron c holding it (a 1-4
+                    # flip, below); the complex is changed from here on, so a walk that does
+                    # not end gives up (status 3)
+                    kp = -1
+                    for sl in range(4):
+                        if tn[t, sl] != u:
+                            kp = sl
+                    pv = tv[t, kp]
+                    ps0 = ts[t, kp, 0]
+                    ps1 = ts[t, kp, 1]
+                    ps2 = ts[t, kp, 2]
+                    _glue_pairs(pair, 1, tv, ts, tn, tj, tr, ap, aps)
+                    if nst >= stack.size:
+                        return 2
+                    stack[nst] = 4 * pair[0, 0] + pair[0, 1]
+                    nst += 1
+                    for xi in range(2):
+                        x = t if xi == 0 else np.int64(u)
+                        alive[x] = 0
+                        ninv -= inv[x]
+                        inv[x] = 0
+                        free[nfree] = x
+                        nfree += 1
+                    c = pair[0, 2]
+                    c0 = pair[0, 7]
+                    c1 = pair[0, 8]
+                    c2 = pair[0, 9]
+                    inside = False
+                    came = -1                    # the face of c the walk entered by
+                    present = False
+                    for step in range(MAX_WALK):
+                        # p is a vertex of c: it was in other tetrahedra too (its link had
+                        # two parts), nothing to re-insert
+                        for sl in range(4):
+                            if tv[c, sl] == pv and ts[c, sl, 0] + c0 == ps0 and \
+                                    ts[c, sl, 1] + c1 == ps1 and ts[c, sl, 2] + c2 == ps2:
+                                present = True
+                        if present:
+                            break
+                        nxt = -1
+                        for r_ in range(4):
+                            # the faces from a rotating start, not back (a plain walk can
+                            # cycle in a triangulation that is not Delaunay yet)
+                            r = (r_ + step) & 3
+                            if r == came:
+                                continue
+                            for sl in range(4):
+                                if sl == r:
+                                    _coord(pos, box, jit_, pv, ps0 - c0, ps1 - c1, ps2 - c2,
+                                           loc, sl)
+                                else:
+                                    _coord(pos, box, jit_, tv[c, sl], ts[c, sl, 0],
+                                           ts[c, sl, 1], ts[c, sl, 2], loc, sl)
+                            if orient(loc, 0, 1, 2, 3, nexact) <= 0:
+                                nxt = r
+                                break
+                        if nxt < 0:
+                            inside = True
+                            break
+                        c0 += tr[c, nxt, 0]
+                        c1 += tr[c, nxt, 1]
+                        c2 += tr[c, nxt, 2]
+                        came = tj[c, nxt]
+                        c = tn[c, nxt]
+                        if alive[c] == 0 or inv[c] == 1:
+                            break
+                    if present:
+                        flips += 1
+                        if flips > max_flips:
+                            return 4
+                        npillow += 1
+                        continue
+                    if not inside:
+                        return 3
+                    rem[0] = c
+                    rem_tr[0, 0] = c0
+                    rem_tr[0, 1] = c1
+                    rem_tr[0, 2] = c2
+                    for r in range(4):
+                        for sl in range(4):
+                            if sl == r:
+                                nv[r, sl] = pv
+                                nsh[r, sl, 0] = ps0
+                                nsh[r, sl, 1] = ps1
+                                nsh[r, sl, 2] = ps2
+                            else:
+                                nv[r, sl] = tv[c, sl]
+                                for d in range(3):
+                                    nsh[r, sl, d] = ts[c, sl, d] + rem_tr[0, d]
+                    special = True
+                elif npair < 0:
+                    wait[nwait] = e
+                    nwait += 1
+                    continue
+            if fv[3] == fv[4] and fs[3, 0] == fs[4, 0] and fs[3, 1] == fs[4, 1] \
+                    and fs[3, 2] == fs[4, 2] and not special:
+                flips += 1
+                if flips > max_flips:
+                    return 4
+                _glue_pairs(pair, npair, tv, ts, tn, tj, tr, ap, aps)
+                for r in range(npair):
+                    if nst >= stack.size:
+                        return 2
+                    stack[nst] = 4 * pair[r, 0] + pair[r, 1]
+                    nst += 1
+                for xi in range(2):
+                    x = t if xi == 0 else np.int64(u)
+                    alive[x] = 0
+                    ninv -= inv[x]
+                    inv[x] = 0
+                    free[nfree] = x
+                    nfree += 1
+                npillow += 1
                 continue
             # (a, b, c, p) is t in its own orientation: positive unless t is inverted
-            if inv[t] == 0 and inv[u] == 0 and insphere(loc, 0, 1, 2, 3, 4, nexact) <= 0:
+            if not special and inv[t] == 0 and inv[u] == 0 and \
+                    insphere(loc, 0, 1, 2, 3, 4, nexact) <= 0:
                 continue                               # locally Delaunay by now
             # (a,b,q,p), (b,c,q,p), (c,a,q,p)
             o3[0] = orient(loc, 0, 1, 4, 3, nexact)
@@ -368,7 +625,10 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                     nzero += 1
             nrem = 0
             nnew = 0
-            if nneg == 0 and nzero == 0:
+            if special:
+                nrem = 1                # the vertex re-insertion prepared above
+                nnew = 4
+            elif nneg == 0 and nzero == 0:
                 # ---- 2-3 flip
                 rem[0] = t
                 rem[1] = u
@@ -603,7 +863,7 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                     next_ += 1
             # a removed tetrahedron next to another through a second face (tiny boxes), or
             # an outer face count other than 6: leave the face
-            if bad or next_ != (6 if nrem <= 3 else 2 * nrem):
+            if bad or next_ != (4 if special else (6 if nrem <= 3 else 2 * nrem)):
                 wait[nwait] = e
                 nwait += 1
                 continue
@@ -713,7 +973,10 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
                         return 2
                     stack[nst] = 4 * new[r] + sl
                     nst += 1
-            if nrem > 3:
+            if special:
+                npillow += 1
+                nsplit += 1
+            elif nrem > 3:
                 stats[4] += 1
             elif nnew == 3:
                 stats[0] += 1
@@ -727,6 +990,8 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
         rounds += 1
         if rounds > MAX_ROUNDS:
             stats[3] = rounds
+            stats[5] = npillow
+            stats[6] = nsplit
             return 3
         if rounds == ER_ROUND:
             # the edge removals get a budget of their own (they can cycle with 2-3 flips)
@@ -736,6 +1001,8 @@ def repair_flips(pos, box, jit_, ids, wrap, max_flips,  # noqa: C901
         nst = nwait
         nwait = 0
     stats[3] = rounds
+    stats[5] = npillow
+    stats[6] = nsplit
     return 0
 
 
@@ -824,3 +1091,110 @@ def repaired_select(pos, box, jit_, ids, tv, ts, alive, lo, hi,  # noqa: C901
         neg[nk] = 1 if det < 0.0 else 0
         nk += 1
     return nk, nbad, dup
+
+
+@jit
+def _slot_id(ids, tv, perm, t, k):
+    """The id of the k-th smallest-id vertex of slot t (perm: the packed vertex order)."""
+    return ids[tv[t, (perm[t] >> (2 * k)) & 3]]
+
+
+@jit
+def _slot_before(ids, tv, perm, code, a, b):
+    """kernels/periodic._before for slots a and b: by the ids of vertices 1-3, then the
+    shift code."""
+    for k in range(1, 4):
+        ia = _slot_id(ids, tv, perm, a, k)
+        ib = _slot_id(ids, tv, perm, b, k)
+        if ia != ib:
+            return ia < ib
+    return code[a] < code[b]
+
+
+@jit
+def repaired_canonical(pos, box, jit_, ids, rank, tv, ts, alive, lo, hi,  # noqa: C901
+                       perm, code, neg, count, order, vid, vsh):
+    """:func:`repaired_select` and kernels/periodic.canonical_order (bucket_order,
+    canonical_rows) and periodic_volume in one, read straight from the work structure (no
+    per-vertex temporaries; the twin is that chain: tests/unit/test_repair.py).  Per alive
+    slot: the vertices by ascending id (packed in perm (C,) uint8, 2 bits each), the
+    circumsphere check against [lo, hi] and the jittered orientation (neg), the shift code;
+    then a counting sort of the slots by the rank of their smallest id (count (n+1,), order
+    (K,)), an insertion sort in each bucket by (ids of vertices 1-3, code), and vid (K,4) /
+    vsh (K,4,3) written in that order with vertices 2 and 3 swapped where neg.  Returns (K,
+    number of circumspheres outside, 1 if a tetrahedron joins a particle to its own image, the
+    sum of the signed volumes in order: periodic_volume's arithmetic)."""
+    n = rank.shape[0]
+    nk = 0
+    nbad = 0
+    dup = 0
+    srt = np.empty(4, dtype=np.int64)
+    p = np.empty((4, 3))
+    for i in range(n + 1):
+        count[i] = 0
+    for t in range(alive.size):
+        if alive[t] == 0:
+            continue
+        for k in range(4):
+            srt[k] = k
+        for k in range(1, 4):
+            v = srt[k]
+            j = k - 1
+            while j >= 0 and ids[tv[t, srt[j]]] > ids[tv[t, v]]:
+                srt[j + 1] = srt[j]
+                j -= 1
+            srt[j + 1] = v
+        for k in range(1, 4):
+            if tv[t, srt[k]] == tv[t, srt[k - 1]]:
+                dup = 1
+        for k in range(4):
+            sl = srt[k]
+            _coord(pos, box, jit_, tv[t, sl], ts[t, sl, 0], ts[t, sl, 1], ts[t, sl, 2], p, k)
+        ok, det = circumsphere_inside(p, lo, hi)
+        if not ok:
+            nbad += 1
+        c = 0
+        for k in range(1, 4):
+            sl = srt[k]
+            for a3 in range(3):
+                c = c * 16 + (ts[t, sl, a3] + 8)
+        code[t] = c
+        neg[t] = 1 if det < 0.0 else 0
+        perm[t] = np.uint8(srt[0] | (srt[1] << 2) | (srt[2] << 4) | (srt[3] << 6))
+        count[rank[tv[t, srt[0]]] + 1] += 1
+        nk += 1
+    if dup or nbad or nk != order.shape[0]:
+        return nk, nbad, dup, 0.0
+    for i in range(n):
+        count[i + 1] += count[i]
+    fill = count[:n].copy()
+    for t in range(alive.size):
+        if alive[t] == 0:
+            continue
+        b = rank[tv[t, perm[t] & 3]]
+        order[fill[b]] = t
+        fill[b] += 1
+    for b in range(n):
+        lo_ = count[b]
+        hi_ = count[b + 1]
+        for k in range(lo_ + 1, hi_):
+            v = order[k]
+            j = k - 1
+            while j >= lo_ and _slot_before(ids, tv, perm, code, v, order[j]):
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = v
+    tot = 0.0
+    for o in range(nk):
+        t = order[o]
+        pm = perm[t]
+        for k in range(4):
+            kk = k
+            if neg[t] == 1 and k >= 2:
+                kk = 5 - k          # 2 <-> 3
+            sl = (pm >> (2 * k)) & 3
+            vid[o, kk] = tv[t, sl]
+            for a3 in range(3):
+                vsh[o, kk, a3] = ts[t, sl, a3]
+        tot += signed_volume(pos, box, vid, vsh, o)
+    return nk, nbad, dup, tot

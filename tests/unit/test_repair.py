@@ -169,15 +169,36 @@ def test_whole_runs_bitwise_equal_with_repair_on_and_off(tmp_path, deck, setting
     assert _strip_wall(d_on) == _strip_wall(d_off)
 
 
-def test_edge_removal_rescues_a_stuck_repair():
-    """Larger steps on the glass (0.03 spacings): a face that waits through the rounds is
-    freed by an edge removal (the n-to-2(n-2) flip) at least once; every step equals the
-    rebuild."""
+def test_pillows_are_collapsed_by_2_0_flips():
+    """Random points moving 0.03 spacings per step: inverted slivers make 2-3 flips create
+    pillows (two tetrahedra on the same four vertices, one inverted); the 2-0 flip removes
+    them, so every step is repaired (before it, 4 of these 5 steps fell back to a rebuild)
+    and every step equals the rebuild."""
     rng = np.random.default_rng(11)
-    pos, box = SETS["glass"](rng)
+    pos, box = SETS["random"](rng)
     n = pos.shape[0]
     ids = rng.permutation(n) + 7
     vel = 0.03 * (1.0 / n) ** (1 / 3) * rng.normal(size=pos.shape)
+    prev = periodic_delaunay(pos, box, ids=ids)
+    repaired, pillows = 0, 0
+    for _ in range(5):
+        pos = np.mod(pos + vel, box)
+        prev = periodic_delaunay(pos, box, ids=ids, previous=prev, check_repair=False)
+        _same(prev, periodic_delaunay(pos, box, ids=ids))
+        repaired += prev.repaired
+        pillows += prev.flips[4] if prev.repaired else 0
+    assert repaired == 5 and pillows > 0
+
+
+def test_edge_removal_rescues_a_stuck_repair():
+    """Larger steps in the slab (0.05 spacings): a face that waits through the rounds is
+    freed by an edge removal (the n-to-2(n-2) flip) at least once; every step equals the
+    rebuild."""
+    rng = np.random.default_rng(11)
+    pos, box = SETS["slab"](rng)
+    n = pos.shape[0]
+    ids = rng.permutation(n) + 7
+    vel = 0.05 * (np.prod(box) / n) ** (1 / 3) * rng.normal(size=pos.shape)
     prev = periodic_delaunay(pos, box, ids=ids)
     removals = 0
     for _ in range(5):
@@ -226,3 +247,152 @@ def test_repaired_select_matches_its_twin():
         assert np.array_equal(shf[out[0]], s2[ref[0]])
         for a, b in zip(out[1:], ref[1:]):
             assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("case", ["canonical", "permuted-ids", "tiny-box", "none-touched"])
+def test_changed_tetrahedra_matches_the_remap_twin(case):
+    """geometry.tessellation.changed_tetrahedra (a merge of the sorted vertex rows) against
+    hydro/dtfe/remap.changed_tetrahedra (NumPy, np.isin): the same rows in the same order,
+    bitwise, for canonical tessellations with ascending and permuted ids, a tiny box (the same
+    four particles through several images: repeated rows) and an empty mask."""
+    from dtfehydro.hydro.dtfe.remap import changed_tetrahedra as twin
+    rng = np.random.default_rng(21)
+    n = 14 if case == "tiny-box" else 900
+    pos = rng.random((n, 3))
+    ids = rng.permutation(n) if case == "permuted-ids" else None
+    a = periodic_delaunay(pos, 1.0, ids=ids)
+    pos2 = np.mod(pos + 0.05 * n ** (-1 / 3) * rng.normal(size=pos.shape), 1.0)
+    b = periodic_delaunay(pos2, 1.0, ids=ids)
+    touched = (rng.random(n) < 0.4) if case != "none-touched" else np.zeros(n, dtype=bool)
+    got = T.changed_tetrahedra(a.tets, b.tets, touched)
+    want = twin(a.tets, b.tets, touched)
+    for g, w in zip(got, want):
+        assert g.dtype == w.dtype and np.array_equal(g, w)
+    if case != "none-touched":
+        assert got[0].shape[0] > 0 and got[1].shape[0] > 0
+    if case == "tiny-box":
+        keys = np.sort(a.tets, axis=1)
+        assert np.unique(keys, axis=0).shape[0] < keys.shape[0]     # repeated rows
+
+
+@pytest.mark.parametrize("name,amp", [("random", 0.01), ("glass", 0.03), ("slab", 0.01),
+                                      ("perturbed-bcc", 0.05)])
+def test_edges_from_the_previous_edges_are_bitwise_the_full_list(name, amp):
+    """delaunay_edges of a repaired tessellation starts from the previous tessellation's edges
+    (lookup, the new ones merged in, the unused dropped; shifts moved by the wraps): the same
+    pi, pj, shift and tet_edge arrays, bitwise, as unique_edges from scratch (its twin), step
+    after step, with particles crossing the box faces."""
+    rng = np.random.default_rng(13)
+    pos, box = SETS[name](rng)
+    n = pos.shape[0]
+    ids = rng.permutation(n) + 7
+    sp = (np.prod(box) / n) ** (1 / 3)
+    vel = amp * sp * rng.normal(size=pos.shape)
+    near = pos[:, 0] < 0.1 * sp
+    vel[near, 0] = -0.03 * sp                          # these cross x = 0 (and wrap)
+    prev = periodic_delaunay(pos, box, ids=ids)
+    T.delaunay_edges(prev)
+    seeded, wrapped = 0, 0
+    for _ in range(5):
+        pos = np.mod(pos + vel, box)
+        tess = periodic_delaunay(pos, box, ids=ids, previous=prev, check_repair=False)
+        if tess._edge_seed is not None:
+            seeded += 1
+            wrapped += int(np.count_nonzero(tess._edge_seed[1]))
+        got = T.delaunay_edges(tess)
+        tess._edges = None
+        want = T.delaunay_edges(tess)                  # from scratch
+        for f in ("pi", "pj", "shift", "tet_edge"):
+            g, w = getattr(got, f), getattr(want, f)
+            assert g.dtype == w.dtype and np.array_equal(g, w), f
+        tess._edges = got
+        prev = tess
+    assert seeded >= 4 and wrapped > 0
+
+
+def test_edges_from_the_previous_decline_shifts_out_of_range():
+    rng = np.random.default_rng(3)
+    pos = rng.random((400, 3))
+    prev = periodic_delaunay(pos, 1.0)
+    old = T.delaunay_edges(prev)
+    tess = periodic_delaunay(pos, 1.0)
+    wrap = np.zeros((400, 3), dtype=np.int64)
+    wrap[old.pj[0]] = 70                                 # an old edge's shift leaves the range
+    assert T._edges_from_previous(tess, old, wrap) is None
+    ok = T._edges_from_previous(tess, old, np.zeros((400, 3), dtype=np.int64))
+    ref = T.delaunay_edges(tess)
+    assert np.array_equal(ok.tet_edge, ref.tet_edge) and np.array_equal(ok.shift, ref.shift)
+
+
+@pytest.mark.parametrize("name", ["random", "permuted", "tiny-box"])
+def test_repaired_canonical_matches_its_twin(name):
+    """repaired_canonical (selection, canonical order and volume sum in one kernel, read from
+    the work structure) against its twin, the chain repaired_select -> canonical_order ->
+    periodic_volume: the same rows, shifts, volume sum (bitwise), circumsphere count; on
+    ascending and permuted ids and a tiny box (the same four particles through several
+    images: the shift-code tie-break)."""
+    from dtfehydro.kernels.periodic import canonical_order, periodic_volume
+    from dtfehydro.kernels.repair import repaired_canonical, repaired_select
+    rng = np.random.default_rng(17)
+    n = 14 if name == "tiny-box" else 700
+    pos = rng.random((n, 3))
+    ids = rng.permutation(n) + 3 if name == "permuted" else np.arange(n)
+    prev = periodic_delaunay(pos, 1.0, ids=ids)
+    pos2 = np.mod(pos + 0.003 * n ** (-1 / 3) * rng.normal(size=pos.shape), 1.0)
+    tess = repair_tessellation(prev, pos2, 1.0, ids=ids)
+    assert tess is not None
+    tv, ts, _, _, _, _, _, alive = tess._work
+    k = int(alive.sum())
+    jit, box = tess._jit, np.ones(3)
+    rank = np.empty(n, dtype=np.int64)
+    rank[np.argsort(ids, kind="stable")] = np.arange(n)
+    for margin in (3.0, 0.3):                      # passes / some circumspheres outside
+        d = margin * n ** (-1 / 3)
+        lo, hi = np.full(3, -d), box + d
+        cap = alive.shape[0]
+        vid, vsh = np.empty((k, 4), np.int64), np.empty((k, 4, 3), np.int8)
+        got = repaired_canonical(pos2, box, jit, ids, rank, tv, ts, alive, lo, hi,
+                                 np.empty(cap, np.uint8), np.empty(cap, np.int64),
+                                 np.empty(cap, np.uint8), np.empty(n + 1, np.int64),
+                                 np.empty(k, np.int64), vid, vsh)
+        sv, sid = np.empty((k, 4), np.int64), np.empty((k, 4), np.int64)
+        code, neg = np.empty(k, np.int64), np.empty(k, np.uint8)
+        orig, shf = np.empty(4 * k, np.int64), np.empty((4 * k, 3), np.int64)
+        nk, nbad, dup = repaired_select(pos2, box, jit, ids, tv, ts, alive, lo, hi, sv, sid,
+                                        code, neg, orig, shf)
+        assert (got[0], got[1], got[2]) == (nk, nbad, dup) and nk == k
+        if margin == 3.0:
+            assert nbad == 0
+            wid, wsh = np.empty((k, 4), np.int64), np.empty((k, 4, 3), np.int8)
+            canonical_order(sv, sid, code, neg, orig, shf, rank, n, wid, wsh)
+            assert np.array_equal(vid, wid) and np.array_equal(vsh, wsh)
+            assert got[3] == periodic_volume(pos2, box, wid, wsh)
+            assert np.array_equal(vid, tess.tets) and np.array_equal(vsh, tess.shifts)
+        else:
+            assert nbad > 0
+    if name == "tiny-box":
+        keys = np.sort(tess.tets, axis=1)
+        assert np.unique(keys, axis=0).shape[0] < keys.shape[0]      # repeated rows
+
+
+def test_a_vertex_dropped_by_a_pillow_is_re_inserted():
+    """Random points moving 0.05 spacings per step: some pillows share the three faces around
+    a vertex whose every other tetrahedron the flips have removed; the collapse drops it, and
+    it is located by a walk and re-inserted (a 1-4 split); elsewhere the vertex still has
+    tetrahedra and the collapse alone does.  Every repaired step equals the rebuild, and the
+    repair serves 4 of the 5 steps (none of them before the pillow flips)."""
+    rng = np.random.default_rng(11)
+    pos, box = SETS["random"](rng)
+    n = pos.shape[0]
+    ids = rng.permutation(n) + 7
+    vel = 0.05 * (1.0 / n) ** (1 / 3) * rng.normal(size=pos.shape)
+    prev = periodic_delaunay(pos, box, ids=ids)
+    repaired, splits = 0, 0
+    for _ in range(5):
+        pos = np.mod(pos + vel, box)
+        prev = periodic_delaunay(pos, box, ids=ids, previous=prev, check_repair=False)
+        _same(prev, periodic_delaunay(pos, box, ids=ids))
+        if prev.repaired:
+            repaired += 1
+            splits += prev.flips[5]
+    assert repaired >= 4 and splits > 0
