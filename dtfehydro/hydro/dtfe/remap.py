@@ -48,6 +48,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
+from dtfehydro.geometry.tessellation import changed_tetrahedra as changed_tetrahedra_merge
 from dtfehydro.kernels.remap import upwind_transport
 
 log = logging.getLogger("dtfehydro")
@@ -124,7 +125,9 @@ def _plan(vstar_old, vstar_new, tets_old, tets_new, tol):
     touched = np.abs(dv_all) > tol * vstar_new
     if not np.any(touched):
         return None
-    old_only, new_only = changed_tetrahedra(tets_old, tets_new, touched)
+    # the merge of the sorted rows (bitwise this module's NumPy changed_tetrahedra, its twin:
+    # tests/unit/test_repair.py), 20x faster at 64k
+    old_only, new_only = changed_tetrahedra_merge(tets_old, tets_new, touched)
     nodes, ea, eb, comp = flux_graph(np.concatenate([old_only, new_only]), n)
     if nodes.size == 0:
         return None
