@@ -34,7 +34,8 @@ T_END = 1.5      # the reference's last time (problems/kelvin_helmholtz.toml)
 OUTPUT = {"snapshot_dt": 0.25}
 PARAMS = {
     "n": 32,            # cells across x (N = 2 n n_y n_z, n_y ~ 1.15 n cells along y)
-    "n_z": 2,           # cells in the thin z direction
+    "n_z": 4,           # cells in the thin z direction (2 let the rolled-up layer's particles
+                        # reach a tetrahedron joining one of them to its own z image, t = 1.4)
     "rho1": 1.0,        # density outside the strip 0.25 < y < 0.75
     "rho2": 2.0,        # density inside the strip
     "U1": 0.5,          # x velocity outside the strip

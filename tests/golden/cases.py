@@ -30,7 +30,7 @@ SMALL = {
 NEW_DECKS = {
     "noh": ["problem.n=4"],
     "square": ["problem.n=8"],
-    "kelvin_helmholtz": ["problem.n=8"],
+    "kelvin_helmholtz": ["problem.n=8", "problem.n_z=2"],   # (the deck's n_z was 2)
 }
 SPH = ["hydro.method=sph", "viscosity.model=sph"]
 
@@ -42,7 +42,9 @@ TESS = ["viscosity.model=tess"]
 # The DTFE flip treatment was the pressure remap with regularise 0.5 (and edge_limited without
 # its expansion term) until the mass remap became the default (issue 12, second part): the
 # cases of before keep that pinned (PREV), the "-default" cases follow the current default.
-PREV = ["hydro.flip_remap=pressure", "hydro.regularise=0.5", "viscosity.limiter_expansion=0"]
+# limiter_balsara (on since the third part) is off in PREV for the same reason.
+PREV = ["hydro.flip_remap=pressure", "hydro.regularise=0.5", "viscosity.limiter_expansion=0",
+        "viscosity.limiter_balsara=false"]
 _PINNED = {"sod": TESS, "ism_small": TESS}
 
 CASES: list[tuple[str, str, list[str]]] = []

@@ -380,6 +380,6 @@ def test_balsara_limited_viscosity_conserves_and_is_weaker(random_state, flag):
     heat = np.sum(s.mass * (d1.dudt - d0.dudt))
     assert heat > 0 and abs(heat + np.sum(f * s.vel)) < 1e-12 * heat
     if flag:
-        dref = mk(viscosity="edge_limited").evaluate(s)
+        dref = mk(viscosity="edge_limited", limiter_balsara=False).evaluate(s)
         assert heat < np.sum(s.mass * (dref.dudt - d0.dudt))
         assert np.all(np.abs(d1.q_edge) <= np.abs(dref.q_edge) * (1 + 1e-12) + 1e-300)

@@ -42,11 +42,13 @@ KEYS = {
             "linear term on receding edges whose separation exceeds what the reconstruction "
             "predicts (the kinks of rarefactions; 0 = compression only)", dim="dimensionless",
             check=NONNEG, used_by=("viscosity:edge_limited",)),
-        Key("limiter_balsara", bool, False, "edge_limited viscosity: q times the mean Balsara "
+        Key("limiter_balsara", bool, True, "edge_limited viscosity: q times the mean Balsara "
             "(1995) factor |div v| / (|div v| + |curl v|) of the edge's two ends, from the star "
             "velocity gradients (less viscosity in shear layers and vortices)",
             used_by=("viscosity:edge_limited",),
-            details="measured on the Kelvin-Helmholtz test, docs/shocks.md; off by default"),
+            details="docs/shocks.md: Kelvin-Helmholtz M(t = 1.5) 0.32 -> 0.71 of the reference, "
+                    "Gresho L1 halved, the glass wave's damping halved, Sod and Noh unchanged; "
+                    "the default since the third issue-12 session (off before)"),
         Key("limiter_switch", str, "none", "edge_limited viscosity: the Cullen & Dehnen switch "
             "on top of the CSW limiter ('cd') or the constant alpha ('none')",
             choices=("none", "cd"), used_by=("viscosity:edge_limited",)),
