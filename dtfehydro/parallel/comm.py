@@ -62,6 +62,9 @@ class SerialComm:
     def allgatherv(self, arr: np.ndarray) -> tuple[np.ndarray, list[int]]:
         return arr, [arr.shape[0]]
 
+    def gatherv(self, arr: np.ndarray, root: int = 0) -> tuple[np.ndarray, list[int]]:
+        return arr, [arr.shape[0]]
+
     def barrier(self) -> None:
         pass
 
@@ -81,7 +84,7 @@ class MPIComm:
         self.comm = comm
         self.rank = comm.Get_rank()
         self.size = comm.Get_size()
-        self.bytes_sent = 0          # this rank's array payload sent by allgatherv, cumulative
+        self.bytes_sent = 0          # array payload this rank sent (allgatherv, gatherv), total
 
     def bcast(self, obj, root: int = 0):
         return self.comm.bcast(obj, root=root)
@@ -110,6 +113,24 @@ class MPIComm:
         mtype = MPI._typedict[arr.dtype.char]
         self.comm.Allgatherv([arr, mtype], [out, (counts, displ), mtype])
         self.bytes_sent += arr.nbytes * (self.size - 1)
+        return out, rows
+
+    def gatherv(self, arr: np.ndarray, root: int = 0):
+        """Every rank's 1-D ``arr`` concatenated in rank order on ``root`` (result and row
+        counts); (None, None) on the other ranks."""
+        from mpi4py import MPI
+        arr = np.ascontiguousarray(arr)
+        if arr.ndim != 1:
+            raise ValueError("gatherv: 1-D arrays only")
+        rows = self.comm.gather(int(arr.shape[0]), root=root)
+        mtype = MPI._typedict[arr.dtype.char]
+        if self.rank != root:
+            self.comm.Gatherv([arr, mtype], None, root=root)
+            self.bytes_sent += arr.nbytes
+            return None, None
+        out = np.empty(sum(rows), dtype=arr.dtype)
+        displ = np.concatenate([[0], np.cumsum(rows)[:-1]]).astype(np.int64).tolist()
+        self.comm.Gatherv([arr, mtype], [out, (rows, displ), mtype], root=root)
         return out, rows
 
     def barrier(self) -> None:

@@ -24,6 +24,11 @@ ISM = ["problem.n=1000", "problem.glass_steps=30", "thermo.cooling=gi97",
        "thermo.heating=pe_const", "thermo.G0=1.7", "output.snapshot_dt=0"]
 CASES = {
     "sod-dtfe": ("sod", SOD),
+    # the DTFE options with owned work on P ranks (parallel/owned.py), and a viscosity model
+    # without (tess: on the full arrays on every rank)
+    "sod-dtfe-edge-pressure": ("sod", SOD + ["viscosity.model=edge", "hydro.flip_remap=pressure",
+                                             "hydro.regularise=0.5", "hydro.conduction=0.1"]),
+    "sod-dtfe-tess": ("sod", SOD + ["viscosity.model=tess"]),
     "sod-sph": ("sod", SOD + ["hydro.method=sph", "viscosity.model=sph"]),
     "sod-sph-tessvisc": ("sod", SOD + ["hydro.method=sph", "viscosity.model=tess"]),
     "ism-dtfe-cooling": ("ism_small", ISM),
@@ -90,11 +95,31 @@ def _check(mpi, serial, case, nranks, tmp_path):
 
 
 @pytest.mark.parametrize("case,nranks", [("sod-dtfe", 2), ("sod-dtfe", 3), ("sod-dtfe", 4),
+                                         ("sod-dtfe-edge-pressure", 3), ("sod-dtfe-tess", 2),
                                          ("sod-sph", 2), ("sod-sph-tessvisc", 3),
                                          ("ism-dtfe-cooling", 2), ("ism-dtfe-cooling", 3),
                                          ("ism-sph-cooling", 3)])
 def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     _check(mpi, serial, case, nranks, tmp_path)
+
+
+def test_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
+    """The checkpoint rank 0 writes on 2 ranks holds the serial checkpoint's state and
+    derivative arrays, bit for bit (the edge viscosity's per-edge pressures are gathered to
+    rank 0 in the serial edge order, the tetrahedron rates computed there)."""
+    from dtfehydro.io.checkpoint import read_checkpoint
+    extra = ["checkpoint.every_steps=4"]
+    a, b = tmp_path / "p1", tmp_path / "p2"
+    assert main(run_args("sod-dtfe", a, steps=4, extra=extra)) == 0
+    r = mpi(2, run_args("sod-dtfe", b, steps=4, extra=extra))
+    assert r.returncode == 0, r.stderr[-2000:]
+    ca, cb = (read_checkpoint(p / "checkpoints" / "checkpoint_000004.h5") for p in (a, b))
+    assert sorted(ca.deriv) == sorted(cb.deriv) and "q_edge" in ca.deriv
+    for k, v in ca.deriv.items():
+        assert np.array_equal(v, cb.deriv[k], equal_nan=True), k
+    assert ca.deriv_scalars == cb.deriv_scalars
+    for k in ("pos", "vel", "u", "mass", "ids"):
+        assert np.array_equal(getattr(ca.state, k), getattr(cb.state, k)), k
 
 
 def test_restart_on_other_rank_counts(mpi, serial, tmp_path):

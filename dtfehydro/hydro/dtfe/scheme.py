@@ -32,6 +32,8 @@ from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_p
                                         tet_signal_timestep)
 from dtfehydro.kernels.viscosity import tet_conduction
 from dtfehydro.hydro.dtfe.remap import mass_remap
+from dtfehydro.parallel.comm import world
+from dtfehydro.parallel.owned import Ownership, OwnedStarGeometry, owned_star_geometry
 
 log = logging.getLogger("dtfehydro")
 
@@ -159,6 +161,9 @@ class DTFEScheme:
             tess = self.tessellate(state)
         if vel is None:
             vel = state.vel
+        comm = world()
+        if comm.size > 1:
+            return self._evaluate_owned(state, vel, carry, tess, comm)
         with tm("density"):
             mesh = star_geometry(tess, state.pos, vel)
             n_remapped = 0
@@ -202,6 +207,65 @@ class DTFEScheme:
                                q=q if q is not None else np.zeros(tess.n_tets),
                                n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
 
+    def _evaluate_owned(self, state, vel, carry, tess, comm) -> DTFEDerivatives:
+        """:meth:`evaluate` on P > 1 ranks (parallel/owned.py, docs/parallel.md step 2): the
+        star geometry, forces, du/dt and the viscosity of a model with owned work
+        (``apply_owned``) for this rank's particles over its local tetrahedra, the owned rows
+        exchanged.  The same operations in the same order per particle as the serial code
+        above, so every array is bitwise the serial one; the flip remaps, the EOS and the
+        viscosity models without owned work run on every rank on the full arrays."""
+        tm = self.timers
+        with tm("density"):
+            part = Ownership.of(tess, state.pos, comm)
+            mesh = owned_star_geometry(part, tess, state.pos, vel)
+            n_remapped = 0
+            if carry is not None and carry.vstar_old is not None:
+                if self.flip_mode == "mass":
+                    extra = (vel,) if vel is not state.vel else ()
+                    n_remapped = mass_remap(state.mass, state.vel, state.u, carry.vstar_old,
+                                            mesh.vstar, carry.tets_old, tess.tets, extra,
+                                            entropy_jump=self.entropy_jump, gamma=self.gamma)
+                    if n_remapped:      # the volume rates at the remapped velocities
+                        mesh = owned_star_geometry(part, tess, state.pos, vel,
+                                                   (mesh.vol_local, mesh.grad_local))
+                else:
+                    n_remapped = flip_remap(state, carry.vstar_old, mesh.vstar,
+                                            self.flip_mode, self.remap_fraction)
+            vstar = mesh.vstar
+            rho = DIM_FACTOR * state.mass / vstar
+            P = eos.pressure(rho, state.u, self.gamma)
+            cs = eos.sound_speed(state.u, self.gamma)
+            spacing = (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+        ctx = ViscosityContext(state, wrapped_positions(state), vel, rho, cs, None, None, mesh,
+                               out={})
+        with tm("viscosity"):
+            q = self.viscosity.tet_pressure(ctx)      # (M,) on every rank, or None
+        with tm("forces"):
+            coef = np.empty(part.n_local_tets)
+            tet_pressure_sum(part.tets, P, coef)
+            coef *= 0.25
+            if q is not None:
+                coef += q[part.lt]
+            force = np.empty((state.n, 3))
+            dtfe_forces(part.tets, mesh.grad_local, coef, force)
+            ctx.acc = force / state.mass[:, None]
+            ctx.dudt = -(P / DIM_FACTOR) * mesh.dvstar / state.mass
+        ctx.q = q
+        with tm("viscosity"):
+            owned = getattr(self.viscosity, "apply_owned", None)
+            if owned is not None:
+                owned(ctx, part, folded=q is not None)
+            else:
+                self.viscosity.apply(ctx, folded=q is not None)
+            if self.conduction > 0:
+                tet_conduction(part.tets, state.u, state.mass, cs, vstar, self.conduction,
+                               ctx.dudt)
+        with tm("forces"):
+            acc, dudt = part.exchange(ctx.acc, ctx.dudt)
+        return DTFEDerivatives(rho, P, cs, spacing, acc, dudt, mesh.div, mesh=mesh,
+                               q=q if q is not None else np.zeros(tess.n_tets),
+                               n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
+
     def after_drift(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> DriftCarry:
         vstar_old = None
         mass = self.flip_mode == "mass"
@@ -213,8 +277,12 @@ class DTFEScheme:
             # the old connectivity at the new (unwrapped) positions: its star volumes differ
             # from the new tessellation's only where the tessellation flipped (and, for the
             # pressure remap, where the regularisation moved a particle)
-            vol_old, _ = tet_volumes(d.tess, state.pos)
-            vstar_old = star_volumes(d.tess, vol_old)
+            if isinstance(d.mesh, OwnedStarGeometry):      # P > 1 ranks: owned, exchanged
+                part = d.mesh.part
+                vstar_old, = part.exchange(part.star_sum(part.tet_volumes(state.pos)[0]))
+            else:
+                vol_old, _ = tet_volumes(d.tess, state.pos)
+                vstar_old = star_volumes(d.tess, vol_old)
         if not mass and self.regularise > 0:
             self._regularise(state, d, dt)
         return DriftCarry(vstar_old, d.tess.tets if mass else None)
@@ -227,8 +295,14 @@ class DTFEScheme:
         volumes.  Regularises the particle arrangement (a Lloyd-like relaxation, after AREPO's
         mesh regularisation, Springel 2010) and so bounds the DTFE density noise."""
         off = np.empty((state.n, 3))
-        star_centroid_offset(state.pos - dt * state.vel, state.box, d.tess.tets, d.tess.shifts,
-                             d.vol, d.vstar, off)
+        if isinstance(d.mesh, OwnedStarGeometry):          # P > 1 ranks: owned, exchanged
+            part = d.mesh.part
+            star_centroid_offset(state.pos - dt * state.vel, state.box, part.tets, part.shifts,
+                                 d.mesh.vol_local, d.vstar, off)
+            off, = part.exchange(off)
+        else:
+            star_centroid_offset(state.pos - dt * state.vel, state.box, d.tess.tets,
+                                 d.tess.shifts, d.vol, d.vstar, off)
         lam = np.minimum(1.0, self.regularise * d.cs * dt / d.spacing)
         state.pos += lam[:, None] * off
 
@@ -239,6 +313,16 @@ class DTFEScheme:
         criterion (the edge viscosity: over the Delaunay edges)."""
         alpha, boa = self.viscosity.tet_signal(state)
         m = d.mesh
+        if isinstance(m, OwnedStarGeometry):
+            # P > 1 ranks: the minima over the local tetrahedra (and edges), then over the
+            # ranks; a minimum is exact in any order and fl(cfl x) is monotonic in x
+            dt = cfl * float(tet_signal_timestep(m.part.tets, d.spacing, d.cs, m.dvdt_local,
+                                                 m.vstar, m.nstar.astype(np.float64), alpha,
+                                                 boa))
+            vc = getattr(self.viscosity, "courant_owned", None)
+            dv = (vc(state, m, d.cs, d.spacing) if vc is not None
+                  else self.viscosity.courant(state, m, d.cs, d.spacing))
+            return float(m.part.comm.allreduce_min(min(dt, cfl * float(dv))))
         dt = cfl * float(tet_signal_timestep(m.tess.tets, d.spacing, d.cs, m.dvdt_tet, m.vstar,
                                              m.nstar.astype(np.float64), alpha, boa))
         return min(dt, cfl * float(self.viscosity.courant(state, m, d.cs, d.spacing)))

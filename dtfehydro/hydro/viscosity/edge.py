@@ -27,6 +27,14 @@ def edge_courant(state, mesh, spacing, cs, alpha, boa) -> float:
                                       state.vel, spacing, cs, alpha, boa))
 
 
+def edge_courant_owned(state, mesh, spacing, cs, alpha, boa) -> float:
+    """:func:`edge_courant` over the edges with an end this rank owns (P > 1 ranks,
+    parallel/owned.py); the caller takes the minimum over the ranks."""
+    pi, pj, sh, _ = mesh.part.edges(mesh.vol_local)
+    return float(edge_signal_timestep(state.pos, mesh.tess.box, pi, pj, sh, state.vel,
+                                      spacing, cs, alpha, boa))
+
+
 @register_viscosity
 class EdgeViscosity(ViscosityDefaults):
     name = "edge"
@@ -48,3 +56,16 @@ class EdgeViscosity(ViscosityDefaults):
 
     def courant(self, state, mesh, cs, spacing) -> float:
         return edge_courant(state, mesh, spacing, cs, alpha_of(state, self.alpha), self.boa)
+
+    # -- P > 1 ranks: the edges with an owned end (parallel/owned.py), bitwise the above ----
+    def apply_owned(self, ctx, part, folded: bool) -> None:
+        pi, pj, sh, svol = part.edges(ctx.mesh.vol_local)
+        q = np.empty(pi.size)
+        edge_viscosity(ctx.pos, part.box, pi, pj, sh, svol, ctx.vel, ctx.rho, ctx.cs,
+                       alpha_of(ctx.state, self.alpha), self.boa, ctx.state.mass, ctx.acc,
+                       ctx.dudt, q)
+        ctx.out["q_edge"] = part.gather_edges(pi, q)
+
+    def courant_owned(self, state, mesh, cs, spacing) -> float:
+        return edge_courant_owned(state, mesh, spacing, cs, alpha_of(state, self.alpha),
+                                  self.boa)

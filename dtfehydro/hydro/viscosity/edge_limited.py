@@ -19,7 +19,7 @@ import numpy as np
 from dtfehydro.hydro.base import alpha_of, register_viscosity
 from dtfehydro.hydro.viscosity.none import ViscosityDefaults
 from dtfehydro.hydro.viscosity.switch import CullenDehnenSwitch
-from dtfehydro.hydro.viscosity.edge import edge_courant, edges_and_volumes
+from dtfehydro.hydro.viscosity.edge import edge_courant, edge_courant_owned, edges_and_volumes
 from dtfehydro.kernels.viscosity import (edge_limiter, limited_edge_viscosity,
                                          star_velocity_gradient)
 
@@ -65,3 +65,22 @@ class LimitedEdgeViscosity(ViscosityDefaults):
 
     def courant(self, state, mesh, cs, spacing) -> float:
         return edge_courant(state, mesh, spacing, cs, self._alpha(state), self.boa)
+
+    # -- P > 1 ranks: the edges with an owned end (parallel/owned.py), bitwise the above ----
+    def apply_owned(self, ctx, part, folded: bool) -> None:
+        m = ctx.mesh
+        pi, pj, sh, svol = part.edges(m.vol_local)
+        gv = np.empty((part.n, 3, 3))
+        star_velocity_gradient(part.tets, m.grad_local, ctx.vel, m.vstar, gv)
+        gv, = part.exchange(gv)
+        wq, mueff = np.empty(pi.size), np.empty(pi.size)
+        edge_limiter(ctx.pos, part.box, pi, pj, sh, ctx.vel, gv, self.mode, self.eps,
+                     self.expand > 0, wq, mueff)
+        q = np.empty(pi.size)
+        limited_edge_viscosity(ctx.pos, part.box, pi, pj, sh, svol, ctx.vel, wq, mueff,
+                               ctx.rho, ctx.cs, self._alpha(ctx.state), self.boa, self.expand,
+                               ctx.state.mass, ctx.acc, ctx.dudt, q)
+        ctx.out["q_edge"] = part.gather_edges(pi, q)
+
+    def courant_owned(self, state, mesh, cs, spacing) -> float:
+        return edge_courant_owned(state, mesh, spacing, cs, self._alpha(state), self.boa)

@@ -1,0 +1,196 @@
+"""parallel/owned.py without MPI: P "ranks" as threads of this process, exchanging through a
+thread communicator with the methods of parallel.comm.MPIComm, each evaluating the DTFE
+scheme for its own particles (DTFEScheme._evaluate_owned) on the serial tessellation.  Every
+derivative array, the time step, the flip-remap reference volumes and the regularised
+positions are bitwise those of the serial scheme, for P = 2, 3 and the viscosity models and
+options with owned work (and a model without: "tess", on the full arrays).  The MPI runs
+themselves are tests/mpi (mpiexec)."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from dtfehydro.config import config_from_dict
+from dtfehydro.driver.bench import make_state
+from dtfehydro.geometry.tessellation import delaunay_edges
+from dtfehydro.geometry.volumes import tet_volumes
+from dtfehydro.hydro.base import make_scheme
+from dtfehydro.parallel import decomposition as dec
+from dtfehydro.parallel.owned import Ownership, OwnedStarGeometry
+
+
+class _Shared:
+    def __init__(self, size):
+        self.slots = [None] * size
+        self.barrier = threading.Barrier(size, timeout=120)
+
+
+class ThreadComm:
+    """The collectives of parallel.comm.MPIComm between threads (one per rank)."""
+
+    is_mpi = True
+
+    def __init__(self, rank, size, shared):
+        self.rank, self.size, self.sh = rank, size, shared
+        self.bytes_sent = 0
+
+    def _all(self, obj):
+        self.sh.slots[self.rank] = obj
+        self.sh.barrier.wait()
+        out = list(self.sh.slots)
+        self.sh.barrier.wait()
+        return out
+
+    def allgather(self, obj):
+        return self._all(obj)
+
+    def allreduce_min(self, x):
+        return min(self._all(x))
+
+    def allgatherv(self, arr):
+        parts = self._all(np.ascontiguousarray(arr))
+        self.bytes_sent += arr.nbytes * (self.size - 1)
+        return np.concatenate(parts), [p.shape[0] for p in parts]
+
+    def gatherv(self, arr, root=0):
+        parts = self._all(np.ascontiguousarray(arr))
+        if self.rank != root:
+            self.bytes_sent += arr.nbytes
+            return None, None
+        return np.concatenate(parts), [p.shape[0] for p in parts]
+
+
+def _cfg(overrides):
+    return config_from_dict({"run": {"t_end": 1.0, "name": "t"}, "problem": {"type": "noise"}},
+                            source="<test>", overrides=list(overrides))
+
+
+def _step(scheme, st, evaluate, dt):
+    """The first evaluation, its time step, a kick and drift with the scheme's after_drift,
+    and the second evaluation (with the flip remap), as driver/integrator.kdk_step does."""
+    d0 = evaluate(scheme, st, st.vel, None, 0)
+    c0 = scheme.courant(st, d0, 0.3)
+    h = 0.5 * dt
+    st.vel += h * d0.acc
+    st.u += h * d0.dudt
+    st.pos += dt * st.vel
+    carry = scheme.after_drift(st, d0, dt)
+    st.wrap()
+    pos_after = st.pos.copy()
+    vpred = st.vel + h * d0.acc
+    d1 = evaluate(scheme, st, vpred, carry, 1)
+    c1 = scheme.courant(st, d1, 0.3)
+    return d0, c0, carry, pos_after, d1, c1
+
+
+def _arrays(d):
+    out = {k: getattr(d, k) for k in ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "q")}
+    out.update({f"mesh.{k}": getattr(d.mesh, k) for k in ("vstar", "nstar", "dvstar", "div",
+                                                          "dvdt_tet", "vol", "grad")})
+    return out
+
+
+VARIANTS = {
+    "default": [],                                     # edge_limited, mass remap
+    "edge-pressure-regularise-conduction": ["viscosity.model=edge", "hydro.flip_remap=pressure",
+                                            "hydro.regularise=0.5", "hydro.conduction=0.1"],
+    "tess-mass-regularise": ["viscosity.model=tess", "hydro.regularise=0.5"],
+    "edge_limited-csw-none": ["viscosity.limiter=csw", "hydro.flip_remap=none"],
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_owned_evaluation_is_bitwise_serial(variant, nranks):
+    cfg = _cfg(VARIANTS[variant])
+    state = make_state(3000, seed=2)
+    dt = 0.02                              # large: the drift flips the tessellation
+    ser = make_scheme(cfg)
+    tess = []
+
+    def serial_eval(sch, st, vel, carry, k):
+        d = sch.evaluate(st, vel=vel, carry=carry)
+        tess.append(d.tess)
+        return d
+
+    ref = _step(ser, state.copy(), serial_eval, dt)
+    assert ref[4].n_remapped > 0 or cfg.hydro.flip_remap == "none"
+    shared = _Shared(nranks)
+    results, errors = [None] * nranks, []
+
+    def rank(r):
+        comm = ThreadComm(r, nranks, shared)
+
+        def owned_eval(sch, st, vel, carry, k):
+            return sch._evaluate_owned(st, vel, carry, tess[k], comm)
+        try:
+            results[r] = _step(make_scheme(cfg), state.copy(), owned_eval, dt)
+        except Exception as exc:            # noqa: BLE001 (reported below)
+            errors.append(exc)
+            shared.barrier.abort()
+
+    threads = [threading.Thread(target=rank, args=(r,)) for r in range(nranks)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    for r, got in enumerate(results):
+        d0, c0, carry, pos, d1, c1 = got
+        assert isinstance(d0.mesh, OwnedStarGeometry)
+        for which, a, b in (("first", ref[0], d0), ("second", ref[4], d1)):
+            ra, ga = _arrays(a), _arrays(b)
+            for k in ra:
+                assert np.array_equal(ra[k], ga[k], equal_nan=True), \
+                    f"{variant}, rank {r} of {nranks}: {which} evaluation, {k}"
+            assert a.n_remapped == b.n_remapped
+            if a.q_edge is None:
+                assert b.q_edge is None
+            elif r == 0:                      # the checkpoint's edge array: on rank 0
+                assert np.array_equal(a.q_edge, b.q_edge), f"{variant}: q_edge"
+            else:
+                assert b.q_edge is None
+        assert c0 == ref[1] and c1 == ref[5], f"{variant}, rank {r}: time step"
+        if ref[2].vstar_old is not None:
+            assert np.array_equal(ref[2].vstar_old, carry.vstar_old)
+        assert np.array_equal(ref[3], pos), "regularised positions"
+
+
+def test_ownership_partitions_and_local_edges():
+    """Every particle is owned once, every tetrahedron is local to a rank, the local
+    tetrahedra of a rank hold the whole star of each of its particles, and the edges with an
+    owned end are the serial edges of those particles, in the serial order."""
+    state = make_state(2000, seed=1)
+    sch = make_scheme(_cfg([]))
+    tess = sch.tessellate(state)
+    ed = delaunay_edges(tess)
+    vol, _ = tet_volumes(tess, state.pos)
+    for p in (2, 3, 5):
+        dom = dec.rcb(state.pos, state.box, p)
+        owner = dec.owners(state.pos, dom, state.box)
+        parts = [Ownership(tess, owner, r, p) for r in range(p)]
+        assert sum(pt.idx.size for pt in parts) == state.n
+        assert np.all(np.any(np.stack([np.isin(np.arange(tess.n_tets), pt.lt)
+                                       for pt in parts]), axis=0))
+        nstar = np.bincount(tess.tets.ravel(), minlength=state.n)
+        for pt in parts:
+            local = np.bincount(pt.tets.ravel(), minlength=state.n)
+            assert np.array_equal(local[pt.idx], nstar[pt.idx])
+            pi, pj, sh, svol = pt.edges(vol[pt.lt])
+            want = pt.own[ed.pi] | pt.own[ed.pj]
+            assert np.array_equal(pi, ed.pi[want]) and np.array_equal(pj, ed.pj[want])
+            assert np.array_equal(sh, ed.shift[want])
+        # the per-edge array in the serial order from the ranks' blocks
+        vals = np.arange(ed.pi.size, dtype=np.float64) * 1.5
+        qb, cb = [], []
+        for pt in parts:
+            pi, pj, sh, _ = pt.edges(np.zeros(pt.n_local_tets))
+            want = pt.own[ed.pi] | pt.own[ed.pj]
+            a, b = pt.edge_order_block(pi, vals[want])
+            qb.append(a)
+            cb.append(b)
+        assert np.array_equal(parts[0].assemble_edges(np.concatenate(qb), np.concatenate(cb)),
+                              vals)
