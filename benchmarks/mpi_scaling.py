@@ -2,14 +2,30 @@
 communication (with waiting) and the work every rank repeats (docs/parallel.md).
 
     mpiexec -n 2 python benchmarks/mpi_scaling.py --n 64000 --reps 5 --json p2.json
+    DTFEHYDRO_OWNED=0 mpiexec -n 2 python benchmarks/mpi_scaling.py   # the step-1 path
     python benchmarks/mpi_scaling.py --n 64000 --threads 2          # serial, 2 threads
+    python benchmarks/mpi_scaling.py --set tessellation.repair=false  # serial, rebuilt
     python benchmarks/mpi_scaling.py --ghosts 64000 512000 4000000  # ghost fraction only
 
 The particles are the bench's (driver/bench.make_state: a displaced BCC lattice); every step
 is a real Simulation step.  Rank 0 prints medians over the steps after a warm-up step; the
-columns of a rank are its own timers (parallel/tessellate.STATS), the table shows the slowest
-rank's.  ``--ghosts`` counts, without tessellating, the padded points in every RCB domain with
-its ghost layer (the 3-spacing margin) against the points it owns, for P = 1 .. 256.
+columns of a rank are its own timers, the table shows the slowest rank's:
+
+* the tessellation (parallel/tessellate.STATS): the Delaunay work of the rank's domain, split
+  into its own points and the ghosts (by count), the wait for the other ranks, the gather of
+  the tetrahedra, the canonical order (on every rank);
+* the flip remap (``remap``: hydro/dtfe/remap.mass_remap or the pressure remap, timed here by
+  wrapping them), which runs on every rank on the full arrays;
+* the owned work after the tessellation (parallel/owned.py, step 2): ``post`` = the step less
+  the tessellation, the remap and the exchanges: the star geometry, forces and viscosity of
+  the rank's particles, its time-step minima, and what every rank still does on the full
+  arrays (kicks, drift, the EOS, the flip count); ``post_ghost`` its share spent on the ghost
+  tetrahedra (by count: the local tetrahedra beyond M / P);
+* ``exchange``: the Allgatherv of the owned rows and the gather of the edge pressures to rank
+  0 (with the wait for the slower rank), and the bytes each sends (``bytes_owned``; the
+  tetrahedron gather's are ``bytes``).
+``--ghosts`` counts, without tessellating, the padded points in every RCB domain with its
+ghost layer (the 3-spacing margin) against the points it owns, for P = 1 .. 256.
 """
 from __future__ import annotations
 
@@ -26,26 +42,55 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dtfehydro.parallel import world  # noqa: E402
 
 
-def steps(n, reps, threads):
+_REMAP = [0.0]
+
+
+def _timed(f):
+    def g(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            _REMAP[0] += time.perf_counter() - t0
+    return g
+
+
+def steps(n, reps, threads, overrides=()):
     from dtfehydro.driver.bench import advance, make_state, simulation
+    from dtfehydro.hydro.dtfe import scheme as dscheme
+    from dtfehydro.parallel import owned as po
     from dtfehydro.parallel import tessellate as pt
     comm = world()
-    sim = simulation(make_state(n), [f"tessellation.threads={threads}"])
+    dscheme.mass_remap = _timed(dscheme.mass_remap)
+    dscheme.flip_remap = _timed(dscheme.flip_remap)
+    sim = simulation(make_state(n), [f"tessellation.threads={threads}", *overrides])
     advance(sim)                            # warm-up (numba, decomposition)
     rows = []
     for _ in range(reps):
         pt.STATS.reset()
+        po.STATS.reset()
+        _REMAP[0] = 0.0
         t0 = time.perf_counter()
         tm = advance(sim)
         wall = time.perf_counter() - t0
-        s = pt.STATS
-        rows.append({"step": wall, "tessellation": tm.get("tessellation", 0.0),
+        s, o = pt.STATS, po.STATS
+        tess = tm.get("tessellation", 0.0)
+        post = wall - tess - _REMAP[0] - o.t_comm
+        owned = comm.size > 1 and o.n_local_tets > 0
+        ghost_share = 1.0 - o.n_tets / comm.size / o.n_local_tets if owned else 0.0
+        rows.append({"step": wall, "tessellation": tess,
                      "local": s.t_local - s.t_ghost, "ghost": s.t_ghost, "wait": s.t_wait,
                      "comm": s.t_comm, "order": s.t_order, "bytes": s.bytes_sent,
                      "points_local": s.points_local, "points_owned": s.points_owned,
-                     "imbalance": s.imbalance, "calls": s.calls})
+                     "imbalance": s.imbalance, "calls": s.calls,
+                     "remap": _REMAP[0], "post": post, "post_ghost": post * ghost_share,
+                     "exchange": o.t_comm, "bytes_owned": o.bytes_sent,
+                     "exchanges": o.exchanges, "setup": o.t_setup,
+                     "local_tets": o.n_local_tets, "n_tets": o.n_tets,
+                     "local_edges": o.n_local_edges, "owned_particles": o.n_owned})
     med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     med["rest"] = med["step"] - med["tessellation"]
+    med["owned_path"] = bool(comm.size > 1 and po.ENABLED)
     med["rank"] = comm.rank
     allr = comm.allgather(med)
     return sim.state.n, allr
@@ -86,6 +131,8 @@ def main():
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--ghosts", type=int, nargs="*")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="a config override of the bench simulation (repeatable)")
     a = ap.parse_args()
     comm = world()
     if a.ghosts:
@@ -97,17 +144,25 @@ def main():
         if a.json:
             a.json.write_text(json.dumps(rows, indent=1))
         return
-    n, allr = steps(a.n, a.reps, a.threads)
+    n, allr = steps(a.n, a.reps, a.threads, a.set)
     if comm.rank == 0:
-        slow = max(allr, key=lambda r: r["local"] + r["ghost"])
-        out = {"N": n, "P": comm.size, "threads": a.threads, "ranks": allr,
-               "step": max(r["step"] for r in allr),
-               "bytes_per_step": sum(r["bytes"] for r in allr), "slowest": slow}
-        print(f"N = {n}, P = {comm.size}, threads/rank = {a.threads}: step {out['step']:.3f} s "
-              f"(tessellation {slow['tessellation']:.3f}: local {slow['local']:.3f}, ghost "
-              f"{slow['ghost']:.3f}, wait {slow['wait']:.3f}, comm {slow['comm']:.3f}, order "
-              f"{slow['order']:.3f}; rest of the step, on every rank {slow['rest']:.3f}); "
-              f"{out['bytes_per_step'] / 2**20:.1f} MiB sent per step; ghost/own points "
+        slow = max(allr, key=lambda r: r["step"])
+        out = {"N": n, "P": comm.size, "threads": a.threads, "overrides": a.set,
+               "ranks": allr, "step": max(r["step"] for r in allr),
+               "bytes_per_step": sum(r["bytes"] for r in allr),
+               "bytes_owned_per_step": sum(r["bytes_owned"] for r in allr), "slowest": slow}
+        path = ("step 2 (owned)" if slow["owned_path"] else "step 1 (replicated)") \
+            if comm.size > 1 else "serial"
+        print(f"N = {n}, P = {comm.size}, threads/rank = {a.threads} {' '.join(a.set)} "
+              f"[{path}]: step {out['step']:.3f} s (tessellation {slow['tessellation']:.3f}: "
+              f"local {slow['local']:.3f}, ghost {slow['ghost']:.3f}, wait {slow['wait']:.3f}, "
+              f"comm {slow['comm']:.3f}, order {slow['order']:.3f}; remap {slow['remap']:.3f}; "
+              f"post {slow['post']:.3f} (ghost share {slow['post_ghost']:.3f}); exchange "
+              f"{slow['exchange']:.3f}); sent per step: tetrahedra "
+              f"{out['bytes_per_step'] / 2**20:.1f} MiB, owned rows "
+              f"{out['bytes_owned_per_step'] / 2**20:.1f} MiB; local/all tetrahedra "
+              + ", ".join(f"{r['local_tets'] / max(r['n_tets'], 1):.3f}" for r in allr)
+              + "; ghost/own points "
               + ", ".join(f"{(r['points_local'] - r['points_owned']) / max(r['points_owned'], 1):.2f}"
                           for r in allr)
               + f"; imbalance {slow['imbalance']:.2f}")

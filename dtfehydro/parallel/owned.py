@@ -24,6 +24,7 @@ rows (every rank receives every particle's values), not a halo exchange of the g
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -33,6 +34,11 @@ from dtfehydro.kernels.geometry import star_count, star_sum, tet_geometry, tet_r
 from dtfehydro.kernels.periodic import unique_edges
 from dtfehydro.kernels.viscosity import edge_volume_sum
 from dtfehydro.parallel import decomposition as dec
+
+
+# DTFEHYDRO_OWNED=0: the step-1 path (everything after the tessellation on every rank, also
+# bitwise the serial run), for measuring one against the other (benchmarks/mpi_scaling.py)
+ENABLED = os.environ.get("DTFEHYDRO_OWNED", "1") != "0"
 
 
 class Stats:

@@ -103,6 +103,15 @@ def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     _check(mpi, serial, case, nranks, tmp_path)
 
 
+def test_step1_path_is_bitwise_too(mpi, serial, tmp_path):
+    """DTFEHYDRO_OWNED=0 (the benchmark's knob): everything after the tessellation replicated
+    on every rank, as in step 1; also bitwise the serial run."""
+    out = tmp_path / "p2"
+    r = mpi(2, run_args("sod-dtfe", out), env_extra={"DTFEHYDRO_OWNED": "0"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert_bitwise(serial("sod-dtfe"), read_run(out), "sod-dtfe on 2 ranks, step-1 path")
+
+
 def test_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
     """The checkpoint rank 0 writes on 2 ranks holds the serial checkpoint's state and
     derivative arrays, bit for bit (the edge viscosity's per-edge pressures are gathered to

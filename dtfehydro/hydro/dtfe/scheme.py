@@ -33,6 +33,7 @@ from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_p
 from dtfehydro.kernels.viscosity import tet_conduction
 from dtfehydro.hydro.dtfe.remap import mass_remap
 from dtfehydro.parallel.comm import world
+from dtfehydro.parallel import owned as _owned
 from dtfehydro.parallel.owned import Ownership, OwnedStarGeometry, owned_star_geometry
 
 log = logging.getLogger("dtfehydro")
@@ -162,7 +163,7 @@ class DTFEScheme:
         if vel is None:
             vel = state.vel
         comm = world()
-        if comm.size > 1:
+        if comm.size > 1 and _owned.ENABLED:
             return self._evaluate_owned(state, vel, carry, tess, comm)
         with tm("density"):
             mesh = star_geometry(tess, state.pos, vel)
