@@ -21,6 +21,9 @@ columns of a rank are its own timers, the table shows the slowest rank's:
   the rank's particles, its time-step minima, and what every rank still does on the full
   arrays (kicks, drift, the EOS, the flip count); ``post_ghost`` its share spent on the ghost
   tetrahedra (by count: the local tetrahedra beyond M / P);
+* ``cpu``, ``tess_cpu``, ``remap_cpu``, ``post_cpu``: the CPU seconds of the rank's process
+  in the step and its parts (time.process_time: on a shared machine they count the work
+  rather than the competition for the cores; MPI's waits spin and count too);
 * ``exchange``: the Allgatherv of the owned rows and the gather of the edge pressures to rank
   0 (with the wait for the slower rank), and the bytes each sends (``bytes_owned``; the
   tetrahedron gather's are ``bytes``).
@@ -42,16 +45,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dtfehydro.parallel import world  # noqa: E402
 
 
-_REMAP = [0.0]
+_REMAP = [0.0, 0.0]      # wall, CPU seconds of the flip remaps this step
+_TESS_CPU = [0.0]        # CPU seconds of the tessellation this step
 
 
-def _timed(f):
+def _timed(f, acc, cpu_only=False):
     def g(*a, **k):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             return f(*a, **k)
         finally:
-            _REMAP[0] += time.perf_counter() - t0
+            if cpu_only:
+                acc[0] += time.process_time() - c0
+            else:
+                acc[0] += time.perf_counter() - t0
+                acc[1] += time.process_time() - c0
     return g
 
 
@@ -61,33 +69,43 @@ def steps(n, reps, threads, overrides=()):
     from dtfehydro.parallel import owned as po
     from dtfehydro.parallel import tessellate as pt
     comm = world()
-    dscheme.mass_remap = _timed(dscheme.mass_remap)
-    dscheme.flip_remap = _timed(dscheme.flip_remap)
+    dscheme.mass_remap = _timed(dscheme.mass_remap, _REMAP)
+    dscheme.flip_remap = _timed(dscheme.flip_remap, _REMAP)
+    dscheme.DTFEScheme.tessellate = _timed(dscheme.DTFEScheme.tessellate, _TESS_CPU, True)
     sim = simulation(make_state(n), [f"tessellation.threads={threads}", *overrides])
     advance(sim)                            # warm-up (numba, decomposition)
     rows = []
     for _ in range(reps):
         pt.STATS.reset()
         po.STATS.reset()
-        _REMAP[0] = 0.0
-        t0 = time.perf_counter()
+        _REMAP[:] = [0.0, 0.0]
+        _TESS_CPU[0] = 0.0
+        t0, c0 = time.perf_counter(), time.process_time()
         tm = advance(sim)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         s, o = pt.STATS, po.STATS
         tess = tm.get("tessellation", 0.0)
         post = wall - tess - _REMAP[0] - o.t_comm
-        owned = comm.size > 1 and o.n_local_tets > 0
-        ghost_share = 1.0 - o.n_tets / comm.size / o.n_local_tets if owned else 0.0
+        if comm.size > 1 and o.n_local_tets > 0:
+            ghost_share = 1.0 - o.n_tets / comm.size / o.n_local_tets
+        elif comm.size > 1 and o.n_local_pairs > 0:      # SPH mode: by the pairs
+            ghost_share = 1.0 - o.n_pairs / comm.size / o.n_local_pairs
+        else:
+            ghost_share = 0.0
         rows.append({"step": wall, "tessellation": tess,
                      "local": s.t_local - s.t_ghost, "ghost": s.t_ghost, "wait": s.t_wait,
                      "comm": s.t_comm, "order": s.t_order, "bytes": s.bytes_sent,
                      "points_local": s.points_local, "points_owned": s.points_owned,
                      "imbalance": s.imbalance, "calls": s.calls,
+                     "cpu": cpu, "tess_cpu": _TESS_CPU[0], "remap_cpu": _REMAP[1],
+                     "post_cpu": cpu - _TESS_CPU[0] - _REMAP[1],
                      "remap": _REMAP[0], "post": post, "post_ghost": post * ghost_share,
                      "exchange": o.t_comm, "bytes_owned": o.bytes_sent,
                      "exchanges": o.exchanges, "setup": o.t_setup,
                      "local_tets": o.n_local_tets, "n_tets": o.n_tets,
-                     "local_edges": o.n_local_edges, "owned_particles": o.n_owned})
+                     "local_edges": o.n_local_edges, "owned_particles": o.n_owned,
+                     "local_pairs": o.n_local_pairs, "n_pairs": o.n_pairs,
+                     "neighbours": tm.get("neighbours", 0.0)})
     med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     med["rest"] = med["step"] - med["tessellation"]
     med["owned_path"] = bool(comm.size > 1 and po.ENABLED)
@@ -158,10 +176,14 @@ def main():
               f"local {slow['local']:.3f}, ghost {slow['ghost']:.3f}, wait {slow['wait']:.3f}, "
               f"comm {slow['comm']:.3f}, order {slow['order']:.3f}; remap {slow['remap']:.3f}; "
               f"post {slow['post']:.3f} (ghost share {slow['post_ghost']:.3f}); exchange "
-              f"{slow['exchange']:.3f}); sent per step: tetrahedra "
+              f"{slow['exchange']:.3f}); CPU s per step {slow['cpu']:.3f} (tessellation "
+              f"{slow['tess_cpu']:.3f}, remap {slow['remap_cpu']:.3f}, post "
+              f"{slow['post_cpu']:.3f}); sent per step: tetrahedra "
               f"{out['bytes_per_step'] / 2**20:.1f} MiB, owned rows "
               f"{out['bytes_owned_per_step'] / 2**20:.1f} MiB; local/all tetrahedra "
               + ", ".join(f"{r['local_tets'] / max(r['n_tets'], 1):.3f}" for r in allr)
+              + (f"; local/all SPH pairs {slow['local_pairs'] / max(slow['n_pairs'], 1):.3f}, "
+                 f"neighbour search {slow['neighbours']:.3f} s" if slow["n_pairs"] else "")
               + "; ghost/own points "
               + ", ".join(f"{(r['points_local'] - r['points_owned']) / max(r['points_owned'], 1):.2f}"
                           for r in allr)

@@ -18,6 +18,10 @@ the edge viscosity's per-edge and per-particle sums are bitwise the serial ones 
 Minima (the time-step criteria over tetrahedra and edges) are exact whatever the order: each
 rank takes its local minimum and one min-reduction gives the serial value.
 
+SPH mode (hydro/sph/scheme.py) uses :class:`Owners` alone: its pair list is sorted by (pi, pj)
+and the density, velocity derivatives and forces are scatters over it, so the pairs with an
+owned particle, in the serial order, give the owned particles' sums bitwise.
+
 This is the replicated-state form of step 2: every rank still holds the whole state and the
 whole tessellation (the Allgatherv of step 1), and the exchange is an all-gather of the owned
 rows (every rank receives every particle's values), not a halo exchange of the ghosts'.
@@ -59,6 +63,8 @@ class Stats:
         self.n_tets = 0
         self.n_local_edges = 0   # Delaunay edges with an owned end
         self.n_edges_found = 0   # edges of the local tetrahedra (also ghost-ghost ones)
+        self.n_local_pairs = 0   # SPH: pairs with an owned particle
+        self.n_pairs = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -78,43 +84,42 @@ def domains_for(pos, box, size: int) -> np.ndarray:
     return dec.rcb(pos, box, size)
 
 
-class Ownership:
-    """This rank's particles and local tetrahedra for one tessellation (module docstring).
+_SPH_DOMAINS: dict = {}
+
+
+class Owners:
+    """Which particles this rank owns, and the exchange of owned rows.
 
     ``owner`` (N,) the rank of every particle; the same on every rank."""
 
-    def __init__(self, tess, owner: np.ndarray, rank: int, size: int, comm=None):
-        t0 = time.perf_counter()
+    def __init__(self, owner: np.ndarray, rank: int, size: int, comm=None):
         self.comm, self.rank, self.size = comm, rank, size
-        self.tess = tess
-        self.box = tess.box
-        self.n = tess.n_particles
+        self.n = owner.shape[0]
         self.owner = owner
         self.own = owner == rank
         self.idx = np.nonzero(self.own)[0]
         # the owned rows of all ranks, concatenated in rank order (an Allgatherv's order)
         self.perm = np.argsort(owner, kind="stable")
         self.counts = np.bincount(owner, minlength=size)
-        self.lt = np.nonzero(np.any(self.own[tess.tets], axis=1))[0]
-        self.tets = np.ascontiguousarray(tess.tets[self.lt])
-        self.shifts = np.ascontiguousarray(tess.shifts[self.lt])
-        self._edges = None
-        STATS.calls += 1
         STATS.n_owned, STATS.n_particles = int(self.idx.size), int(self.n)
-        STATS.n_local_tets, STATS.n_tets = int(self.lt.size), int(tess.n_tets)
-        STATS.t_setup += time.perf_counter() - t0
 
-    @classmethod
-    def of(cls, tess, pos, comm) -> "Ownership":
-        dom = domains_for(pos, tess.box, comm.size)
-        owner = dec.owners(pos, dom, tess.box)
+    @staticmethod
+    def owners_of(pos, box, domains) -> np.ndarray:
+        owner = dec.owners(pos, domains, box)
         if np.any(owner < 0):
             raise RuntimeError("a particle has no owning domain (a bug: please report it)")
-        return cls(tess, owner, comm.rank, comm.size, comm)
+        return owner
 
-    @property
-    def n_local_tets(self) -> int:
-        return int(self.lt.size)
+    @classmethod
+    def of_particles(cls, pos, box, comm) -> "Owners":
+        """For a scheme without a tessellation (SPH): the domains of the first RCB cut of this
+        particle number and box on this many ranks, kept (any partition gives the serial
+        result; this one keeps the pairs local)."""
+        key = (pos.shape[0], tuple(np.asarray(box, dtype=np.float64).tolist()), comm.size)
+        dom = _SPH_DOMAINS.get(key)
+        if dom is None:
+            dom = _SPH_DOMAINS[key] = dec.rcb(pos, box, comm.size)
+        return cls(cls.owners_of(pos, box, dom), comm.rank, comm.size, comm)
 
     # -- the exchange of owned rows ------------------------------------------------------
     def pack(self, arrays) -> np.ndarray:
@@ -151,6 +156,32 @@ class Ownership:
         if list(rows) != self.counts.tolist():
             raise RuntimeError("the ranks disagree on the owners of the particles")
         return self.unpack(arrays, got)
+
+
+class Ownership(Owners):
+    """This rank's particles and local tetrahedra for one tessellation (module docstring)."""
+
+    def __init__(self, tess, owner: np.ndarray, rank: int, size: int, comm=None):
+        t0 = time.perf_counter()
+        super().__init__(owner, rank, size, comm)
+        self.tess = tess
+        self.box = tess.box
+        self.lt = np.nonzero(np.any(self.own[tess.tets], axis=1))[0]
+        self.tets = np.ascontiguousarray(tess.tets[self.lt])
+        self.shifts = np.ascontiguousarray(tess.shifts[self.lt])
+        self._edges = None
+        STATS.calls += 1
+        STATS.n_local_tets, STATS.n_tets = int(self.lt.size), int(tess.n_tets)
+        STATS.t_setup += time.perf_counter() - t0
+
+    @classmethod
+    def of(cls, tess, pos, comm) -> "Ownership":
+        dom = domains_for(pos, tess.box, comm.size)
+        return cls(tess, cls.owners_of(pos, tess.box, dom), comm.rank, comm.size, comm)
+
+    @property
+    def n_local_tets(self) -> int:
+        return int(self.lt.size)
 
     # -- local geometry ------------------------------------------------------------------
     def tet_volumes(self, pos):

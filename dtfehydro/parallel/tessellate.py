@@ -27,9 +27,10 @@ decomposition (decomposition.py) and:
    every rank's ghost region covers the whole padded box, where the domain tessellations are
    the serial one and a failure is the serial failure: then d grows, as in the serial code.
 
-After the gather every rank has every tetrahedron, and the per-tetrahedron and per-particle
-work of the scheme runs on every rank in the serial order (step 1 of docs/parallel.md: the
-Delaunay kernel, 80-90% of a DTFE step, is what is distributed).
+After the gather every rank has every tetrahedron in the canonical order; the DTFE scheme then
+does the per-tetrahedron and per-particle work for the particles each rank owns over the
+tetrahedra that touch them (parallel/owned.py, step 2 of docs/parallel.md), or, with
+DTFEHYDRO_OWNED=0 and in SPH mode, all of it on every rank in the serial order (step 1).
 """
 from __future__ import annotations
 

@@ -194,3 +194,46 @@ def test_ownership_partitions_and_local_edges():
             cb.append(b)
         assert np.array_equal(parts[0].assemble_edges(np.concatenate(qb), np.concatenate(cb)),
                               vals)
+
+
+SPH_VARIANTS = {"sph": ["hydro.method=sph", "viscosity.model=sph"],
+                "sph-tess": ["hydro.method=sph", "viscosity.model=tess"],
+                "sph-nobalsara": ["hydro.method=sph", "viscosity.model=sph",
+                                  "viscosity.balsara=false"]}
+
+
+@pytest.mark.parametrize("variant", sorted(SPH_VARIANTS))
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_owned_sph_evaluation_is_bitwise_serial(variant, nranks, monkeypatch):
+    """SPH mode: the density, velocity derivatives and forces over the pairs with an owned
+    particle (SPHScheme._owned_pairs), exchanged, are bitwise the serial evaluation."""
+    from dtfehydro.hydro.sph import scheme as sph_scheme
+    from dtfehydro.parallel.comm import SerialComm
+    cfg = _cfg(SPH_VARIANTS[variant])
+    state = make_state(3000, seed=3)
+    ref = make_scheme(cfg).evaluate(state.copy())
+    local = threading.local()
+    monkeypatch.setattr(sph_scheme, "world", lambda: getattr(local, "comm", SerialComm()))
+    shared = _Shared(nranks)
+    results, errors = [None] * nranks, []
+
+    def rank(r):
+        local.comm = ThreadComm(r, nranks, shared)
+        try:
+            results[r] = make_scheme(cfg).evaluate(state.copy())
+        except Exception as exc:            # noqa: BLE001 (reported below)
+            errors.append(exc)
+            shared.barrier.abort()
+
+    threads = [threading.Thread(target=rank, args=(r,)) for r in range(nranks)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    keys = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "h", "vsig", "div_sph", "curl",
+            "fbal")
+    for r, got in enumerate(results):
+        for k in keys:
+            assert np.array_equal(getattr(ref, k), getattr(got, k)), f"{variant}, rank {r}: {k}"

@@ -40,7 +40,9 @@ from dtfehydro.parallel.tessellate import periodic_delaunay   # on P MPI ranks: 
 from dtfehydro.hydro.base import (Derivatives, ViscosityContext, dataclass_arrays,
                                   register_scheme)
 from dtfehydro.hydro.sph.kernel import balsara, density, velocity_derivatives
-from dtfehydro.kernels.sph import sph_forces
+from dtfehydro.kernels.sph import sph_density, sph_forces, sph_velocity_derivatives
+from dtfehydro.parallel import owned as _owned
+from dtfehydro.parallel.comm import world
 
 
 @dataclass
@@ -83,20 +85,26 @@ class SPHScheme:
         pos = wrapped_positions(state)
         with tm("neighbours"):
             nb = neighbours(pos, state.box, self.n_neighbours)
-        with tm("density"):
-            rho = density(nb, mass)
-            P = eos.pressure(rho, state.u, self.gamma)
-            cs = eos.sound_speed(state.u, self.gamma)
-        with tm("forces"):
-            div_sph, curl = velocity_derivatives(nb, mass, rho, vel)
-            fbal = balsara(div_sph, curl, cs, nb.h) if self.balsara else np.ones(n)
+        comm = world()
+        if comm.size > 1 and _owned.ENABLED:
+            rho, P, cs, div_sph, curl, fbal, acc, dudt, vsig = self._owned_pairs(
+                state, vel, nb, pos, comm)
             coeffs = self.viscosity.pair_coefficients()
-            alpha, beta = coeffs if coeffs is not None else (0.0, 0.0)
-            acc = np.empty((n, 3))
-            dudt = np.empty(n)
-            vsig = np.empty(n)
-            sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, P, cs, vel, fbal, alpha,
-                       beta, True, acc, dudt, vsig)
+        else:
+            with tm("density"):
+                rho = density(nb, mass)
+                P = eos.pressure(rho, state.u, self.gamma)
+                cs = eos.sound_speed(state.u, self.gamma)
+            with tm("forces"):
+                div_sph, curl = velocity_derivatives(nb, mass, rho, vel)
+                fbal = balsara(div_sph, curl, cs, nb.h) if self.balsara else np.ones(n)
+                coeffs = self.viscosity.pair_coefficients()
+                alpha, beta = coeffs if coeffs is not None else (0.0, 0.0)
+                acc = np.empty((n, 3))
+                dudt = np.empty(n)
+                vsig = np.empty(n)
+                sph_forces(nb.pi, nb.pj, nb.dx, nb.r, nb.h, mass, rho, P, cs, vel, fbal, alpha,
+                           beta, True, acc, dudt, vsig)
         div, mesh = div_sph, None
         ctx = ViscosityContext(state, pos, vel, rho, cs, acc, dudt, out={})
         if self.viscosity.needs_mesh:
@@ -115,6 +123,38 @@ class SPHScheme:
         return SPHDerivatives(rho, P, cs, nb.h.copy(), acc, dudt, div, h=nb.h, vsig=vsig,
                               div_sph=div_sph, curl=curl, fbal=fbal, n_pairs=int(nb.pi.size),
                               mesh=mesh, q_edge=ctx.out.get("q_edge"))
+
+    def _owned_pairs(self, state, vel, nb, pos, comm):
+        """The density, velocity derivatives and forces above on P > 1 ranks
+        (parallel/owned.py): this rank's particles over the pairs with an owned particle, in
+        the serial pair order, the owned rows exchanged (rho, div, curl; then a, du/dt,
+        v_sig): bitwise the serial arrays.  The neighbour search stays on every rank."""
+        tm, n, mass = self.timers, state.n, state.mass
+        with tm("density"):
+            own = _owned.Owners.of_particles(pos, state.box, comm)
+            sel = np.nonzero(own.own[nb.pi] | own.own[nb.pj])[0]
+            pi, pj = np.ascontiguousarray(nb.pi[sel]), np.ascontiguousarray(nb.pj[sel])
+            dx, r = np.ascontiguousarray(nb.dx[sel]), np.ascontiguousarray(nb.r[sel])
+            rho = np.empty(n)
+            sph_density(pi, pj, r, nb.h, mass, rho)
+        with tm("forces"):
+            div_sph, curl = np.empty(n), np.empty((n, 3))
+            # the final division uses rho of the owned rows only, which are complete here
+            sph_velocity_derivatives(pi, pj, dx, r, nb.h, mass, rho, vel, div_sph, curl)
+            rho, div_sph, curl = own.exchange(rho, div_sph, curl)
+        with tm("density"):
+            P = eos.pressure(rho, state.u, self.gamma)
+            cs = eos.sound_speed(state.u, self.gamma)
+        with tm("forces"):
+            fbal = balsara(div_sph, curl, cs, nb.h) if self.balsara else np.ones(n)
+            coeffs = self.viscosity.pair_coefficients()
+            alpha, beta = coeffs if coeffs is not None else (0.0, 0.0)
+            acc, dudt, vsig = np.empty((n, 3)), np.empty(n), np.empty(n)
+            sph_forces(pi, pj, dx, r, nb.h, mass, rho, P, cs, vel, fbal, alpha, beta, True,
+                       acc, dudt, vsig)
+            acc, dudt, vsig = own.exchange(acc, dudt, vsig)
+        _owned.STATS.n_local_pairs, _owned.STATS.n_pairs = int(sel.size), int(nb.pi.size)
+        return rho, P, cs, div_sph, curl, fbal, acc, dudt, vsig
 
     def after_drift(self, state, d, dt):
         return None
