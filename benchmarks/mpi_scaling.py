@@ -13,7 +13,8 @@ columns of a rank are its own timers, the table shows the slowest rank's:
 
 * the tessellation (parallel/tessellate.STATS): the Delaunay work of the rank's domain, split
   into its own points and the ghosts (by count), the wait for the other ranks, the gather of
-  the tetrahedra, the canonical order (on every rank);
+  the tetrahedra, the canonical order of the rank's own buckets, the placing of the gathered
+  buckets and the volume check (on every rank);
 * the flip remap (``remap``: hydro/dtfe/remap.mass_remap or the pressure remap, timed here by
   wrapping them), which runs on every rank on the full arrays;
 * the owned work after the tessellation (parallel/owned.py, step 2): ``post`` = the step less
@@ -94,7 +95,8 @@ def steps(n, reps, threads, overrides=()):
             ghost_share = 0.0
         rows.append({"step": wall, "tessellation": tess,
                      "local": s.t_local - s.t_ghost, "ghost": s.t_ghost, "wait": s.t_wait,
-                     "comm": s.t_comm, "order": s.t_order, "bytes": s.bytes_sent,
+                     "comm": s.t_comm, "order": s.t_order, "order_local": s.t_order_local,
+                     "bytes": s.bytes_sent,
                      "points_local": s.points_local, "points_owned": s.points_owned,
                      "imbalance": s.imbalance, "calls": s.calls,
                      "cpu": cpu, "tess_cpu": _TESS_CPU[0], "remap_cpu": _REMAP[1],
@@ -174,7 +176,8 @@ def main():
         print(f"N = {n}, P = {comm.size}, threads/rank = {a.threads} {' '.join(a.set)} "
               f"[{path}]: step {out['step']:.3f} s (tessellation {slow['tessellation']:.3f}: "
               f"local {slow['local']:.3f}, ghost {slow['ghost']:.3f}, wait {slow['wait']:.3f}, "
-              f"comm {slow['comm']:.3f}, order {slow['order']:.3f}; remap {slow['remap']:.3f}; "
+              f"comm {slow['comm']:.3f}, order of own buckets {slow['order_local']:.3f}, placing "
+              f"(every rank) {slow['order']:.3f}; remap {slow['remap']:.3f}; "
               f"post {slow['post']:.3f} (ghost share {slow['post_ghost']:.3f}); exchange "
               f"{slow['exchange']:.3f}); CPU s per step {slow['cpu']:.3f} (tessellation "
               f"{slow['tess_cpu']:.3f}, remap {slow['remap_cpu']:.3f}, post "

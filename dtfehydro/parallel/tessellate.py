@@ -17,11 +17,13 @@ decomposition (decomposition.py) and:
    and fails the serial margin check: then every rank grows d by 1.5x, as the serial code does.
    So the margin d, the image count and the retry count, which the diagnostics report, are
    those of the serial single-slab tessellation whatever P and the decomposition;
-4. the kept tetrahedra of all ranks are gathered (MPI Allgatherv: 4 int32 vertex indices and 1
-   orientation byte per tetrahedron) and every rank brings them into the canonical order
-   (kernels/periodic.canonical_order: sorted by vertex ids, ties by the shift code), which is
-   independent of which rank kept which tetrahedron: the result is the serial tessellation, bit
-   for bit;
+4. the canonical order (kernels/periodic.canonical_order: in buckets by the smallest vertex
+   id, inside a bucket sorted by the other ids, ties by the shift code) is independent of
+   which rank kept which tetrahedron, and all the tetrahedra of a bucket are kept by one rank
+   (the owner of the smallest-id vertex): every rank orders its own buckets, the ordered
+   tetrahedra are gathered (MPI Allgatherv: 4 int32 vertex indices and 1 orientation byte per
+   tetrahedron, and one count per owned particle) and every rank puts the buckets in place
+   and writes the rows: the result is the serial tessellation, bit for bit;
 5. the volume check of the serial code (signed volumes sum to the box volume).  If it fails the
    ghost widths double (a domain can miss a periodic tetrahedron a thin ghost layer hides) until
    every rank's ghost region covers the whole padded box, where the domain tessellations are
@@ -44,7 +46,7 @@ from dtfehydro.geometry.tessellation import (_DUP_MSG, JITTER, MAX_TRIES, Tessel
                                              TessellationError, _check_volume, jitter,
                                              mean_spacing, periodic_images)
 from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
-from dtfehydro.kernels.periodic import canonical_order, keep_periodic
+from dtfehydro.kernels.periodic import bucket_order, canonical_rows, keep_periodic
 from dtfehydro.parallel import decomposition as dec
 from dtfehydro.parallel.comm import world
 
@@ -65,7 +67,8 @@ class Stats:
         self.t_ghost = 0.0       # the part of t_local charged to the ghost points (by count)
         self.t_wait = 0.0        # waiting for the other ranks (imbalance), in the status exchange
         self.t_comm = 0.0        # the Allgatherv of the kept tetrahedra
-        self.t_order = 0.0       # canonical order + volume check (redundant on every rank)
+        self.t_order_local = 0.0  # canonical order of this rank's own buckets
+        self.t_order = 0.0       # placing the gathered buckets + volume check (every rank)
         self.bytes_sent = 0      # payload this rank sent to the others
         self.points_local = 0    # padded points in this rank's domain with its ghosts
         self.points_owned = 0    # of which primary points it owns
@@ -156,6 +159,50 @@ def _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js):
             time.perf_counter() - t0)
 
 
+def _order_own_buckets(sv, neg, ids, orig, shf, rank_of, n, mine):
+    """Step 4 on this rank's kept tetrahedra: their canonical order (kernels/periodic:
+    bucket_order, then canonical_rows' insertion sort inside every bucket by the sorted ids
+    and the shift code, unique within a bucket, so the order does not depend on which rows a
+    rank holds).  Returns (sv, neg) in that order and the count of every bucket in ``mine``
+    (this rank's buckets, ascending)."""
+    sv = np.ascontiguousarray(sv, dtype=np.int64)
+    sid = ids[orig[sv]]
+    code = np.zeros(sv.shape[0], dtype=np.int64)
+    for k in range(1, 4):
+        for a in range(3):
+            code = code * 16 + (shf[sv[:, k], a] + 8)
+    count = np.empty(n + 1, dtype=np.int64)
+    order = np.empty(sv.shape[0], dtype=np.int64)
+    bucket_order(sv, orig, rank_of, n, count, order)
+    vid = np.empty((sv.shape[0], 4), dtype=np.int64)
+    vsh = np.empty((sv.shape[0], 4, 3), dtype=np.int8)
+    canonical_rows(sv, sid, code, neg, orig, shf, count, order, 0, n, vid, vsh)
+    cnt = np.diff(count)[mine]
+    if int(cnt.sum()) != sv.shape[0]:
+        raise TessellationError("a kept tetrahedron is not in its rank's buckets (a bug: "
+                                "please report it)")
+    return sv[order], neg[order], cnt
+
+
+def _place_buckets(sv, neg, cnt, bucket_perm, orig, shf, n):
+    """The canonical tetrahedra (vid (M,4) int64, vsh (M,4,3) int8) from every rank's
+    :func:`_order_own_buckets`, concatenated in rank order: the buckets go to their places in
+    the order of the id ranks, and the rows are written as kernels/periodic.canonical_rows
+    writes them (vertices 2 and 3 swapped where ``neg``)."""
+    c = np.zeros(n, dtype=np.int64)
+    c[bucket_perm] = cnt
+    start = np.concatenate([[0], np.cumsum(c)[:-1]])
+    cp = c[bucket_perm]
+    block_start = np.concatenate([[0], np.cumsum(cp)[:-1]])
+    dest = np.repeat(start[bucket_perm] - block_start, cp) + np.arange(int(cp.sum()))
+    svg = np.empty((dest.size, 4), dtype=np.int64)
+    svg[dest] = sv
+    flip = np.zeros(dest.size, dtype=bool)
+    flip[dest] = neg == 1
+    svg[flip, 2], svg[flip, 3] = svg[flip, 3].copy(), svg[flip, 2].copy()
+    return orig[svg], shf[svg].astype(np.int8)
+
+
 def _covers(dom, g, d, box) -> bool:
     """Does the ghost region of ``dom`` hold every padded point (then the domain's tessellation
     is the serial one)?"""
@@ -176,6 +223,11 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
     d = margin * s
     rank_of = np.empty(n, dtype=np.int64)
     rank_of[np.argsort(ids, kind="stable")] = np.arange(n)
+    # the buckets (id ranks of the owned particles) of every rank, ascending, rank after rank
+    owner = dec.owners(pos, st.domains, box)
+    bucket_perm = rank_of[np.lexsort((rank_of, owner))]
+    ends = np.cumsum(np.bincount(owner, minlength=comm.size))
+    buckets = np.split(bucket_perm, ends[:-1])
     STATS.calls += 1
     for attempt in range(MAX_TRIES):
         pts, orig, shf = periodic_images(pos, box, d)
@@ -207,24 +259,23 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
             STATS.t_local += t_loc
             STATS.t_ghost += t_loc * (1.0 - nown / max(npts, 1))
             STATS.points_local, STATS.points_owned = npts, nown
-            # step 4: gather and order
+            # step 4: every rank orders its own buckets (a tetrahedron's bucket is its
+            # smallest-id vertex, a primary point of the rank that kept it), the gather
+            # places the buckets
+            t0 = time.perf_counter()
+            sv_o, neg_o, cnt = _order_own_buckets(sv, neg, ids, orig, shf, rank_of, n,
+                                                  buckets[comm.rank])
+            STATS.t_order_local += time.perf_counter() - t0
             t0 = time.perf_counter()
             idx_dtype = np.int32 if pts.shape[0] < 2**31 else np.int64
             sent0 = getattr(comm, "bytes_sent", 0)
-            sv_all, _ = comm.allgatherv(sv.astype(idx_dtype))
-            neg_all, _ = comm.allgatherv(neg)
+            sv_all, _ = comm.allgatherv(sv_o.astype(idx_dtype))
+            neg_all, _ = comm.allgatherv(neg_o)
+            cnt_all, _ = comm.allgatherv(cnt.astype(idx_dtype))
             STATS.bytes_sent += getattr(comm, "bytes_sent", 0) - sent0
             STATS.t_comm += time.perf_counter() - t0
             t0 = time.perf_counter()
-            sv_all = sv_all.astype(np.int64)
-            sid_all = ids[orig[sv_all]]
-            code_all = np.zeros(sv_all.shape[0], dtype=np.int64)
-            for k in range(1, 4):
-                for a in range(3):
-                    code_all = code_all * 16 + (shf[sv_all[:, k], a] + 8)
-            vid = np.empty((sv_all.shape[0], 4), dtype=np.int64)
-            vsh = np.empty((sv_all.shape[0], 4, 3), dtype=np.int8)
-            canonical_order(sv_all, sid_all, code_all, neg_all, orig, shf, rank_of, n, vid, vsh)
+            vid, vsh = _place_buckets(sv_all, neg_all, cnt_all, bucket_perm, orig, shf, n)
             tess = Tessellation(np.ascontiguousarray(vid), np.ascontiguousarray(vsh), box, n, d,
                                 pts.shape[0] - n, attempt)
             try:

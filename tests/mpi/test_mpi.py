@@ -206,6 +206,45 @@ def test_dead_rank_takes_the_job_down(mpi, serial, tmp_path, how):
     assert_bitwise({k: v for k, v in ref.items() if k in got}, got, "restart after a dead rank")
 
 
+TESS = """
+import sys
+import numpy as np
+from dtfehydro.geometry.tessellation import periodic_delaunay as serial
+from dtfehydro.ics.lattice import bcc_lattice
+from dtfehydro.parallel import world
+from dtfehydro.parallel.tessellate import periodic_delaunay, reset
+rng = np.random.default_rng(5)
+sets = {"uniform": rng.random((6000, 3)),
+        "clumpy": np.mod(np.concatenate([rng.random((1500, 3)),
+                                         0.4 + 0.03 * rng.standard_normal((4500, 3))]), 1.0),
+        "lattice": bcc_lattice((12, 12, 12), 1.0)}
+bad = []
+for name, pos in sets.items():
+    ids = rng.permutation(pos.shape[0]) * 3 + 7      # ids that are not the indices
+    reset()
+    t = periodic_delaunay(pos, np.ones(3), ids=ids)
+    r = serial(pos, np.ones(3), ids=ids, threads=1)
+    if not (np.array_equal(t.tets, r.tets) and np.array_equal(t.shifts, r.shifts)
+            and (t.margin, t.n_images, t.retries) == (r.margin, r.n_images, r.retries)):
+        bad.append(name)
+if world().rank == 0:
+    print("DIFFERENT: " + ", ".join(bad) if bad else "bitwise")
+sys.exit(1 if bad else 0)
+"""
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_tessellation_is_the_serial_one(mpi, tmp_path, nranks):
+    """The distributed tessellation (every rank ordering its own buckets, the buckets placed
+    after the gather) is the serial one-thread tessellation: tetrahedra, shifts, margin, image
+    and retry counts, on uniform, clumpy (a margin retry) and lattice (cospherical) points with
+    ids that are not the indices."""
+    script = tmp_path / "tess.py"
+    script.write_text(TESS)
+    r = mpi(nranks, [], python_args=(str(script),))
+    assert r.returncode == 0 and "bitwise" in r.stdout, (r.stdout + r.stderr)[-2000:]
+
+
 def test_glass_on_two_ranks_is_the_serial_glass(mpi, tmp_path):
     a, b = tmp_path / "g1.h5", tmp_path / "g2.h5"
     assert main(["glass", "--n", "2000", "--box", "1.0", "--steps", "8", "--out", str(a)]) == 0
