@@ -169,6 +169,23 @@ def canonical_rows(sv, sid, code, neg, orig, shf, count, order, b_lo, b_hi, vid,
                 vsh[o, kk, ax3] = shf[sv[a, k], ax3]
 
 
+@jit
+def place_rows(sv, neg, dest, orig, shf, vid, vsh):
+    """Row a of the ordered tetrahedra (sv (K,4) padded-point indices, neg (K,) the
+    orientation flags) written to row dest[a] of vid (K,4) int64 and vsh (K,4,3) int8 as
+    canonical_rows writes them (vertices 2 and 3 swapped where ``neg``): the MPI tessellation
+    puts the buckets every rank ordered in their places (parallel/tessellate.py)."""
+    for a in range(sv.shape[0]):
+        o = dest[a]
+        for k in range(4):
+            kk = k
+            if neg[a] == 1 and k >= 2:
+                kk = 5 - k          # 2 <-> 3
+            vid[o, kk] = orig[sv[a, k]]
+            for ax3 in range(3):
+                vsh[o, kk, ax3] = shf[sv[a, k], ax3]
+
+
 def canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh, threads=1, pool=None):
     """Steps 4-5 of the module docstring on the kept tetrahedra (the outputs of
     ``keep_periodic``, possibly of several slabs concatenated; rank (n,) the rank of every

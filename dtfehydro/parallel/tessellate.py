@@ -46,7 +46,7 @@ from dtfehydro.geometry.tessellation import (_DUP_MSG, JITTER, MAX_TRIES, Tessel
                                              TessellationError, _check_volume, jitter,
                                              mean_spacing, periodic_images)
 from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
-from dtfehydro.kernels.periodic import bucket_order, canonical_rows, keep_periodic
+from dtfehydro.kernels.periodic import bucket_order, canonical_rows, keep_periodic, place_rows
 from dtfehydro.parallel import decomposition as dec
 from dtfehydro.parallel.comm import world
 
@@ -188,19 +188,17 @@ def _place_buckets(sv, neg, cnt, bucket_perm, orig, shf, n):
     """The canonical tetrahedra (vid (M,4) int64, vsh (M,4,3) int8) from every rank's
     :func:`_order_own_buckets`, concatenated in rank order: the buckets go to their places in
     the order of the id ranks, and the rows are written as kernels/periodic.canonical_rows
-    writes them (vertices 2 and 3 swapped where ``neg``)."""
+    writes them (kernels/periodic.place_rows)."""
     c = np.zeros(n, dtype=np.int64)
     c[bucket_perm] = cnt
     start = np.concatenate([[0], np.cumsum(c)[:-1]])
     cp = c[bucket_perm]
     block_start = np.concatenate([[0], np.cumsum(cp)[:-1]])
     dest = np.repeat(start[bucket_perm] - block_start, cp) + np.arange(int(cp.sum()))
-    svg = np.empty((dest.size, 4), dtype=np.int64)
-    svg[dest] = sv
-    flip = np.zeros(dest.size, dtype=bool)
-    flip[dest] = neg == 1
-    svg[flip, 2], svg[flip, 3] = svg[flip, 3].copy(), svg[flip, 2].copy()
-    return orig[svg], shf[svg].astype(np.int8)
+    vid = np.empty((dest.size, 4), dtype=np.int64)
+    vsh = np.empty((dest.size, 4, 3), dtype=np.int8)
+    place_rows(np.ascontiguousarray(sv), np.ascontiguousarray(neg), dest, orig, shf, vid, vsh)
+    return vid, vsh
 
 
 def _covers(dom, g, d, box) -> bool:

@@ -52,3 +52,68 @@ def test_one_rank_is_the_serial_tessellation(random_state):
     b = periodic_delaunay(s.pos, s.box, ids=s.ids)
     assert np.array_equal(a.tets, b.tets) and np.array_equal(a.shifts, b.shifts)
     assert a.margin == b.margin and a.n_images == b.n_images
+
+
+def test_place_rows_equals_its_numpy_twin():
+    from dtfehydro.kernels.periodic import place_rows
+    from tests.unit import twins
+    rng = np.random.default_rng(2)
+    k, npts = 500, 300
+    sv = rng.integers(0, npts, (k, 4))
+    neg = rng.integers(0, 2, k).astype(np.uint8)
+    dest = rng.permutation(k)
+    orig = rng.integers(0, 100, npts)
+    shf = rng.integers(-2, 3, (npts, 3))
+    vid, vsh = np.empty((k, 4), dtype=np.int64), np.empty((k, 4, 3), dtype=np.int8)
+    place_rows(sv, neg, dest, orig, shf, vid, vsh)
+    rv, rs = twins.place_rows(sv, neg, dest, orig, shf)
+    assert np.array_equal(vid, rv) and np.array_equal(vsh, rs)
+
+
+def test_own_bucket_order_placed_is_the_canonical_order():
+    """parallel/tessellate steps 4-5 without MPI: the kept tetrahedra split among P "ranks" by
+    the owner of their smallest-id vertex (in scrambled row order), each rank ordering its
+    own buckets, the blocks placed: the serial canonical order, row for row."""
+    from scipy.spatial import Delaunay
+
+    from dtfehydro.geometry.tessellation import JITTER, jitter, mean_spacing, periodic_images
+    from dtfehydro.kernels.periodic import canonical_order, keep_periodic
+    from dtfehydro.parallel.tessellate import _order_own_buckets, _place_buckets
+    rng = np.random.default_rng(6)
+    box = np.array([1.0, 1.3, 0.7])
+    n = 1200
+    pos = rng.random((n, 3)) * box
+    ids = rng.permutation(10 * n)[:n].astype(np.int64)
+    s = mean_spacing(n, box)
+    d = 3.0 * s
+    pts, orig, shf = periodic_images(pos, box, d)
+    pts_j = pts + jitter(ids)[orig] * (JITTER * s)
+    lo, hi = np.full(3, -d + JITTER * s), box + d - JITTER * s
+    simp = Delaunay(pts_j).simplices.astype(np.int64)
+    m = simp.shape[0]
+    sv, sid = np.empty((m, 4), dtype=np.int64), np.empty((m, 4), dtype=np.int64)
+    code, neg = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.uint8)
+    nk, nbad, dup = keep_periodic(simp, orig, shf, ids, n, pts_j, lo, hi, -1, 0.0, 0.0,
+                                  sv, sid, code, neg)
+    assert nbad == 0 and dup == 0
+    sv, sid, code, neg = sv[:nk], sid[:nk], code[:nk], neg[:nk]
+    rank_of = np.empty(n, dtype=np.int64)
+    rank_of[np.argsort(ids, kind="stable")] = np.arange(n)
+    vid_ref = np.empty((nk, 4), dtype=np.int64)
+    vsh_ref = np.empty((nk, 4, 3), dtype=np.int8)
+    canonical_order(sv, sid, code, neg, orig, shf, rank_of, n, vid_ref, vsh_ref)
+    for p in (2, 3, 5):
+        owner = dec.owners(pos, dec.rcb(pos, box, p), box)
+        bucket_perm = rank_of[np.lexsort((rank_of, owner))]
+        buckets = np.split(bucket_perm, np.cumsum(np.bincount(owner, minlength=p))[:-1])
+        keeper = owner[orig[sv[:, 0]]]        # vertex 0: the smallest id, a primary point
+        blocks = []
+        for r in range(p):
+            rows = rng.permutation(np.nonzero(keeper == r)[0])
+            blocks.append(_order_own_buckets(sv[rows], neg[rows], ids, orig, shf, rank_of, n,
+                                             buckets[r]))
+        vid, vsh = _place_buckets(np.concatenate([b[0] for b in blocks]),
+                                  np.concatenate([b[1] for b in blocks]),
+                                  np.concatenate([b[2] for b in blocks]), bucket_perm, orig,
+                                  shf, n)
+        assert np.array_equal(vid, vid_ref) and np.array_equal(vsh, vsh_ref), p

@@ -438,3 +438,16 @@ def image_knn_brute(pts, nq, m):
     r = np.sqrt((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2])
     r[np.arange(nq), np.arange(nq)] = np.inf
     return np.sort(r, axis=1)[:, :m]
+
+
+def place_rows(sv, neg, dest, orig, shf):
+    """Twin of kernels/periodic.place_rows: (vid, vsh) with row a of (sv, neg) at dest[a],
+    vertices 2 and 3 swapped where neg."""
+    s = np.array(sv, dtype=np.int64)
+    flip = np.asarray(neg) == 1
+    s[flip, 2], s[flip, 3] = s[flip, 3].copy(), s[flip, 2].copy()
+    vid = np.empty((s.shape[0], 4), dtype=np.int64)
+    vsh = np.empty((s.shape[0], 4, 3), dtype=np.int8)
+    vid[dest] = orig[s]
+    vsh[dest] = shf[s].astype(np.int8)
+    return vid, vsh
