@@ -123,8 +123,8 @@ def periodic_delaunay(pos, box, ids=None, margin: float = _serial.MARGIN,
 
 
 def _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js):
-    """Steps 1-3 on this rank's domain: (sv, neg, n_inconclusive, n_bad, dup, n_points,
-    n_owned_primaries, seconds)."""
+    """Steps 1-3 on this rank's domain: ((sv, sid, code, neg), n_inconclusive, n_bad, dup,
+    n_points, n_owned_primaries, seconds); sid and code are the sort keys of step 4."""
     t0 = time.perf_counter()
     olo, ohi = dec.owner_bounds(dom, box)
     sel_lo, sel_hi = dom[0] - g, dom[1] + g
@@ -155,22 +155,17 @@ def _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js):
                                     -np.inf, np.inf, sv2, sid2, code2, neg2)
     n_owned = int(np.count_nonzero((idx < n) & np.all((pts[idx] >= olo) & (pts[idx] < ohi),
                                                      axis=1)))
-    return (sv[:nk], neg[:nk], int(n_inc), int(nbad), int(dup), int(idx.size), n_owned,
-            time.perf_counter() - t0)
+    return ((sv[:nk], sid[:nk], code[:nk], neg[:nk]), int(n_inc), int(nbad), int(dup),
+            int(idx.size), n_owned, time.perf_counter() - t0)
 
 
-def _order_own_buckets(sv, neg, ids, orig, shf, rank_of, n, mine):
-    """Step 4 on this rank's kept tetrahedra: their canonical order (kernels/periodic:
-    bucket_order, then canonical_rows' insertion sort inside every bucket by the sorted ids
-    and the shift code, unique within a bucket, so the order does not depend on which rows a
-    rank holds).  Returns (sv, neg) in that order and the count of every bucket in ``mine``
-    (this rank's buckets, ascending)."""
+def _order_own_buckets(sv, sid, code, neg, orig, shf, rank_of, n, mine):
+    """Step 4 on this rank's kept tetrahedra (``keep_periodic``'s sv, sid, code, neg): their
+    canonical order (kernels/periodic: bucket_order, then canonical_rows' insertion sort inside
+    every bucket by the sorted ids and the shift code, unique within a bucket, so the order
+    does not depend on which rows a rank holds).  Returns (sv, neg) in that order and the
+    count of every bucket in ``mine`` (this rank's buckets, ascending)."""
     sv = np.ascontiguousarray(sv, dtype=np.int64)
-    sid = ids[orig[sv]]
-    code = np.zeros(sv.shape[0], dtype=np.int64)
-    for k in range(1, 4):
-        for a in range(3):
-            code = code * 16 + (shf[sv[:, k], a] + 8)
     count = np.empty(n + 1, dtype=np.int64)
     order = np.empty(sv.shape[0], dtype=np.int64)
     bucket_order(sv, orig, rank_of, n, count, order)
@@ -240,11 +235,11 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
                 if res is None:
                     res = _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js)
                 t0 = time.perf_counter()
-                status = comm.allgather((res[2] > 0, res[3], res[4], res[7]))
+                status = comm.allgather((res[1] > 0, res[2], res[3], res[6]))
                 STATS.t_wait += time.perf_counter() - t0
                 if not any(x[0] for x in status):
                     break
-                if res[2] > 0:
+                if res[1] > 0:
                     g *= GHOST_GROWTH
                     STATS.ghost_retries += 1
                     res = None
@@ -253,7 +248,7 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
             nbad = sum(x[1] for x in status)
             if nbad:
                 break            # the serial check fails too: grow d (below)
-            sv, neg, _, _, _, npts, nown, t_loc = res
+            kept, _, _, _, npts, nown, t_loc = res
             STATS.t_local += t_loc
             STATS.t_ghost += t_loc * (1.0 - nown / max(npts, 1))
             STATS.points_local, STATS.points_owned = npts, nown
@@ -261,7 +256,7 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
             # smallest-id vertex, a primary point of the rank that kept it), the gather
             # places the buckets
             t0 = time.perf_counter()
-            sv_o, neg_o, cnt = _order_own_buckets(sv, neg, ids, orig, shf, rank_of, n,
+            sv_o, neg_o, cnt = _order_own_buckets(*kept, orig, shf, rank_of, n,
                                                   buckets[comm.rank])
             STATS.t_order_local += time.perf_counter() - t0
             t0 = time.perf_counter()

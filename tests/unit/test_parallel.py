@@ -110,8 +110,8 @@ def test_own_bucket_order_placed_is_the_canonical_order():
         blocks = []
         for r in range(p):
             rows = rng.permutation(np.nonzero(keeper == r)[0])
-            blocks.append(_order_own_buckets(sv[rows], neg[rows], ids, orig, shf, rank_of, n,
-                                             buckets[r]))
+            blocks.append(_order_own_buckets(sv[rows], sid[rows], code[rows], neg[rows], orig,
+                                             shf, rank_of, n, buckets[r]))
         vid, vsh = _place_buckets(np.concatenate([b[0] for b in blocks]),
                                   np.concatenate([b[1] for b in blocks]),
                                   np.concatenate([b[2] for b in blocks]), bucket_perm, orig,
