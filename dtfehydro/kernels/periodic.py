@@ -186,6 +186,21 @@ def place_rows(sv, neg, dest, orig, shf, vid, vsh):
                 vsh[o, kk, ax3] = shf[sv[a, k], ax3]
 
 
+@jit
+def rcb_owners(pos, axis, cut, left, right, root, own):
+    """own[i] = the leaf of the bisection tree that pos[i] descends to (node k: go to left[k]
+    where pos[i, axis[k]] < cut[k], else right[k]; a child c < 0 is the leaf -c - 1, and so is
+    ``root``): the owning rank of every particle (parallel/decomposition.owners)."""
+    for i in range(pos.shape[0]):
+        node = root
+        while node >= 0:
+            if pos[i, axis[node]] < cut[node]:
+                node = left[node]
+            else:
+                node = right[node]
+        own[i] = -node - 1
+
+
 def canonical_order(sv, sid, code, neg, orig, shf, rank, n, vid, vsh, threads=1, pool=None):
     """Steps 4-5 of the module docstring on the kept tetrahedra (the outputs of
     ``keep_periodic``, possibly of several slabs concatenated; rank (n,) the rank of every

@@ -71,7 +71,73 @@ def owner_bounds(dom: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def owners(pos: np.ndarray, domains: np.ndarray, box: np.ndarray) -> np.ndarray:
-    """The rank owning every particle (n,) under ``domains``."""
+    """The rank owning every particle (n,) under the ``domains`` of :func:`rcb`: the bisection
+    is descended again (:func:`cut_tree` reads the cuts off the domains; x < cut goes left),
+    in O(N log P) (kernels/periodic.rcb_owners); the same owners as :func:`owners_by_boxes`
+    (the half-open boxes, O(N P))."""
+    from dtfehydro.kernels.periodic import rcb_owners
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    axis, cut, left, right, root = cut_tree(domains)
+    own = np.empty(pos.shape[0], dtype=np.int64)
+    rcb_owners(pos, axis, cut, left, right, root, own)
+    return own
+
+
+def cut_tree(domains: np.ndarray):
+    """The bisection tree of :func:`rcb`'s domains (in its depth-first order): for every
+    inner node its axis, cut, left and right child (a child < 0 is the rank -child - 1), and
+    the root.  A group's cut is along the longest side of its union box (as :func:`_split`
+    chose it), at the largest upper face of its first half."""
+    domains = np.asarray(domains, dtype=np.float64)
+    axis, cut, left, right = [], [], [], []
+
+    def build(first, nparts):
+        if nparts == 1:
+            return -first - 1
+        group = domains[first:first + nparts]
+        lo, hi = group[:, 0].min(axis=0), group[:, 1].max(axis=0)
+        ax = int(np.argmax(hi - lo))
+        n1 = nparts // 2
+        k = len(axis)
+        axis.append(ax)
+        cut.append(float(group[:n1, 1, ax].max()))
+        left.append(0)
+        right.append(0)
+        left[k] = build(first, n1)
+        right[k] = build(first + n1, nparts - n1)
+        return k
+
+    root = build(0, int(domains.shape[0]))
+    return (np.array(axis, dtype=np.int64), np.array(cut, dtype=np.float64),
+            np.array(left, dtype=np.int64), np.array(right, dtype=np.int64), int(root))
+
+
+def _owners_numpy(pos, domains) -> np.ndarray:
+    """NumPy twin of :func:`owners` (the same descent on index arrays)."""
+    pos = np.asarray(pos, dtype=np.float64)
+    own = np.full(pos.shape[0], -1, dtype=np.int64)
+    _descend(pos, np.arange(pos.shape[0]), np.asarray(domains, dtype=np.float64), 0,
+             int(domains.shape[0]), own)
+    return own
+
+
+def _descend(pos, idx, domains, first, nparts, own) -> None:
+    if nparts == 1:
+        own[idx] = first
+        return
+    group = domains[first:first + nparts]
+    lo, hi = group[:, 0].min(axis=0), group[:, 1].max(axis=0)
+    ax = int(np.argmax(hi - lo))
+    n1 = nparts // 2
+    cut = group[:n1, 1, ax].max()
+    left = pos[idx, ax] < cut
+    _descend(pos, idx[left], domains, first, n1, own)
+    _descend(pos, idx[~left], domains, first + n1, nparts - n1, own)
+
+
+def owners_by_boxes(pos: np.ndarray, domains: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """The rank owning every particle (n,): the domain whose half-open box (owner_bounds)
+    holds it, -1 if none (the reference of :func:`owners`)."""
     own = np.full(pos.shape[0], -1, dtype=np.int64)
     for r in range(domains.shape[0]):
         lo, hi = owner_bounds(domains[r], box)

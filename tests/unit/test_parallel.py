@@ -117,3 +117,27 @@ def test_own_bucket_order_placed_is_the_canonical_order():
                                   np.concatenate([b[2] for b in blocks]), bucket_perm, orig,
                                   shf, n)
         assert np.array_equal(vid, vid_ref) and np.array_equal(vsh, vsh_ref), p
+
+
+def test_owner_descent_equals_the_boxes():
+    """decomposition.owners (descending the bisection, O(N log P), the numba kernel
+    kernels/periodic.rcb_owners) and its NumPy twin give the owners of the half-open domain
+    boxes (owners_by_boxes, O(N P)), also for points exactly on a cut, on the box faces and
+    outside the box, with weighted cuts."""
+    rng = np.random.default_rng(9)
+    box = np.array([2.0, 1.0, 0.5])
+    pos = np.concatenate([rng.random((3000, 3)), 0.3 + 0.05 * rng.standard_normal((3000, 3))])
+    pos = np.mod(pos * box, box)
+    for p in (1, 2, 3, 4, 5, 7, 8, 16, 33):
+        w = None if p % 2 else rng.random(pos.shape[0]) + 0.1
+        dom = dec.rcb(pos, box, p, w)
+        faces = np.concatenate([dom[:, 0], dom[:, 1]])          # every cut and box face
+        on = faces[rng.integers(0, faces.shape[0], 500)].copy()
+        mix = rng.random(on.shape) < 0.5
+        on[mix] = (rng.random(on.shape) * box)[mix]             # on a face along some axes
+        outside = rng.random((50, 3)) * 3 * box - box
+        q = np.concatenate([pos, on, outside, np.zeros((1, 3)), box[None, :]])
+        ref = dec.owners_by_boxes(q, dom, box)
+        assert np.all(ref >= 0)
+        assert np.array_equal(dec.owners(q, dom, box), ref), p
+        assert np.array_equal(dec._owners_numpy(q, dom), ref), p
