@@ -17,19 +17,22 @@ decomposition (decomposition.py) and:
    and fails the serial margin check: then every rank grows d by 1.5x, as the serial code does.
    So the margin d, the image count and the retry count, which the diagnostics report, are
    those of the serial single-slab tessellation whatever P and the decomposition;
-4. the kept tetrahedra of all ranks are gathered (MPI Allgatherv: 4 int32 vertex indices and 1
-   orientation byte per tetrahedron) and every rank brings them into the canonical order
-   (kernels/periodic.canonical_order: sorted by vertex ids, ties by the shift code), which is
-   independent of which rank kept which tetrahedron: the result is the serial tessellation, bit
-   for bit;
+4. the canonical order (kernels/periodic.canonical_order: in buckets by the smallest vertex
+   id, inside a bucket sorted by the other ids, ties by the shift code) is independent of
+   which rank kept which tetrahedron, and all the tetrahedra of a bucket are kept by one rank
+   (the owner of the smallest-id vertex): every rank orders its own buckets, the ordered
+   tetrahedra are gathered (MPI Allgatherv: 4 int32 vertex indices and 1 orientation byte per
+   tetrahedron, and one count per owned particle) and every rank puts the buckets in place
+   and writes the rows: the result is the serial tessellation, bit for bit;
 5. the volume check of the serial code (signed volumes sum to the box volume).  If it fails the
    ghost widths double (a domain can miss a periodic tetrahedron a thin ghost layer hides) until
    every rank's ghost region covers the whole padded box, where the domain tessellations are
    the serial one and a failure is the serial failure: then d grows, as in the serial code.
 
-After the gather every rank has every tetrahedron, and the per-tetrahedron and per-particle
-work of the scheme runs on every rank in the serial order (step 1 of docs/parallel.md: the
-Delaunay kernel, 80-90% of a DTFE step, is what is distributed).
+After the gather every rank has every tetrahedron in the canonical order; the DTFE scheme then
+does the per-tetrahedron and per-particle work for the particles each rank owns over the
+tetrahedra that touch them (parallel/owned.py, step 2 of docs/parallel.md), or, with
+DTFEHYDRO_OWNED=0 and in SPH mode, all of it on every rank in the serial order (step 1).
 """
 from __future__ import annotations
 
@@ -43,7 +46,7 @@ from dtfehydro.geometry.tessellation import (_DUP_MSG, JITTER, MAX_TRIES, Tessel
                                              TessellationError, _check_volume, jitter,
                                              mean_spacing, periodic_images)
 from dtfehydro.kernels.delaunay import delaunay as _numba_delaunay
-from dtfehydro.kernels.periodic import canonical_order, keep_periodic
+from dtfehydro.kernels.periodic import bucket_order, canonical_rows, keep_periodic, place_rows
 from dtfehydro.parallel import decomposition as dec
 from dtfehydro.parallel.comm import world
 
@@ -64,7 +67,8 @@ class Stats:
         self.t_ghost = 0.0       # the part of t_local charged to the ghost points (by count)
         self.t_wait = 0.0        # waiting for the other ranks (imbalance), in the status exchange
         self.t_comm = 0.0        # the Allgatherv of the kept tetrahedra
-        self.t_order = 0.0       # canonical order + volume check (redundant on every rank)
+        self.t_order_local = 0.0  # canonical order of this rank's own buckets
+        self.t_order = 0.0       # placing the gathered buckets + volume check (every rank)
         self.bytes_sent = 0      # payload this rank sent to the others
         self.points_local = 0    # padded points in this rank's domain with its ghosts
         self.points_owned = 0    # of which primary points it owns
@@ -119,8 +123,8 @@ def periodic_delaunay(pos, box, ids=None, margin: float = _serial.MARGIN,
 
 
 def _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js):
-    """Steps 1-3 on this rank's domain: (sv, neg, n_inconclusive, n_bad, dup, n_points,
-    n_owned_primaries, seconds)."""
+    """Steps 1-3 on this rank's domain: ((sv, sid, code, neg), n_inconclusive, n_bad, dup,
+    n_points, n_owned_primaries, seconds); sid and code are the sort keys of step 4."""
     t0 = time.perf_counter()
     olo, ohi = dec.owner_bounds(dom, box)
     sel_lo, sel_hi = dom[0] - g, dom[1] + g
@@ -151,8 +155,45 @@ def _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js):
                                     -np.inf, np.inf, sv2, sid2, code2, neg2)
     n_owned = int(np.count_nonzero((idx < n) & np.all((pts[idx] >= olo) & (pts[idx] < ohi),
                                                      axis=1)))
-    return (sv[:nk], neg[:nk], int(n_inc), int(nbad), int(dup), int(idx.size), n_owned,
-            time.perf_counter() - t0)
+    return ((sv[:nk], sid[:nk], code[:nk], neg[:nk]), int(n_inc), int(nbad), int(dup),
+            int(idx.size), n_owned, time.perf_counter() - t0)
+
+
+def _order_own_buckets(sv, sid, code, neg, orig, shf, rank_of, n, mine):
+    """Step 4 on this rank's kept tetrahedra (``keep_periodic``'s sv, sid, code, neg): their
+    canonical order (kernels/periodic: bucket_order, then canonical_rows' insertion sort inside
+    every bucket by the sorted ids and the shift code, unique within a bucket, so the order
+    does not depend on which rows a rank holds).  Returns (sv, neg) in that order and the
+    count of every bucket in ``mine`` (this rank's buckets, ascending)."""
+    sv = np.ascontiguousarray(sv, dtype=np.int64)
+    count = np.empty(n + 1, dtype=np.int64)
+    order = np.empty(sv.shape[0], dtype=np.int64)
+    bucket_order(sv, orig, rank_of, n, count, order)
+    vid = np.empty((sv.shape[0], 4), dtype=np.int64)
+    vsh = np.empty((sv.shape[0], 4, 3), dtype=np.int8)
+    canonical_rows(sv, sid, code, neg, orig, shf, count, order, 0, n, vid, vsh)
+    cnt = np.diff(count)[mine]
+    if int(cnt.sum()) != sv.shape[0]:
+        raise TessellationError("a kept tetrahedron is not in its rank's buckets (a bug: "
+                                "please report it)")
+    return sv[order], neg[order], cnt
+
+
+def _place_buckets(sv, neg, cnt, bucket_perm, orig, shf, n):
+    """The canonical tetrahedra (vid (M,4) int64, vsh (M,4,3) int8) from every rank's
+    :func:`_order_own_buckets`, concatenated in rank order: the buckets go to their places in
+    the order of the id ranks, and the rows are written as kernels/periodic.canonical_rows
+    writes them (kernels/periodic.place_rows)."""
+    c = np.zeros(n, dtype=np.int64)
+    c[bucket_perm] = cnt
+    start = np.concatenate([[0], np.cumsum(c)[:-1]])
+    cp = c[bucket_perm]
+    block_start = np.concatenate([[0], np.cumsum(cp)[:-1]])
+    dest = np.repeat(start[bucket_perm] - block_start, cp) + np.arange(int(cp.sum()))
+    vid = np.empty((dest.size, 4), dtype=np.int64)
+    vsh = np.empty((dest.size, 4, 3), dtype=np.int8)
+    place_rows(np.ascontiguousarray(sv), np.ascontiguousarray(neg), dest, orig, shf, vid, vsh)
+    return vid, vsh
 
 
 def _covers(dom, g, d, box) -> bool:
@@ -175,6 +216,11 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
     d = margin * s
     rank_of = np.empty(n, dtype=np.int64)
     rank_of[np.argsort(ids, kind="stable")] = np.arange(n)
+    # the buckets (id ranks of the owned particles) of every rank, ascending, rank after rank
+    owner = dec.owners(pos, st.domains, box)
+    bucket_perm = rank_of[np.lexsort((rank_of, owner))]
+    ends = np.cumsum(np.bincount(owner, minlength=comm.size))
+    buckets = np.split(bucket_perm, ends[:-1])
     STATS.calls += 1
     for attempt in range(MAX_TRIES):
         pts, orig, shf = periodic_images(pos, box, d)
@@ -189,11 +235,11 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
                 if res is None:
                     res = _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js)
                 t0 = time.perf_counter()
-                status = comm.allgather((res[2] > 0, res[3], res[4], res[7]))
+                status = comm.allgather((res[1] > 0, res[2], res[3], res[6]))
                 STATS.t_wait += time.perf_counter() - t0
                 if not any(x[0] for x in status):
                     break
-                if res[2] > 0:
+                if res[1] > 0:
                     g *= GHOST_GROWTH
                     STATS.ghost_retries += 1
                     res = None
@@ -202,28 +248,27 @@ def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
             nbad = sum(x[1] for x in status)
             if nbad:
                 break            # the serial check fails too: grow d (below)
-            sv, neg, _, _, _, npts, nown, t_loc = res
+            kept, _, _, _, npts, nown, t_loc = res
             STATS.t_local += t_loc
             STATS.t_ghost += t_loc * (1.0 - nown / max(npts, 1))
             STATS.points_local, STATS.points_owned = npts, nown
-            # step 4: gather and order
+            # step 4: every rank orders its own buckets (a tetrahedron's bucket is its
+            # smallest-id vertex, a primary point of the rank that kept it), the gather
+            # places the buckets
+            t0 = time.perf_counter()
+            sv_o, neg_o, cnt = _order_own_buckets(*kept, orig, shf, rank_of, n,
+                                                  buckets[comm.rank])
+            STATS.t_order_local += time.perf_counter() - t0
             t0 = time.perf_counter()
             idx_dtype = np.int32 if pts.shape[0] < 2**31 else np.int64
             sent0 = getattr(comm, "bytes_sent", 0)
-            sv_all, _ = comm.allgatherv(sv.astype(idx_dtype))
-            neg_all, _ = comm.allgatherv(neg)
+            sv_all, _ = comm.allgatherv(sv_o.astype(idx_dtype))
+            neg_all, _ = comm.allgatherv(neg_o)
+            cnt_all, _ = comm.allgatherv(cnt.astype(idx_dtype))
             STATS.bytes_sent += getattr(comm, "bytes_sent", 0) - sent0
             STATS.t_comm += time.perf_counter() - t0
             t0 = time.perf_counter()
-            sv_all = sv_all.astype(np.int64)
-            sid_all = ids[orig[sv_all]]
-            code_all = np.zeros(sv_all.shape[0], dtype=np.int64)
-            for k in range(1, 4):
-                for a in range(3):
-                    code_all = code_all * 16 + (shf[sv_all[:, k], a] + 8)
-            vid = np.empty((sv_all.shape[0], 4), dtype=np.int64)
-            vsh = np.empty((sv_all.shape[0], 4, 3), dtype=np.int8)
-            canonical_order(sv_all, sid_all, code_all, neg_all, orig, shf, rank_of, n, vid, vsh)
+            vid, vsh = _place_buckets(sv_all, neg_all, cnt_all, bucket_perm, orig, shf, n)
             tess = Tessellation(np.ascontiguousarray(vid), np.ascontiguousarray(vsh), box, n, d,
                                 pts.shape[0] - n, attempt)
             try:

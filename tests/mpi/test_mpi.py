@@ -24,6 +24,11 @@ ISM = ["problem.n=1000", "problem.glass_steps=30", "thermo.cooling=gi97",
        "thermo.heating=pe_const", "thermo.G0=1.7", "output.snapshot_dt=0"]
 CASES = {
     "sod-dtfe": ("sod", SOD),
+    # the DTFE options with owned work on P ranks (parallel/owned.py), and a viscosity model
+    # without (tess: on the full arrays on every rank)
+    "sod-dtfe-edge-pressure": ("sod", SOD + ["viscosity.model=edge", "hydro.flip_remap=pressure",
+                                             "hydro.regularise=0.5", "hydro.conduction=0.1"]),
+    "sod-dtfe-tess": ("sod", SOD + ["viscosity.model=tess"]),
     "sod-sph": ("sod", SOD + ["hydro.method=sph", "viscosity.model=sph"]),
     "sod-sph-tessvisc": ("sod", SOD + ["hydro.method=sph", "viscosity.model=tess"]),
     "ism-dtfe-cooling": ("ism_small", ISM),
@@ -90,11 +95,40 @@ def _check(mpi, serial, case, nranks, tmp_path):
 
 
 @pytest.mark.parametrize("case,nranks", [("sod-dtfe", 2), ("sod-dtfe", 3), ("sod-dtfe", 4),
+                                         ("sod-dtfe-edge-pressure", 3), ("sod-dtfe-tess", 2),
                                          ("sod-sph", 2), ("sod-sph-tessvisc", 3),
                                          ("ism-dtfe-cooling", 2), ("ism-dtfe-cooling", 3),
                                          ("ism-sph-cooling", 3)])
 def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     _check(mpi, serial, case, nranks, tmp_path)
+
+
+def test_step1_path_is_bitwise_too(mpi, serial, tmp_path):
+    """DTFEHYDRO_OWNED=0 (the benchmark's knob): everything after the tessellation replicated
+    on every rank, as in step 1; also bitwise the serial run."""
+    out = tmp_path / "p2"
+    r = mpi(2, run_args("sod-dtfe", out), env_extra={"DTFEHYDRO_OWNED": "0"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert_bitwise(serial("sod-dtfe"), read_run(out), "sod-dtfe on 2 ranks, step-1 path")
+
+
+def test_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
+    """The checkpoint rank 0 writes on 2 ranks holds the serial checkpoint's state and
+    derivative arrays, bit for bit (the edge viscosity's per-edge pressures are gathered to
+    rank 0 in the serial edge order, the tetrahedron rates computed there)."""
+    from dtfehydro.io.checkpoint import read_checkpoint
+    extra = ["checkpoint.every_steps=4"]
+    a, b = tmp_path / "p1", tmp_path / "p2"
+    assert main(run_args("sod-dtfe", a, steps=4, extra=extra)) == 0
+    r = mpi(2, run_args("sod-dtfe", b, steps=4, extra=extra))
+    assert r.returncode == 0, r.stderr[-2000:]
+    ca, cb = (read_checkpoint(p / "checkpoints" / "checkpoint_000004.h5") for p in (a, b))
+    assert sorted(ca.deriv) == sorted(cb.deriv) and "q_edge" in ca.deriv
+    for k, v in ca.deriv.items():
+        assert np.array_equal(v, cb.deriv[k], equal_nan=True), k
+    assert ca.deriv_scalars == cb.deriv_scalars
+    for k in ("pos", "vel", "u", "mass", "ids"):
+        assert np.array_equal(getattr(ca.state, k), getattr(cb.state, k)), k
 
 
 def test_restart_on_other_rank_counts(mpi, serial, tmp_path):
@@ -170,6 +204,45 @@ def test_dead_rank_takes_the_job_down(mpi, serial, tmp_path, how):
     got = read_run(out)
     ref = serial("sod-dtfe")
     assert_bitwise({k: v for k, v in ref.items() if k in got}, got, "restart after a dead rank")
+
+
+TESS = """
+import sys
+import numpy as np
+from dtfehydro.geometry.tessellation import periodic_delaunay as serial
+from dtfehydro.ics.lattice import bcc_lattice
+from dtfehydro.parallel import world
+from dtfehydro.parallel.tessellate import periodic_delaunay, reset
+rng = np.random.default_rng(5)
+sets = {"uniform": rng.random((6000, 3)),
+        "clumpy": np.mod(np.concatenate([rng.random((1500, 3)),
+                                         0.4 + 0.03 * rng.standard_normal((4500, 3))]), 1.0),
+        "lattice": bcc_lattice((12, 12, 12), 1.0)}
+bad = []
+for name, pos in sets.items():
+    ids = rng.permutation(pos.shape[0]) * 3 + 7      # ids that are not the indices
+    reset()
+    t = periodic_delaunay(pos, np.ones(3), ids=ids)
+    r = serial(pos, np.ones(3), ids=ids, threads=1)
+    if not (np.array_equal(t.tets, r.tets) and np.array_equal(t.shifts, r.shifts)
+            and (t.margin, t.n_images, t.retries) == (r.margin, r.n_images, r.retries)):
+        bad.append(name)
+if world().rank == 0:
+    print("DIFFERENT: " + ", ".join(bad) if bad else "bitwise")
+sys.exit(1 if bad else 0)
+"""
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_tessellation_is_the_serial_one(mpi, tmp_path, nranks):
+    """The distributed tessellation (every rank ordering its own buckets, the buckets placed
+    after the gather) is the serial one-thread tessellation: tetrahedra, shifts, margin, image
+    and retry counts, on uniform, clumpy (a margin retry) and lattice (cospherical) points with
+    ids that are not the indices."""
+    script = tmp_path / "tess.py"
+    script.write_text(TESS)
+    r = mpi(nranks, [], python_args=(str(script),))
+    assert r.returncode == 0 and "bitwise" in r.stdout, (r.stdout + r.stderr)[-2000:]
 
 
 def test_glass_on_two_ranks_is_the_serial_glass(mpi, tmp_path):
