@@ -98,6 +98,9 @@ VARIANTS = {
                                             "hydro.regularise=0.5", "hydro.conduction=0.1"],
     "tess-mass-regularise": ["viscosity.model=tess", "hydro.regularise=0.5"],
     "edge_limited-csw-none": ["viscosity.limiter=csw", "hydro.flip_remap=none"],
+    # remap_mach 0.01: most clusters count as supersonic, so the switch's star velocity
+    # gradients (exchanged between the ranks) and its shock test decide
+    "mass-mach-low-no-balsara": ["hydro.remap_mach=0.01", "viscosity.limiter_balsara=false"],
 }
 
 

@@ -171,20 +171,11 @@ class DTFEScheme:
             n_remapped = 0
             if carry is not None and carry.vstar_old is not None:
                 if self.flip_mode == "mass":
-                    extra = (vel,) if vel is not state.vel else ()
-                    cs0 = (eos.sound_speed(state.u, self.gamma) if self.remap_mach > 0
-                           else None)
-
                     def gradv(tets=tess.tets, grad=mesh.grad, vs=mesh.vstar):
                         out = np.empty((state.n, 3, 3))
                         star_velocity_gradient(tets, grad, state.vel, vs, out)
                         return out
-                    n_remapped = mass_remap(state.mass, state.vel, state.u, carry.vstar_old,
-                                            mesh.vstar, carry.tets_old, tess.tets, extra,
-                                            entropy_jump=self.entropy_jump, gamma=self.gamma,
-                                            mach=self.remap_mach, cs=cs0,
-                                            pos=wrapped_positions(state), box=state.box,
-                                            gradv=gradv)
+                    n_remapped = self._mass_remap(state, vel, carry, mesh.vstar, tess, gradv)
                     if n_remapped:      # the volume rates at the remapped velocities
                         mesh = star_geometry(tess, state.pos, vel, (mesh.vol, mesh.grad))
                 else:
@@ -219,6 +210,17 @@ class DTFEScheme:
                                q=q if q is not None else np.zeros(tess.n_tets),
                                n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
 
+    def _mass_remap(self, state, vel, carry, vstar, tess, gradv) -> int:
+        """The mass remap of the flips since the last step (hydro/dtfe/remap.py), with the
+        smooth-supersonic switch (``hydro.remap_mach``; ``gradv()`` the star velocity
+        gradients of the state's velocities, computed only if a cluster needs them)."""
+        extra = (vel,) if vel is not state.vel else ()
+        cs0 = eos.sound_speed(state.u, self.gamma) if self.remap_mach > 0 else None
+        return mass_remap(state.mass, state.vel, state.u, carry.vstar_old, vstar,
+                          carry.tets_old, tess.tets, extra, entropy_jump=self.entropy_jump,
+                          gamma=self.gamma, mach=self.remap_mach, cs=cs0,
+                          pos=wrapped_positions(state), box=state.box, gradv=gradv)
+
     def _evaluate_owned(self, state, vel, carry, tess, comm) -> DTFEDerivatives:
         """:meth:`evaluate` on P > 1 ranks (parallel/owned.py, docs/parallel.md step 2): the
         star geometry, forces, du/dt and the viscosity of a model with owned work
@@ -233,10 +235,11 @@ class DTFEScheme:
             n_remapped = 0
             if carry is not None and carry.vstar_old is not None:
                 if self.flip_mode == "mass":
-                    extra = (vel,) if vel is not state.vel else ()
-                    n_remapped = mass_remap(state.mass, state.vel, state.u, carry.vstar_old,
-                                            mesh.vstar, carry.tets_old, tess.tets, extra,
-                                            entropy_jump=self.entropy_jump, gamma=self.gamma)
+                    def gradv(part=part, grad=mesh.grad_local, vs=mesh.vstar):
+                        out = np.empty((part.n, 3, 3))
+                        star_velocity_gradient(part.tets, grad, state.vel, vs, out)
+                        return part.exchange(out)[0]
+                    n_remapped = self._mass_remap(state, vel, carry, mesh.vstar, tess, gradv)
                     if n_remapped:      # the volume rates at the remapped velocities
                         mesh = owned_star_geometry(part, tess, state.pos, vel,
                                                    (mesh.vol_local, mesh.grad_local))

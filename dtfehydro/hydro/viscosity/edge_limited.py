@@ -91,6 +91,9 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         wq, mueff = np.empty(pi.size), np.empty(pi.size)
         edge_limiter(ctx.pos, part.box, pi, pj, sh, ctx.vel, gv, self.mode, self.eps,
                      self.expand > 0, wq, mueff)
+        if self.balsara:
+            f = balsara_factor(gv, m.vstar)
+            wq *= 0.5 * (f[pi] + f[pj])
         q = np.empty(pi.size)
         limited_edge_viscosity(ctx.pos, part.box, pi, pj, sh, svol, ctx.vel, wq, mueff,
                                ctx.rho, ctx.cs, self._alpha(ctx.state), self.boa, self.expand,
