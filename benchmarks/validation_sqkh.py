@@ -28,7 +28,7 @@ from dtfehydro.problems import kh as khmod  # noqa: E402
 from dtfehydro.problems import square as sqmod  # noqa: E402
 
 SQUARE_N = 16            # outer cells across: N = 1792, ~1000 steps to t = 2 (~4 min here)
-KH_N = 32                # N = 4736, ~900 steps to t = 1.5
+KH_N = 32                # N = 9472 (4 cells thick), ~1300 steps to t = 1.5
 SQUARE_T = 2.0           # ~4 sound crossings of the square (c_s inside 1.02, side 0.5)
 KH_T = 1.5               # the end of McNally et al.'s reference curve
 CORNER = 0.125           # corner regions of the square: 0.125 < |x - 0.5|, |y - 0.5| < 0.25
@@ -297,7 +297,7 @@ inside it; the median and scatter of each method's own density in the core |x - 
 against the initial one (the edge spreading out); v_rms; the energy drift.
 
 **Kelvin-Helmholtz** (McNally, Lyra & Passy 2012, ApJS 201, 18; problems/kelvin_helmholtz.toml,
-dtfehydro/problems/kh.py): periodic 1 x 1 slab (thickness 2/n), rho = 1 | 2 | 1 with the strip
+dtfehydro/problems/kh.py): periodic 1 x 1 slab (thickness 4/n: 4 cells), rho = 1 | 2 | 1 with the strip
 0.25 < y < 0.75 at v_x = -0.5 against +0.5, exponential layers of width 0.025, P = 2.5,
 gamma = 5/3, seed v_y = 0.01 sin(4 pi x).  Equal masses: a body-centred lattice whose y
 coordinates follow the mass coordinate (y = M^-1(y0)), its cell count along y chosen so that
