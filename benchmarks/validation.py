@@ -216,7 +216,8 @@ def gresho_run(n: int, extra=()):
 
 
 # --- noise ----------------------------------------------------------------------------------
-PREV = ["hydro.flip_remap=pressure", "hydro.regularise=0.5", "viscosity.limiter_expansion=0"]
+PREV = ["hydro.flip_remap=pressure", "hydro.regularise=0.5", "viscosity.limiter_expansion=0",
+        "viscosity.limiter_balsara=false"]
 DEFAULT_VARIANT = "default (mass remap + edge_limited)"
 NOISE_VARIANTS = {
     "plain (no remap, no viscosity)": ["hydro.flip_remap=none", "hydro.regularise=0",
@@ -530,7 +531,8 @@ def _summary(res: dict) -> list:
         return []
     out = ["## DTFE and SPH side by side\n",
            "Same initial conditions and N; DTFE in its default configuration (the mass flip "
-           "remap, the `edge_limited` viscosity with its expansion term; the Sedov deck: the "
+           "remap with `remap_mach = 1`, the `edge_limited` viscosity with its expansion term "
+           "and the Balsara factor; the Sedov deck: the "
            "Delaunay-edge viscosity `edge`), SPH with 40 neighbours and Monaghan (1992) "
            "viscosity (alpha = 1, beta = 2) with the Balsara switch. \"better\": the value "
            "nearer the exact one, or the smaller error, drift, scatter or cost. Details and "
@@ -568,27 +570,50 @@ def _open_problems(res: dict) -> list:
                         for c in (24, 48) if ("dtfe", c) in wr and ("sph", c) in wr) or "?"
     inflow = val("noh", "dtfe", {"n": 24}, "inflow_A", "{:.3f}")
     noh_txt = "?" if inflow == "?" else f"{(float(inflow) - 1):.0%} in entropy"
+    tails = {}
+    for r in res.get("noh", []):       # the heated tail of the band (from the stored profile)
+        if r["n"] == 24 and len(r.get("profile", ())) > 3:
+            rr, A = np.array(r["profile"][0]), np.array(r["profile"][3])
+            m = (rr > 0.30) & (rr < 0.35)
+            tails[(r["method"], r["label"])] = ((A[m] > 2).mean(), np.percentile(A[m], 90))
+    d_t, p_t = tails.get(("dtfe", "24")), tails.get(("dtfe", "24, plain (no remap)"))
+    tail_txt = ("" if d_t is None or p_t is None else
+                f" in the median; {d_t[0]:.0%} of the band's particles carry A/A0 > 2 (90th "
+                f"percentile {d_t[1]:.0f}; the plain scheme {p_t[0]:.0%}, {p_t[1]:.0f}; SPH: all, "
+                "at ~6e3), in streaks of constant A across r that the entropy panel of the "
+                "figure shows: a heating that depends on the direction, not the radius (the BCC "
+                "lattice's orientation to the radial inflow is the suspect), open")
     return [
         "## Known open problems\n",
-        f"- **Sod: the DTFE density error is in the rarefaction.** L1(rho) at n_x = 64 is "
-        f"{sod_d} against SPH's {sod_s}. Binned (docs/shocks.md), most of the DTFE error sits "
-        "in the rarefaction, which runs ~1-2 spacings ahead at its head and lags SPH in its "
-        "middle; the shock and the contact are as sharp as SPH's or sharper, and the post-shock "
-        "transverse noise is lower. The expansion term of the limited viscosity damps the "
-        "kinks but not the lag; open.",
+        f"- **Sod at n_x = 64: the DTFE density error is in the rarefaction.** L1(rho) is "
+        f"{sod_d} against SPH's {sod_s} (at n_x = 128 DTFE wins: "
+        f"{val('sod', 'dtfe', {'n_x': 128}, 'L1_rho', '{:.4f}')} against "
+        f"{val('sod', 'sph', {'n_x': 128}, 'L1_rho', '{:.4f}')}). Binned, most of the DTFE "
+        "error sits in the rarefaction, which runs ~2-3 particle layers ahead at its head and "
+        "lags in its middle (density 0.015-0.02 high, v 0.02-0.04 low), with or without the "
+        "remap and the viscosity (the plain inviscid scheme has it too): the scheme's own "
+        "rarefaction on a uniaxially stretched lattice, open. The post-shock v_x scatter "
+        f"({val('sod', 'dtfe', {'n_x': 64}, 'v_scatter', '{:.2%}')} against SPH's "
+        f"{val('sod', 'sph', {'n_x': 64}, 'v_scatter', '{:.2%}')}) sits at the plateau's ends "
+        "(the rarefaction tail's overshoot, the shock's ringing); the limiter's dead zone 0 "
+        "brings it to 1.4% but damps waves more (docs/shocks.md). The transverse noise is a "
+        "seventh of SPH's.",
         f"- **A 1% sound wave on the glass** ({wave_txt} in DTFE mode at 12 cells per "
         f"wavelength; {res_txt}): at 12 cells the phase error is the DTFE scheme's own "
         "dispersion (the BCC lattice at 12 cells: 0.981 c_s, no flips; 0.989 at 16, 0.997 "
         "at 32: second order), not the flips; SPH on the glass has less dispersion at equal "
         "N. The damping criterion (<= 2% per period) holds from 24 cells per wavelength.",
         f"- **Noh: the unshocked inflow is heated by {noh_txt}** (inflow band 0.30 < r < 0.35 "
-        "at n = 24; the issue asks for 1%). The plain scheme heats it as much; the mass remap "
+        f"at n = 24; the issue asks for 1%){tail_txt}. The plain scheme heats it as much; the "
+        "mass remap "
         "did more (6x) until `hydro.remap_mach` left flips in smooth supersonic flow alone "
         "(docs/shocks.md).",
-        f"- **Sedov: too much of the blast energy is kinetic** (DTFE {share} at n = 32, exact "
-        "0.283; the shock radius R_KE converges inside 2%). docs/sedov.md has the study: the "
-        "diagnostic and its exact value are right, the excess is the memory of the top-hat "
-        "injection and falls only slowly with resolution.",
+        f"- **Sedov: too much of the blast energy is kinetic** (DTFE {share} at n = 32 against "
+        "the issue's 0.29, exact 0.283, SPH "
+        f"{val('sedov', 'sph', {'n': 32}, 'kinetic_share', '{:.3f}')}; the shock radius R_KE "
+        "converges inside 2%). docs/sedov.md has the study: the diagnostic and its exact value "
+        "are right, the excess is the memory of the top-hat injection and falls only slowly "
+        "with resolution.",
         "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov, Noh "
         "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
         "(neighbours 27 to 50) straddles the SPH kernel's edge when 2h is set by exactly 40 "
@@ -606,10 +631,10 @@ def write_page(res: dict) -> None:
              "(numbers in docs/validation_results.json, figures in docs/figures/). DTFE mode "
              "in its default configuration (issue 12: the mass flip remap, left alone in smooth "
              "supersonic flow (`hydro.remap_mach = 1`), no regularisation, "
-             "the `edge_limited` viscosity with its expansion term; the Sedov deck: the "
-             "Delaunay-edge viscosity `edge`) unless a row says otherwise; the \"previous "
+             "the `edge_limited` viscosity with its expansion term and the Balsara factor; the "
+             "Sedov deck: the Delaunay-edge viscosity `edge`) unless a row says otherwise; the \"previous "
              "default\" rows are the pressure remap with regularise 0.5 and edge_limited "
-             "without its expansion term. Wall times: this 2-core machine, "
+             "without its expansion term or the Balsara factor. Wall times: this 2-core machine, "
              "shared; indicative only.\n",
              "The exact properties (round-off conservation of momentum, zero torque per "
              "tetrahedron, zero acceleration under uniform pressure, sum of star volumes = 4 "
@@ -634,39 +659,7 @@ def write_page(res: dict) -> None:
               "converge slowly (Springel 2010; Dehnen & Aly 2012, MNRAS 425, 1068, who show "
               "that more neighbours with Wendland kernels are needed): our SPH Gresho errors are "
               "large on lattices and smaller on the glass.\n"]
-    parts += ["## Known open problems\n",
-              "- **Sedov in DTFE mode: the shock radius converges inside 2%, too much kinetic "
-              "energy.** With the per-tetrahedron viscosity (`tess`) the kinetic-energy-weighted "
-              "shock radius is 2-5% ahead of the exact one (-0.2%, +2.1%, +3.2%, +4.6% at n = "
-              "12, 16, 20, 28). With the Delaunay-edge viscosity (`edge`, the Sedov deck's "
-              "model; docs/method.md) it is -2.8%, -1.2%, +0.1%, +1.8%, +1.4%, +1.4% at n = 12, "
-              "16, 20, 28, 32, 40 (t = 0.05; the n = 40 number from docs/sedov.md): as a "
-              "function of R/a (the discrete blast is self-similar in it) the error rises to "
-              "+1.7-1.8% at R/a ~ 9 and levels off at +1.3-1.4% for R/a = 11-14, inside 2% from "
-              "n = 16 on; energy conserved to 3.5e-4. The half-density radius R_half is +2.3% to "
-              "+3.3% ahead at n = 20-40 (+2.4% at n = 40): a third of a particle spacing, inside "
-              "the width the front is smeared over, so it converges in units of R only as a/R. "
-              "docs/sedov.md has the study: the "
-              "diagnostic and its exact value are right (0.3%); the rise at low R/a is the "
-              "memory of the top-hat injection (its hot bubble is 21-24% too large); started "
-              "from the exact solution the scheme's own error is -3% at n = 16 and -0.5 to -1.2% "
-              "at n = 24. Open: too much of the blast energy is kinetic (0.31 at n = 16-32, "
-              "0.307 at n = 40, exact 0.283), falling only slowly with resolution.",
-              "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov "
-              "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
-              "(neighbours 27 to 50) straddles the SPH kernel's edge when 2h is set by exactly "
-              "40 neighbours, so only ~26 neighbours carry weight: the SPH sound speed comes out "
-              "9% low (0.90-0.91 c_s; with n_neighbours = 64 it is 1.011 c_s, measured at "
-              "n_x = 16) and the SPH Gresho error is large. The SPH numbers on lattice initial "
-              "conditions carry this handicap. The fair comparison is on a glass, from the same "
-              "initial conditions for both methods: the sound wave on the noise problem's glass "
-              "(SPH 0.996 c_s, DTFE 0.985 c_s) and the Gresho vortex on a glass (section below), "
-              "both in the side-by-side table.",
-              "- **DTFE density scatter under the flip remap.** The default keeps velocities "
-              "quiet and energy exact, but lets the per-particle DTFE density wander: a glass "
-              "at 3% scatter ends near 17% (the flips' volume changes go into u at constant "
-              "P, i.e. into entropy fluctuations in pressure equilibrium). See docs/method.md "
-              "section 4 and the noise tables below.\n"]
+    parts += _open_problems(res)
     if "soundwave" in res:
         parts += ["## Sound wave\n",
                   "Linear wave, A = 1e-3, BCC lattice in a periodic 1 x 0.125 x 0.125 box, "

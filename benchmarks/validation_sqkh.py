@@ -254,19 +254,19 @@ particles, 8% of the square's particles end outside it, the edge spreads by 8%) 
 pressure force across the density jump acts like a surface tension.  DTFE needs 1.35x the
 steps (its Courant condition over tetrahedra).
 
-*Kelvin-Helmholtz:* neither method follows the reference at N = 4736 (32 cells across x;
-McNally et al. find converged growth with grid codes only at 256^2 and more).  DTFE grows
-steadily at 0.6 of the reference's rate (1.60 against 2.59 over 0.6 < t < 1.5) and reaches a
-third of the reference amplitude at t = 1.5.  SPH's M rises faster than the reference between
-t = 0.45 and 0.8 and then stops at 0.055 (from t = 1 to 1.5 it grows by 4% while the reference
-triples), so its M is closer to the reference at t = 1 and, marginally, at 1.5 (0.37 against
-0.32), but its growth rate over the linear phase is 0.68.  The DTFE growth converges with
-resolution: kh(16) does not grow (M(1.5) = 0.0026), kh(24) reaches 0.018 (rate 1.18), kh(32)
-0.047 (rate 1.60).  The new DTFE default costs growth: kh(24) with the previous flip treatment
-(`hydro.flip_remap=pressure hydro.regularise=0.5 viscosity.limiter_expansion=0`) reaches
-M(1.5) = 0.031 (rate 1.54) against the default's 0.018 (1.18); which of the three changes
-(the mass remap moving momentum across the shear layer at each flip is the likely one) was not
-measured.
+*Kelvin-Helmholtz:* neither method follows the reference at N = 9472 (32 cells across x, 4
+thick; McNally et al. find converged growth with grid codes only at 256^2 and more).  DTFE
+grows at 0.85 of the reference's rate (2.21 against 2.59 over 0.6 < t < 1.5) and reaches
+0.82 and 0.71 of the reference amplitude at t = 1 and 1.5.  SPH's M rises faster than the
+reference between t = 0.45 and 0.8 and then stops at 0.055 (from t = 1 to 1.5 it grows by 4%
+while the reference triples): its M is nearer the reference at t = 1 (1.12) but it is 0.37 of
+it at 1.5, and its growth rate over the linear phase is 0.68.  What made the DTFE growth
+(third issue-12 session, docs/shocks.md): the Balsara factor in the limited viscosity
+(`viscosity.limiter_balsara`, now the default): without it, M(1.5) = 0.32 of the reference
+and the rate 1.56.  The slab is 4 cells thick: with 2, the run with the factor stopped at
+t = 1.40, a particle of the rolled-up layer meeting its own periodic image across z.  Before
+(2 cells, no factor): kh(16) did not grow (M(1.5) = 0.0026), kh(24) reached 0.018 (rate
+1.18), kh(32) 0.047 (rate 1.60).
 
 Not measured here: the square at higher N (n = 16 is 32 inner particles across the square's
 side; a run takes ~3 min on this machine) and KH at n >= 48.
