@@ -453,7 +453,9 @@ def write_page(path: Path, paths, stats, comp, first4, shown, strict: bool = Tru
     add("")
     add("**Decision (2026-12-16): the ISM decks keep the pressure remap.** problems/ism.toml "
         "and ism_small.toml set `[hydro] flip_remap = \"pressure\"`, `regularise = 0.5`, "
-        "`[viscosity] limiter_expansion = 0` (the DTFE default before 2026-12-16; the runs "
+        "`[viscosity] limiter_expansion = 0`, `limiter_balsara = false` (the DTFE default "
+        "before 2026-12-16; the Balsara factor, the default since the third issue-12 session, "
+        "is off because these runs were made without it; the runs "
         "labelled \"previous default\" below are these decks).  The scheme's default, the "
         "mass remap with the expansion term (docs/method.md section 4), is better on most "
         "single-phase tests (docs/validation.md) but not in this medium: its upwind transport "
