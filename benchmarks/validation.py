@@ -581,8 +581,11 @@ def _open_problems(res: dict) -> list:
                 f" in the median; {d_t[0]:.0%} of the band's particles carry A/A0 > 2 (90th "
                 f"percentile {d_t[1]:.0f}; the plain scheme {p_t[0]:.0%}, {p_t[1]:.0f}; SPH: all, "
                 "at ~6e3), in streaks of constant A across r that the entropy panel of the "
-                "figure shows: a heating that depends on the direction, not the radius (the BCC "
-                "lattice's orientation to the radial inflow is the suspect), open")
+                "figure shows, within ~25 degrees of the axes, where the gap that opens at the "
+                "box faces has reached r = 1 - t = 0.4; at t = 0.45, with the band 0.15 ahead of "
+                "the shock and the gap edge at 0.55, the median is 0.999 and none is above 2 "
+                "(`python studies/shocks/noh_inflow.py 0.45`, docs/shocks.md): the box, not the "
+                "inflow, is the limit at t = 0.6")
     return [
         "## Known open problems\n",
         f"- **Sod at n_x = 64: the DTFE density error is in the rarefaction.** L1(rho) is "
