@@ -24,10 +24,11 @@ def test_square_keeps_its_shape_in_dtfe_mode():
 
 
 def test_kh_mode_grows_in_dtfe_mode():
-    """n = 24 (2688 particles), t = 1.5: the seeded mode grows (measured M(1.5) = 0.018 and
-    d ln M/dt = 1.18 with the default; the reference: 0.148 and 2.59; at n = 16 it does not
-    grow, at n = 32 it reaches 0.047, docs/validation_sqkh.md)."""
+    """n = 24 (5376 particles, 4 cells thick), t = 1.5: the seeded mode grows at most of the
+    reference's rate (measured M(1.5) = 0.078, half the reference's 0.148, and d ln M/dt = 1.88
+    against 2.59 with the default, the Balsara factor on; 0.018 and 1.18 before it, 2 cells
+    thick; docs/validation_sqkh.md)."""
     r = V.kh(24)
-    assert r["M_1.5"] > 0.014
-    assert r["growth_rate"] > 0.7
+    assert r["M_1.5"] > 0.05
+    assert r["growth_rate"] > 1.5
     assert abs(r["energy_drift"]) < 1e-4
