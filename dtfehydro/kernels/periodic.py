@@ -159,14 +159,20 @@ def canonical_rows(sv, sid, code, neg, orig, shf, count, order, b_lo, b_hi, vid,
                 j -= 1
             order[j + 1] = v
     for o in range(count[b_lo], count[b_hi]):
-        a = order[o]
-        for k in range(4):
-            kk = k
-            if neg[a] == 1 and k >= 2:
-                kk = 5 - k          # 2 <-> 3
-            vid[o, kk] = orig[sv[a, k]]
-            for ax3 in range(3):
-                vsh[o, kk, ax3] = shf[sv[a, k], ax3]
+        _write_row(sv, neg, order[o], o, orig, shf, vid, vsh)
+
+
+@jit
+def _write_row(sv, neg, a, o, orig, shf, vid, vsh):
+    """Ordered tetrahedron a (sv[a] padded-point indices by ascending id) as row o of vid /
+    vsh: particles and shifts, vertices 2 and 3 swapped where neg[a] (positive orientation)."""
+    for k in range(4):
+        kk = k
+        if neg[a] == 1 and k >= 2:
+            kk = 5 - k          # 2 <-> 3
+        vid[o, kk] = orig[sv[a, k]]
+        for ax3 in range(3):
+            vsh[o, kk, ax3] = shf[sv[a, k], ax3]
 
 
 @jit
@@ -176,14 +182,7 @@ def place_rows(sv, neg, dest, orig, shf, vid, vsh):
     canonical_rows writes them (vertices 2 and 3 swapped where ``neg``): the MPI tessellation
     puts the buckets every rank ordered in their places (parallel/tessellate.py)."""
     for a in range(sv.shape[0]):
-        o = dest[a]
-        for k in range(4):
-            kk = k
-            if neg[a] == 1 and k >= 2:
-                kk = 5 - k          # 2 <-> 3
-            vid[o, kk] = orig[sv[a, k]]
-            for ax3 in range(3):
-                vsh[o, kk, ax3] = shf[sv[a, k], ax3]
+        _write_row(sv, neg, a, dest[a], orig, shf, vid, vsh)
 
 
 @jit

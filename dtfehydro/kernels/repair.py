@@ -1038,6 +1038,32 @@ def repaired_points(pos, box, jit_, tv, ts, alive, n, pts, orig, shf, simp):
 
 
 @jit
+def _slot_sorted(pos, box, jit_, ids, tv, ts, t, lo, hi, srt, p):
+    """Slot t's vertices by ascending id into srt (4,), their coordinates (x_i + s L) + j_i
+    into p (4,3), and the circumsphere check against [lo, hi]: (inside, the jittered
+    orientation determinant, 1 if two vertices are one particle (a particle and its own
+    image)).  The shared first part of repaired_select and repaired_canonical."""
+    for k in range(4):
+        srt[k] = k
+    for k in range(1, 4):
+        v = srt[k]
+        j = k - 1
+        while j >= 0 and ids[tv[t, srt[j]]] > ids[tv[t, v]]:
+            srt[j + 1] = srt[j]
+            j -= 1
+        srt[j + 1] = v
+    twin = 0
+    for k in range(1, 4):
+        if tv[t, srt[k]] == tv[t, srt[k - 1]]:
+            twin = 1
+    for k in range(4):
+        sl = srt[k]
+        _coord(pos, box, jit_, tv[t, sl], ts[t, sl, 0], ts[t, sl, 1], ts[t, sl, 2], p, k)
+    ok, det = circumsphere_inside(p, lo, hi)
+    return ok, det, twin
+
+
+@jit
 def repaired_select(pos, box, jit_, ids, tv, ts, alive, lo, hi,  # noqa: C901
                     sv, sid, code, neg, orig, shf):
     """kernels/periodic.keep_periodic (steps 1-3 of its module docstring) for the repaired
@@ -1057,22 +1083,9 @@ def repaired_select(pos, box, jit_, ids, tv, ts, alive, lo, hi,  # noqa: C901
     for t in range(alive.size):
         if alive[t] == 0:
             continue
-        for k in range(4):
-            srt[k] = k
-        for k in range(1, 4):
-            v = srt[k]
-            j = k - 1
-            while j >= 0 and ids[tv[t, srt[j]]] > ids[tv[t, v]]:
-                srt[j + 1] = srt[j]
-                j -= 1
-            srt[j + 1] = v
-        for k in range(1, 4):
-            if tv[t, srt[k]] == tv[t, srt[k - 1]]:
-                dup = 1
-        for k in range(4):
-            sl = srt[k]
-            _coord(pos, box, jit_, tv[t, sl], ts[t, sl, 0], ts[t, sl, 1], ts[t, sl, 2], p, k)
-        ok, det = circumsphere_inside(p, lo, hi)
+        ok, det, twin = _slot_sorted(pos, box, jit_, ids, tv, ts, t, lo, hi, srt, p)
+        if twin:
+            dup = 1
         if not ok:
             nbad += 1
         c = 0
@@ -1135,22 +1148,9 @@ def repaired_canonical(pos, box, jit_, ids, rank, tv, ts, alive, lo, hi,  # noqa
     for t in range(alive.size):
         if alive[t] == 0:
             continue
-        for k in range(4):
-            srt[k] = k
-        for k in range(1, 4):
-            v = srt[k]
-            j = k - 1
-            while j >= 0 and ids[tv[t, srt[j]]] > ids[tv[t, v]]:
-                srt[j + 1] = srt[j]
-                j -= 1
-            srt[j + 1] = v
-        for k in range(1, 4):
-            if tv[t, srt[k]] == tv[t, srt[k - 1]]:
-                dup = 1
-        for k in range(4):
-            sl = srt[k]
-            _coord(pos, box, jit_, tv[t, sl], ts[t, sl, 0], ts[t, sl, 1], ts[t, sl, 2], p, k)
-        ok, det = circumsphere_inside(p, lo, hi)
+        ok, det, twin = _slot_sorted(pos, box, jit_, ids, tv, ts, t, lo, hi, srt, p)
+        if twin:
+            dup = 1
         if not ok:
             nbad += 1
         c = 0

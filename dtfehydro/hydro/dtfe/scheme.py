@@ -168,24 +168,16 @@ class DTFEScheme:
             return self._evaluate_owned(state, vel, carry, tess, comm)
         with tm("density"):
             mesh = star_geometry(tess, state.pos, vel)
-            n_remapped = 0
-            if carry is not None and carry.vstar_old is not None:
-                if self.flip_mode == "mass":
-                    def gradv(tets=tess.tets, grad=mesh.grad, vs=mesh.vstar):
-                        out = np.empty((state.n, 3, 3))
-                        star_velocity_gradient(tets, grad, state.vel, vs, out)
-                        return out
-                    n_remapped = self._mass_remap(state, vel, carry, mesh.vstar, tess, gradv)
-                    if n_remapped:      # the volume rates at the remapped velocities
-                        mesh = star_geometry(tess, state.pos, vel, (mesh.vol, mesh.grad))
-                else:
-                    n_remapped = flip_remap(state, carry.vstar_old, mesh.vstar,
-                                            self.flip_mode, self.remap_fraction)
+
+            def gradv(tets=tess.tets, grad=mesh.grad, vs=mesh.vstar):
+                out = np.empty((state.n, 3, 3))
+                star_velocity_gradient(tets, grad, state.vel, vs, out)
+                return out
+            mesh, n_remapped = self._flips(
+                state, vel, carry, mesh, tess, gradv,
+                lambda m: star_geometry(tess, state.pos, vel, (m.vol, m.grad)))
             vstar = mesh.vstar
-            rho = DIM_FACTOR * state.mass / vstar
-            P = eos.pressure(rho, state.u, self.gamma)
-            cs = eos.sound_speed(state.u, self.gamma)
-            spacing = (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+            rho, P, cs, spacing = self._thermo(state, vstar)
         ctx = ViscosityContext(state, wrapped_positions(state), vel, rho, cs, None, None, mesh,
                                out={})
         with tm("viscosity"):
@@ -210,6 +202,26 @@ class DTFEScheme:
                                q=q if q is not None else np.zeros(tess.n_tets),
                                n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
 
+    def _flips(self, state, vel, carry, mesh, tess, gradv, restar):
+        """The flip treatment of the flips since the last step (``hydro.flip_remap``), shared
+        by the serial and the owned evaluation: returns (mesh, particles remapped); after a
+        mass remap the star geometry is redone by ``restar(mesh)`` (the volume rates at the
+        remapped velocities)."""
+        if carry is None or carry.vstar_old is None:
+            return mesh, 0
+        if self.flip_mode != "mass":
+            return mesh, flip_remap(state, carry.vstar_old, mesh.vstar, self.flip_mode,
+                                    self.remap_fraction)
+        n = self._mass_remap(state, vel, carry, mesh.vstar, tess, gradv)
+        return (restar(mesh) if n else mesh), n
+
+    def _thermo(self, state, vstar):
+        """rho (the DTFE density), P, c_s and the spacing (V*/4)^(1/3) from the star volumes."""
+        rho = DIM_FACTOR * state.mass / vstar
+        P = eos.pressure(rho, state.u, self.gamma)
+        cs = eos.sound_speed(state.u, self.gamma)
+        return rho, P, cs, (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+
     def _mass_remap(self, state, vel, carry, vstar, tess, gradv) -> int:
         """The mass remap of the flips since the last step (hydro/dtfe/remap.py), with the
         smooth-supersonic switch (``hydro.remap_mach``; ``gradv()`` the star velocity
@@ -232,25 +244,17 @@ class DTFEScheme:
         with tm("density"):
             part = Ownership.of(tess, state.pos, comm)
             mesh = owned_star_geometry(part, tess, state.pos, vel)
-            n_remapped = 0
-            if carry is not None and carry.vstar_old is not None:
-                if self.flip_mode == "mass":
-                    def gradv(part=part, grad=mesh.grad_local, vs=mesh.vstar):
-                        out = np.empty((part.n, 3, 3))
-                        star_velocity_gradient(part.tets, grad, state.vel, vs, out)
-                        return part.exchange(out)[0]
-                    n_remapped = self._mass_remap(state, vel, carry, mesh.vstar, tess, gradv)
-                    if n_remapped:      # the volume rates at the remapped velocities
-                        mesh = owned_star_geometry(part, tess, state.pos, vel,
-                                                   (mesh.vol_local, mesh.grad_local))
-                else:
-                    n_remapped = flip_remap(state, carry.vstar_old, mesh.vstar,
-                                            self.flip_mode, self.remap_fraction)
+
+            def gradv(part=part, grad=mesh.grad_local, vs=mesh.vstar):
+                out = np.empty((part.n, 3, 3))
+                star_velocity_gradient(part.tets, grad, state.vel, vs, out)
+                return part.exchange(out)[0]
+            mesh, n_remapped = self._flips(
+                state, vel, carry, mesh, tess, gradv,
+                lambda m: owned_star_geometry(part, tess, state.pos, vel,
+                                              (m.vol_local, m.grad_local)))
             vstar = mesh.vstar
-            rho = DIM_FACTOR * state.mass / vstar
-            P = eos.pressure(rho, state.u, self.gamma)
-            cs = eos.sound_speed(state.u, self.gamma)
-            spacing = (vstar / DIM_FACTOR) ** (1.0 / 3.0)
+            rho, P, cs, spacing = self._thermo(state, vstar)
         ctx = ViscosityContext(state, wrapped_positions(state), vel, rho, cs, None, None, mesh,
                                out={})
         with tm("viscosity"):
