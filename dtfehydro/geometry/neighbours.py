@@ -14,6 +14,10 @@ periodic images included) and the symmetric pair list (docs/method.md, SPH mode)
   images then are neighbours too).
 * Pair list: the union of i's neighbours and j's, i.e. every pair with
   r_ij < max(2 h_i, 2 h_j), each pair once (i < j, sorted), built once per evaluation.
+* On P MPI ranks (:func:`owned_neighbours`, SPH mode): every rank searches for the particles
+  it owns only (each particle's search is independent of the others'), exchanges h and the
+  neighbour edges that cross to another rank's particle, and keeps the pairs with an owned
+  particle, in the serial order: bitwise the serial h and those rows of the pair list.
 """
 from __future__ import annotations
 
@@ -84,20 +88,48 @@ def _box3(box) -> np.ndarray:
 
 def _neighbours_fast(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | None = None):
     """The minimum-image search, or None where it does not apply (then the caller uses the
-    reference).  Every distance is computed the reference's way (kernels/neighbours.py), so
-    2 h_i and the pair list are bitwise the reference's.
+    reference): :func:`_fast_edges` for every particle, then the pair list.  Every distance is
+    computed the reference's way (kernels/neighbours.py), so 2 h_i and the pair list are
+    bitwise the reference's."""
+    box = _box3(box)
+    e = _fast_edges(pos, box, n_neighbours, grid)
+    if e is None:
+        return None
+    support, a, b = e
+    pi, pj = pair_union(np.minimum(a, b), np.maximum(a, b), pos.shape[0])
+    return _minimum_image_pairs(pos, box, 0.5 * support, pi, pj)
+
+
+def _minimum_image_pairs(pos, box, h, pi, pj) -> Neighbours:
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    dx = np.empty((pi.size, 3))
+    _pair_dx(pos, box, pi, pj, dx)
+    r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+    return Neighbours(h, pi, pj, dx, r)
+
+
+def _fast_edges(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | None = None,
+                rows=None):
+    """The minimum-image search of the particles ``rows`` (None: all), or None where it does
+    not apply.  Returns (support, a, b): support (N,) 2 h_i (set for ``rows``, NaN elsewhere)
+    and the directed edges a -> b (b strictly inside 2 h_a, a in ``rows``), in no particular
+    order.  Every row is searched on its own (its result, and whether it makes the search
+    inapplicable, do not depend on the other rows), so the edges of a subset of the particles
+    are the subset of the edges, and the search of all particles returns None where that of
+    some subset does (parallel/owned.py: the ranks reduce it).
 
     1. A cell grid (kernels/neighbours.grid_knn, cells of ~GRID_CELL times the mean distance
        of the (k+1)-th neighbour): the k + 1 nearest other particles of every particle, exact.
        Skipped where the particles are clumped (the mean occupancy of a particle's own cell
-       above GRID_CLUMP times the uniform value), where the grid cannot serve a particle (the
-       rings would wrap) it leaves that particle to step 2.
-    2. scipy's periodic cKDTree (``boxsize``): the k + 3 nearest particles, self included, as
-       candidates, their distances recomputed (image_distances).  The tree's own distances
-       differ from those by rounding only (< TOL); a row is accepted where its (k+1)-th
-       smallest recomputed distance lies TOL below the tree's largest (no particle outside the
-       candidates can come closer); rows that fail (ties on a lattice) are queried again with
-       twice as many candidates.
+       above GRID_CLUMP times the uniform value: all particles count, so every rank decides
+       alike), where the grid cannot serve a particle (the rings would wrap) it leaves that
+       particle to step 2.
+    2. scipy's periodic cKDTree (``boxsize``) of all particles: the k + 3 nearest particles,
+       self included, as candidates, their distances recomputed (image_distances).  The tree's
+       own distances differ from those by rounding only (< TOL); a row is accepted where its
+       (k+1)-th smallest recomputed distance lies TOL below the tree's largest (no particle
+       outside the candidates can come closer); rows that fail (ties on a lattice) are queried
+       again with twice as many candidates.
     Both steps require the (k+1)-th distance (and the tree's largest) to lie TOL below half the
     smallest box side (then every neighbour is its own minimum image, and no other image of
     any particle can come closer); otherwise None.  So does a particle with k + 1 others at
@@ -114,9 +146,10 @@ def _neighbours_fast(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | No
     pos = np.ascontiguousarray(pos, dtype=np.float64)
     tol = FAST_TOL * float(np.max(box))
     half = 0.5 * float(np.min(box))
-    support = np.empty(n)
-    edges_a, edges_b = [], []
-    rows = np.arange(n, dtype=np.int64)
+    support = np.full(n, np.nan)
+    edges_a, edges_b = [np.empty(0, dtype=np.int64)], [np.empty(0, dtype=np.int64)]
+    rows = np.arange(n, dtype=np.int64) if rows is None else \
+        np.ascontiguousarray(rows, dtype=np.int64)
 
     def accept(rws, e, idx, lo, hi):
         sup = 0.5 * (lo + hi)
@@ -138,7 +171,8 @@ def _neighbours_fast(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | No
         if grid or np.dot(occ, occ) / n <= GRID_CLUMP * (lam + 1.0):
             best_d = np.empty((n, k + 1))
             best_i = np.empty((n, k + 1), dtype=np.int64)
-            status = np.ones(n, dtype=np.int64)
+            status = np.full(n, -1, dtype=np.int64)     # -1: not searched here
+            status[rows] = 1
             for R in range(GRID_RINGS, r_max + 1):
                 todo = status == 1
                 if not np.any(todo):
@@ -147,12 +181,12 @@ def _neighbours_fast(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | No
                           status)
             if np.any(status == 2):
                 return None
-            done = status == 0
+            done = np.nonzero(status == 0)[0]
             lo, hi = best_d[done, k - 1], best_d[done, k]
             if np.any(hi == 0.0):
                 return None
-            accept(rows[done], best_d[done], best_i[done], lo, hi)
-            rows = rows[~done]
+            accept(done, best_d[done], best_i[done], lo, hi)
+            rows = np.nonzero(status == 1)[0]
     if rows.size:
         tree = cKDTree(pos, boxsize=box)
         kq = k + 3              # self, the k + 1 that define h, one more to bound the rest
@@ -178,13 +212,60 @@ def _neighbours_fast(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | No
         accept(rows[ok], e[ok], idx[ok], lo[ok], hi[ok])
         rows = rows[~ok]
         kq *= 2
-    a = np.concatenate(edges_a)
-    b = np.concatenate(edges_b)
-    pi, pj = pair_union(np.minimum(a, b), np.maximum(a, b), n)
-    dx = np.empty((pi.size, 3))
-    _pair_dx(pos, box, pi, pj, dx)
-    r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
-    return Neighbours(0.5 * support, pi, pj, dx, r)
+    return support, np.concatenate(edges_a), np.concatenate(edges_b)
+
+
+def owned_neighbours(pos, box, n_neighbours: int, part) -> tuple[Neighbours, int]:
+    """:func:`neighbours` on P ranks, for the particles this rank owns (``part``: a
+    parallel/owned.Owners): the smoothing lengths of every particle (the owned ones found
+    here, the others from their owners, exchanged) and the pairs with an owned particle, in
+    the serial pair order, bitwise; and the serial number of pairs (summed over the ranks).
+
+    The same search as :func:`neighbours`, row by row (:func:`_fast_edges`,
+    :func:`_image_edges`), for the owned particles only (their neighbours may be any
+    particle: every rank holds all positions).  Its global decisions are the serial ones:
+    the minimum-image search is given up on every rank where it fails on one (``part.any``),
+    the periodic-image search grows its reach by the farthest neighbour over all ranks
+    (``part.max``), and where k + 1 particles coincide every rank runs the reference
+    (replicated).  A pair (i, j) is in the serial list where j lies inside 2 h_i or i inside
+    2 h_j: the edges i -> j of the owned i are found here, those of the other ranks' particles
+    towards an owned j are sent by their owners (every edge with an end another rank owns
+    goes to the others in one all-gather; each keeps those with an end it owns).  Their union
+    sorted by (i, j) (:func:`pair_union`, as in the serial search) is the serial pair list
+    less the pairs of two particles this rank does not own, in the serial order."""
+    box = _box3(box)
+    k, n = int(n_neighbours), pos.shape[0]
+    own, rows = part.own, part.idx
+    e = None
+    if _expected_support(n, box, k) < 0.5 * float(np.min(box)):
+        e = _fast_edges(pos, box, k, rows=rows)
+        if part.any(e is None):
+            e = None
+        else:
+            support, a, b = e
+            lo, hi, kk = np.minimum(a, b), np.maximum(a, b), None
+    if e is None:
+        e = _image_edges(pos, box, k, rows=rows, ranks=part)
+        if e is None:                      # k + 1 particles coincide: the reference decides
+            nb = _neighbours_reference(pos, box, k)
+            keep = own[nb.pi] | own[nb.pj]
+            return Neighbours(nb.h, nb.pi[keep], nb.pj[keep], nb.dx[keep], nb.r[keep]), \
+                int(nb.pi.size)
+        support, lo, hi, kk = e
+    w3 = None if kk is None else (2 * kk + 1) ** 3
+    other = (lambda key: key) if w3 is None else (lambda key: key // w3)  # noqa: E731
+    send = ~(own[lo] & own[other(hi)])
+    got = part.gather_others(np.stack([lo[send], hi[send]], axis=1))
+    keep = own[got[:, 0]] | own[other(got[:, 1])]
+    lo = np.concatenate([lo, got[keep, 0]])
+    hi = np.concatenate([hi, got[keep, 1]])
+    (support,) = part.exchange(support)
+    pi, pj = pair_union(lo, hi, n)
+    n_pairs = part.sum(int(np.count_nonzero(own[pi])))
+    h = 0.5 * support
+    nb = _minimum_image_pairs(pos, box, h, pi, pj) if kk is None else \
+        _image_key_pairs(pos, box, h, pi, pj, kk)
+    return nb, n_pairs
 
 
 def pair_union(lo, hi, n: int):
@@ -248,17 +329,9 @@ def _image_pairs(pos, box, k, dist, idx, orig, shifts, fast=True) -> Neighbours:
     n = pos.shape[0]
     support = 0.5 * (dist[:, k - 1] + dist[:, k])      # 2 h_i
     if fast:
-        kk = int(np.max(np.abs(shifts))) if shifts.size else 0
-        a = np.empty(n * k, dtype=np.int64)
-        key = np.empty(n * k, dtype=np.int64)
-        q = _image_pair_keys(dist, np.ascontiguousarray(idx, dtype=np.int64), orig,
-                             np.ascontiguousarray(shifts, dtype=np.int64), kk, a, key)
-        pi, bc = pair_union(a[:q], key[:q], n)
-        pj = np.empty(pi.size, dtype=np.int64)
-        dx = np.empty((pi.size, 3))
-        _image_pair_dx(pos, np.ascontiguousarray(box, dtype=np.float64), pi, bc, kk, pj, dx)
-        r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
-        return Neighbours(0.5 * support, pi, pj, dx, r)
+        a, key, kk = _image_keys(np.arange(n, dtype=np.int64), dist, idx, orig, shifts)
+        pi, bc = pair_union(a, key, n)
+        return _image_key_pairs(pos, box, 0.5 * support, pi, bc, kk)
     inside = dist[:, :k] < support[:, None]
     a = np.repeat(np.arange(n, dtype=np.int64), inside.sum(axis=1))
     m = idx[:, :k][inside]
@@ -281,6 +354,29 @@ def _image_pairs(pos, box, k, dist, idx, orig, shifts, fast=True) -> Neighbours:
     return Neighbours(0.5 * support, pi, pj, dx, r)
 
 
+def _image_keys(rows, dist, idx, orig, shifts):
+    """The canonical pair keys (a, key) of the particles ``rows`` (kernels/neighbours.
+    image_pair_keys; dist, idx their rows) and the shift range kk of the keys."""
+    kk = int(np.max(np.abs(shifts))) if shifts.size else 0
+    k = dist.shape[1] - 1
+    a = np.empty(rows.size * k, dtype=np.int64)
+    key = np.empty(rows.size * k, dtype=np.int64)
+    q = _image_pair_keys(np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(dist),
+                         np.ascontiguousarray(idx, dtype=np.int64), orig,
+                         np.ascontiguousarray(shifts, dtype=np.int64), kk, a, key)
+    return a[:q], key[:q], kk
+
+
+def _image_key_pairs(pos, box, h, pi, bc, kk) -> Neighbours:
+    """The pair list of the sorted distinct keys (pi, bc = j w^3 + code(s)): pj and dx."""
+    pj = np.empty(pi.size, dtype=np.int64)
+    dx = np.empty((pi.size, 3))
+    _image_pair_dx(np.ascontiguousarray(pos, dtype=np.float64),
+                   np.ascontiguousarray(box, dtype=np.float64), pi, bc, kk, pj, dx)
+    r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+    return Neighbours(h, pi, pj, dx, r)
+
+
 def _neighbours_images(pos, box, n_neighbours: int = N_NEIGHBOURS) -> Neighbours:
     """The reference search (:func:`_neighbours_reference`: the periodic images within a reach
     R of the box, R grown until the (n+1)-th neighbour of every particle lies within it) with
@@ -288,12 +384,47 @@ def _neighbours_images(pos, box, n_neighbours: int = N_NEIGHBOURS) -> Neighbours
     exact, the tree's distance arithmetic) and np.unique by a counting sort: bitwise the
     reference's h and pair list, the general search for thin boxes (issue 17: a 3-spacing
     slab had cost ~5x a cube per particle)."""
+    box = _box3(box)
+    e = _image_edges(pos, box, n_neighbours)
+    if e is None:
+        # k + 1 other points at distance 0: the reference's error
+        return _neighbours_reference(pos, box, n_neighbours)
+    support, a, key, kk = e
+    pi, bc = pair_union(a, key, pos.shape[0])
+    return _image_key_pairs(pos, box, 0.5 * support, pi, bc, kk)
+
+
+class _Alone:
+    """The reductions of :func:`_image_edges` on one process (parallel/owned.Owners has the
+    same two over the ranks)."""
+
+    @staticmethod
+    def max(x: float) -> float:
+        return x
+
+    @staticmethod
+    def any(flag: bool) -> bool:
+        return bool(flag)
+
+
+def _image_edges(pos, box, n_neighbours: int = N_NEIGHBOURS, rows=None, ranks=_Alone):
+    """The periodic-image search (:func:`_neighbours_images`) of the particles ``rows`` (None:
+    all): (support, a, key, kk): support (N,) 2 h_i (NaN outside ``rows``), the canonical
+    keys of the pairs (i, j, s) with j + s inside 2 h_i for i in ``rows``
+    (:func:`_image_keys`), the keys' shift range; None where some particle has k + 1 others
+    at distance 0 (the caller runs the reference).  The reach R of the images grows until
+    the (k+1)-th neighbour of every particle lies within it: ``ranks.max`` takes the farthest
+    over all ranks (parallel/owned.Owners), so that every rank uses the same images (the same
+    keys) and stops at the same R as the search of all particles; a row's k + 1 nearest do
+    not depend on the other rows searched."""
     n = pos.shape[0]
     k = int(n_neighbours)
     if k < 1:
         raise ValueError(f"n_neighbours must be >= 1, got {n_neighbours}")
     box = _box3(box)
     pos = np.ascontiguousarray(pos, dtype=np.float64)
+    rows = np.arange(n, dtype=np.int64) if rows is None else \
+        np.ascontiguousarray(rows, dtype=np.int64)
     r_est = _expected_support(n, box, k)
     reach = 1.5 * r_est
     tol = FAST_TOL * float(np.max(box))
@@ -313,7 +444,8 @@ def _neighbours_images(pos, box, n_neighbours: int = N_NEIGHBOURS) -> Neighbours
                                      np.arange(int(np.prod(nc)) + 1)).astype(np.int64)
         best_d = np.empty((n, k + 1))
         best_i = np.empty((n, k + 1), dtype=np.int64)
-        status = np.ones(n, dtype=np.int64)
+        status = np.full(n, -1, dtype=np.int64)      # -1: not searched here
+        status[rows] = 1
         for R in range(1, int(np.max(nc)) + 1):
             todo = status == 1
             if not np.any(todo):
@@ -322,13 +454,15 @@ def _neighbours_images(pos, box, n_neighbours: int = N_NEIGHBOURS) -> Neighbours
                        best_i, status)
         if np.any(status == 1):
             raise AssertionError("image_knn: the whole grid searched, rows left")
-        far = float(np.max(best_d[:, k]))
+        far = ranks.max(float(np.max(best_d[rows, k])) if rows.size else -np.inf)
         if far <= reach:
             break
         reach = max(1.5 * reach, 1.01 * far) if np.isfinite(far) else 2.0 * reach
     else:
         raise RuntimeError(f"SPH neighbour search did not converge (reach {reach:.4g})")
-    if np.any(best_d[:, k] == 0.0):
-        # k + 1 other points at distance 0: the reference's error
-        return _neighbours_reference(pos, box, n_neighbours)
-    return _image_pairs(pos, box, k, best_d, best_i, orig, shifts, fast=True)
+    if ranks.any(np.any(best_d[rows, k] == 0.0)):
+        return None
+    support = np.full(n, np.nan)
+    support[rows] = 0.5 * (best_d[rows, k - 1] + best_d[rows, k])
+    a, key, kk = _image_keys(rows, best_d[rows], best_i[rows], orig, shifts)
+    return support, a, key, kk

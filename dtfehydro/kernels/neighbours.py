@@ -375,25 +375,27 @@ def image_knn(pts, nq, lo, cw, nc, cell_start, order, R, todo, tol, thr0,  # noq
 
 
 @jit
-def image_pair_keys(dist, idx, orig, shifts, kk, a_out, key_out):
+def image_pair_keys(rows, dist, idx, orig, shifts, kk, a_out, key_out):
     """The pairs (i, j, s) of the periodic-image search in canonical form, for a counting sort:
-    for every particle i and each of its first k = dist.shape[1] - 1 neighbours c (points
-    idx[i, c] of the image set: particle orig, box shift shifts) strictly inside the support
-    2 h_i = (dist[i, k-1] + dist[i, k]) / 2: (a, b, s) = (i, orig, shift), or (b, a, -s)
-    where b < a or (a == b and the shift code is below the centre's), and key = b w^3 +
-    code(s), w = 2 kk + 1, code(s) = ((s_0 + kk) w + s_1 + kk) w + s_2 + kk (the reference's
-    encoding).  a_out, key_out (n k,) receive them; returns their number."""
-    n = dist.shape[0]
+    for every particle i = rows[t] (row t of dist and idx) and each of its first k =
+    dist.shape[1] - 1 neighbours c (points idx[t, c] of the image set: particle orig, box
+    shift shifts) strictly inside the support 2 h_i = (dist[t, k-1] + dist[t, k]) / 2: (a, b,
+    s) = (i, orig, shift), or (b, a, -s) where b < a or (a == b and the shift code is below
+    the centre's), and key = b w^3 + code(s), w = 2 kk + 1, code(s) = ((s_0 + kk) w + s_1 +
+    kk) w + s_2 + kk (the reference's encoding).  a_out, key_out (rows.size k,) receive them;
+    returns their number.  Every row is independent of the others, so the rows of a subset
+    (a rank's own particles, parallel/owned.py) give the subset of the keys."""
     k = dist.shape[1] - 1
     w = 2 * kk + 1
     centre = (kk * w + kk) * w + kk
     q = 0
-    for i in range(n):
-        sup = 0.5 * (dist[i, k - 1] + dist[i, k])
+    for t in range(rows.size):
+        i = rows[t]
+        sup = 0.5 * (dist[t, k - 1] + dist[t, k])
         for c in range(k):
-            if not dist[i, c] < sup:
+            if not dist[t, c] < sup:
                 continue
-            m = idx[i, c]
+            m = idx[t, c]
             b = orig[m]
             s0 = shifts[m, 0]
             s1 = shifts[m, 1]

@@ -18,9 +18,12 @@ the edge viscosity's per-edge and per-particle sums are bitwise the serial ones 
 Minima (the time-step criteria over tetrahedra and edges) are exact whatever the order: each
 rank takes its local minimum and one min-reduction gives the serial value.
 
-SPH mode (hydro/sph/scheme.py) uses :class:`Owners` alone: its pair list is sorted by (pi, pj)
-and the density, velocity derivatives and forces are scatters over it, so the pairs with an
-owned particle, in the serial order, give the owned particles' sums bitwise.
+SPH mode (hydro/sph/scheme.py) uses :class:`Owners` alone: every rank finds the smoothing
+lengths of its own particles and the pairs with an owned particle, in the serial pair order
+(geometry/neighbours.owned_neighbours: the h exchanged, the neighbour edges that cross to
+another rank's particle all-gathered, the search's global decisions reduced over the ranks);
+the density, velocity derivatives and forces are scatters over the pairs, so the pairs with
+an owned particle, in the serial order, give the owned particles' sums bitwise.
 
 This is the replicated-state form of step 2: every rank still holds the whole state and the
 whole tessellation (the Allgatherv of step 1), and the exchange is an all-gather of the owned
@@ -43,6 +46,9 @@ from dtfehydro.parallel import decomposition as dec
 # DTFEHYDRO_OWNED=0: the step-1 path (everything after the tessellation on every rank, also
 # bitwise the serial run), for measuring one against the other (benchmarks/mpi_scaling.py)
 ENABLED = os.environ.get("DTFEHYDRO_OWNED", "1") != "0"
+# DTFEHYDRO_OWNED_SEARCH=0: SPH mode's neighbour search on every rank for all particles (the
+# pair sums after it still owned), for measuring the owned search against it
+OWNED_SEARCH = os.environ.get("DTFEHYDRO_OWNED_SEARCH", "1") != "0"
 
 
 class Stats:
@@ -65,6 +71,7 @@ class Stats:
         self.n_edges_found = 0   # edges of the local tetrahedra (also ghost-ghost ones)
         self.n_local_pairs = 0   # SPH: pairs with an owned particle
         self.n_pairs = 0
+        self.rows_gathered = 0   # rows this rank sent by gather_others (SPH: neighbour edges)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -141,6 +148,30 @@ class Owners:
             c += k
             out.append(full)
         return out
+
+    def gather_others(self, block: np.ndarray) -> np.ndarray:
+        """The rows of ``block`` (M, ...) of every other rank, concatenated in rank order (one
+        Allgatherv; this rank's own rows left out)."""
+        t0 = time.perf_counter()
+        sent0 = self.comm.bytes_sent
+        got, rows = self.comm.allgatherv(np.ascontiguousarray(block))
+        STATS.bytes_sent += self.comm.bytes_sent - sent0
+        STATS.t_comm += time.perf_counter() - t0
+        STATS.exchanges += 1
+        STATS.rows_gathered += int(block.shape[0])
+        start = int(sum(rows[:self.rank]))
+        return np.concatenate([got[:start], got[start + rows[self.rank]:]])
+
+    # -- reductions (exact in any order) -----------------------------------------------------
+    def any(self, flag) -> bool:
+        """True on every rank where ``flag`` is true on one."""
+        return self.comm.allreduce_min(0.0 if flag else 1.0) == 0.0
+
+    def max(self, x: float) -> float:
+        return -self.comm.allreduce_min(-float(x))
+
+    def sum(self, x: int) -> int:
+        return int(self.comm.allreduce_sum(int(x)))
 
     def exchange(self, *arrays) -> list:
         """Every particle's row of ``arrays`` from its owner: each array (N, ...) holds

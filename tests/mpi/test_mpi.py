@@ -96,7 +96,7 @@ def _check(mpi, serial, case, nranks, tmp_path):
 
 @pytest.mark.parametrize("case,nranks", [("sod-dtfe", 2), ("sod-dtfe", 3), ("sod-dtfe", 4),
                                          ("sod-dtfe-edge-pressure", 3), ("sod-dtfe-tess", 2),
-                                         ("sod-sph", 2), ("sod-sph-tessvisc", 3),
+                                         ("sod-sph", 2), ("sod-sph", 3), ("sod-sph-tessvisc", 3),
                                          ("ism-dtfe-cooling", 2), ("ism-dtfe-cooling", 3),
                                          ("ism-sph-cooling", 3)])
 def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):

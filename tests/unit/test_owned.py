@@ -3,8 +3,11 @@ thread communicator with the methods of parallel.comm.MPIComm, each evaluating t
 scheme for its own particles (DTFEScheme._evaluate_owned) on the serial tessellation.  Every
 derivative array, the time step, the flip-remap reference volumes and the regularised
 positions are bitwise those of the serial scheme, for P = 2, 3 and the viscosity models and
-options with owned work (and a model without: "tess", on the full arrays).  The MPI runs
-themselves are tests/mpi (mpiexec)."""
+options with owned work (and a model without: "tess", on the full arrays).  In SPH mode the
+owned neighbour search (geometry/neighbours.owned_neighbours: h, the pairs with an owned
+particle, the pair count) is bitwise the serial search on every path (grid, tree, periodic
+images, a fall-back that only some ranks' particles need), and so is the evaluation after it.
+The MPI runs themselves are tests/mpi (mpiexec)."""
 from __future__ import annotations
 
 import threading
@@ -49,6 +52,9 @@ class ThreadComm:
     def allreduce_min(self, x):
         return min(self._all(x))
 
+    def allreduce_sum(self, x):
+        return sum(self._all(x))
+
     def allgatherv(self, arr):
         parts = self._all(np.ascontiguousarray(arr))
         self.bytes_sent += arr.nbytes * (self.size - 1)
@@ -60,6 +66,29 @@ class ThreadComm:
             self.bytes_sent += arr.nbytes
             return None, None
         return np.concatenate(parts), [p.shape[0] for p in parts]
+
+
+def _on_ranks(nranks, work):
+    """work(comm) on ``nranks`` thread ranks; their results in rank order (a rank's exception
+    is raised here)."""
+    shared = _Shared(nranks)
+    results, errors = [None] * nranks, []
+
+    def rank(r):
+        try:
+            results[r] = work(ThreadComm(r, nranks, shared))
+        except Exception as exc:            # noqa: BLE001 (reported below)
+            errors.append(exc)
+            shared.barrier.abort()
+
+    threads = [threading.Thread(target=rank, args=(r,)) for r in range(nranks)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    return results
 
 
 def _cfg(overrides):
@@ -205,38 +234,113 @@ SPH_VARIANTS = {"sph": ["hydro.method=sph", "viscosity.model=sph"],
                                   "viscosity.balsara=false"]}
 
 
+@pytest.mark.parametrize("search", ["owned", "replicated"])
 @pytest.mark.parametrize("variant", sorted(SPH_VARIANTS))
 @pytest.mark.parametrize("nranks", [2, 3])
-def test_owned_sph_evaluation_is_bitwise_serial(variant, nranks, monkeypatch):
-    """SPH mode: the density, velocity derivatives and forces over the pairs with an owned
-    particle (SPHScheme._owned_pairs), exchanged, are bitwise the serial evaluation."""
+def test_owned_sph_evaluation_is_bitwise_serial(variant, nranks, search, monkeypatch):
+    """SPH mode: the owned neighbour search (or, DTFEHYDRO_OWNED_SEARCH=0, the serial search
+    on every rank), then the density, velocity derivatives and forces over the pairs with an
+    owned particle (SPHScheme._owned_pairs), exchanged, are bitwise the serial evaluation."""
     from dtfehydro.hydro.sph import scheme as sph_scheme
+    from dtfehydro.parallel import owned as po
     from dtfehydro.parallel.comm import SerialComm
     cfg = _cfg(SPH_VARIANTS[variant])
     state = make_state(3000, seed=3)
     ref = make_scheme(cfg).evaluate(state.copy())
     local = threading.local()
     monkeypatch.setattr(sph_scheme, "world", lambda: getattr(local, "comm", SerialComm()))
-    shared = _Shared(nranks)
-    results, errors = [None] * nranks, []
+    monkeypatch.setattr(po, "OWNED_SEARCH", search == "owned")
 
-    def rank(r):
-        local.comm = ThreadComm(r, nranks, shared)
-        try:
-            results[r] = make_scheme(cfg).evaluate(state.copy())
-        except Exception as exc:            # noqa: BLE001 (reported below)
-            errors.append(exc)
-            shared.barrier.abort()
+    def work(comm):
+        local.comm = comm
+        return make_scheme(cfg).evaluate(state.copy())
 
-    threads = [threading.Thread(target=rank, args=(r,)) for r in range(nranks)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    if errors:
-        raise errors[0]
     keys = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "h", "vsig", "div_sph", "curl",
             "fbal")
-    for r, got in enumerate(results):
+    for r, got in enumerate(_on_ranks(nranks, work)):
         for k in keys:
             assert np.array_equal(getattr(ref, k), getattr(got, k)), f"{variant}, rank {r}: {k}"
+        assert got.n_pairs == ref.n_pairs
+
+
+def _mixed_set():
+    """A dense clump and a few particles far from it: the minimum-image search serves the
+    clump, not the far particles (their 2h exceeds half the box), so it fails on the ranks
+    that own them only, and every rank must give it up."""
+    rng = np.random.default_rng(7)
+    pos = np.concatenate([0.25 + 0.03 * rng.normal(size=(1500, 3)),
+                          0.75 + 0.1 * (rng.random((20, 3)) - 0.5)])
+    return np.mod(pos, 1.0), np.ones(3), 40
+
+
+def _coincident_set(k):
+    """k + 2 particles at one point: the k + 1 nearest others of each lie at distance 0, the
+    serial search runs the reference (k = 40: h = 0 there; k = 20: its error)."""
+    pos = np.random.default_rng(1).random((1000, 3))
+    pos[1:42] = pos[0]
+    return pos, np.ones(3), k
+
+
+NEIGHBOUR_SETS = ["random cube", "random box k=8", "perturbed bcc", "thin tube", "bcc ties",
+                  "clumps", "duplicates", "mixed", "slab", "coincident"]
+
+
+@pytest.mark.parametrize("name", NEIGHBOUR_SETS)
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_owned_neighbour_search_is_bitwise_serial(name, nranks):
+    """geometry/neighbours.owned_neighbours on P thread ranks: every rank's h is the serial h
+    (all particles), its pairs are the serial pairs with an owned particle in the serial
+    order (pi, pj, dx, r), and the pair count is the serial one; on the grid, tree and
+    periodic-image paths, lattice ties, coincident pairs, and a set where the minimum-image
+    search fails for one rank's particles only."""
+    from dtfehydro.geometry import neighbours as G
+    from dtfehydro.parallel.owned import Owners
+    from tests.unit.test_sph import _case, _slab
+    if name == "mixed":
+        pos, box, k = _mixed_set()
+    elif name == "coincident":
+        pos, box, k = _coincident_set(40)
+    elif name == "slab":                    # periodic images with several shifts per axis
+        pos, box = _slab((12, 12, 2))
+        k = 40
+    else:
+        pos, box, k = _case(name)
+    ref = G.neighbours(pos, box, k)
+    owner = dec.owners(pos, dec.rcb(pos, box, nranks), box)
+    if name == "mixed":
+        fails = [G._fast_edges(pos, G._box3(box), k, rows=np.nonzero(owner == r)[0]) is None
+                 for r in range(nranks)]
+        assert any(fails) and not all(fails)
+
+    def work(comm):
+        part = Owners(owner, comm.rank, comm.size, comm)
+        return part, G.owned_neighbours(pos, box, k, part)
+
+    for r, (part, (nb, n_pairs)) in enumerate(_on_ranks(nranks, work)):
+        assert np.array_equal(nb.h, ref.h), f"{name}, rank {r}: h"
+        sel = part.own[ref.pi] | part.own[ref.pj]
+        assert 0 < np.count_nonzero(sel) < ref.pi.size
+        for f in ("pi", "pj", "dx", "r"):
+            a, b = getattr(ref, f)[sel], getattr(nb, f)
+            assert a.dtype == b.dtype and np.array_equal(a, b), f"{name}, rank {r}: {f}"
+        assert n_pairs == ref.pi.size
+
+
+def test_owned_neighbour_search_error_on_every_rank():
+    """Where the serial search fails (more than k + 1 particles at one point), every rank
+    raises its error (none is left waiting in a collective)."""
+    from dtfehydro.geometry import neighbours as G
+    from dtfehydro.parallel.owned import Owners
+    pos, box, k = _coincident_set(20)
+    with pytest.raises(ValueError, match="coincide"):
+        G.neighbours(pos, box, k)
+    owner = dec.owners(pos, dec.rcb(pos, box, 3), box)
+    errors = []
+
+    def work(comm):
+        try:
+            G.owned_neighbours(pos, box, k, Owners(owner, comm.rank, comm.size, comm))
+        except ValueError as exc:
+            errors.append(str(exc))
+    _on_ranks(3, work)
+    assert len(errors) == 3 and all("coincide" in e for e in errors)

@@ -371,6 +371,33 @@ def test_neighbour_kernels_match_twins():
     assert np.array_equal(got, best_d[done])
 
 
+def test_image_pair_keys_match_twin():
+    """kernels/neighbours.image_pair_keys against its NumPy twin, for all rows and for a
+    subset of the rows (a rank's own particles: parallel/owned.py)."""
+    from dtfehydro.geometry.tessellation import periodic_images
+    from dtfehydro.kernels import neighbours as KN
+    pos, box = _slab((8, 8, 2))
+    n, k = pos.shape[0], 40
+    pts, orig, shifts = periodic_images(pos, box, 2.5)
+    d = pos[:, None, :] - pts[None, :, :]
+    r = np.sqrt((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2])
+    r[np.arange(n), np.arange(n)] = np.inf
+    idx = np.argsort(r, axis=1, kind="stable")[:, :k + 1]
+    dist = np.take_along_axis(r, idx, axis=1)
+    kk = int(np.max(np.abs(shifts)))
+    rng = np.random.default_rng(3)
+    self_images = 0
+    for rows in (np.arange(n), np.sort(rng.permutation(n)[:n // 3]), np.arange(0)):
+        a = np.empty(rows.size * k, np.int64)
+        key = np.empty(rows.size * k, np.int64)
+        q = KN.image_pair_keys(rows, np.ascontiguousarray(dist[rows]), idx[rows], orig,
+                               shifts.astype(np.int64), kk, a, key)
+        ta, tk = twins.image_pair_keys(rows, dist[rows], idx[rows], orig, shifts, kk)
+        assert np.array_equal(a[:q], ta) and np.array_equal(key[:q], tk)
+        self_images += np.count_nonzero(ta == tk // (2 * kk + 1) ** 3)
+    assert self_images > 0                    # a particle's own images are among the pairs
+
+
 # -- thin boxes: the periodic-image search on a cell grid (issue 17) ---------------------------
 
 def _slab(shape, amp=0.2, seed=5):

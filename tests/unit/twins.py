@@ -376,6 +376,24 @@ def pair_dx(pos, box, pi, pj):
     return pos[pi] - (pos[pj] + s * box)
 
 
+def image_pair_keys(rows, dist, idx, orig, shifts, kk):
+    """kernels/neighbours.image_pair_keys in NumPy: the canonical (a, key) of the neighbours
+    strictly inside 2 h_i of the particles rows[t], row by row in the kernel's order."""
+    k = dist.shape[1] - 1
+    w = 2 * kk + 1
+    centre = (kk * w + kk) * w + kk
+    sup = 0.5 * (dist[:, k - 1] + dist[:, k])
+    inside = dist[:, :k] < sup[:, None]
+    a = np.repeat(np.asarray(rows, dtype=np.int64), inside.sum(axis=1))
+    m = idx[:, :k][inside]
+    b, s = orig[m].astype(np.int64), shifts[m].astype(np.int64)
+    code = ((s[:, 0] + kk) * w + s[:, 1] + kk) * w + s[:, 2] + kk
+    flip = (a > b) | ((a == b) & (code < centre))
+    ncode = ((-s[:, 0] + kk) * w - s[:, 1] + kk) * w - s[:, 2] + kk
+    lo, hi = np.where(flip, b, a), np.where(flip, a, b)
+    return lo, hi * w ** 3 + np.where(flip, ncode, code)
+
+
 def star_velocity_gradient(tets, grad, vel, vstar):
     g = np.einsum("mka,mkb->mab", vel[tets], grad)          # V_T grad(v)_T
     out = np.zeros((vstar.size, 3, 3))

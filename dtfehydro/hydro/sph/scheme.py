@@ -31,7 +31,7 @@ import numpy as np
 
 from dtfehydro.core.state import ParticleState
 from dtfehydro.core.timers import NO_TIMERS
-from dtfehydro.geometry.neighbours import neighbours
+from dtfehydro.geometry.neighbours import Neighbours, neighbours, owned_neighbours
 from dtfehydro.geometry.stars import StarGeometry, star_geometry
 from dtfehydro.geometry.tessellation import FlipCounter
 from dtfehydro.geometry.volumes import wrapped_positions
@@ -83,12 +83,19 @@ class SPHScheme:
         n, mass = state.n, state.mass
         tm = self.timers
         pos = wrapped_positions(state)
-        with tm("neighbours"):
-            nb = neighbours(pos, state.box, self.n_neighbours)
         comm = world()
-        if comm.size > 1 and _owned.ENABLED:
+        owned = comm.size > 1 and _owned.ENABLED
+        with tm("neighbours"):
+            if owned:
+                own = _owned.Owners.of_particles(pos, state.box, comm)
+                nb, n_pairs = self._owned_neighbours(pos, state.box, own)
+            else:
+                nb = neighbours(pos, state.box, self.n_neighbours)
+                n_pairs = int(nb.pi.size)
+        if owned:
             rho, P, cs, div_sph, curl, fbal, acc, dudt, vsig = self._owned_pairs(
-                state, vel, nb, pos, comm)
+                state, vel, nb, own)
+            _owned.STATS.n_local_pairs, _owned.STATS.n_pairs = int(nb.pi.size), n_pairs
             coeffs = self.viscosity.pair_coefficients()
         else:
             with tm("density"):
@@ -121,20 +128,30 @@ class SPHScheme:
             with tm("viscosity"):
                 self.viscosity.apply(ctx, folded=coeffs is not None)
         return SPHDerivatives(rho, P, cs, nb.h.copy(), acc, dudt, div, h=nb.h, vsig=vsig,
-                              div_sph=div_sph, curl=curl, fbal=fbal, n_pairs=int(nb.pi.size),
+                              div_sph=div_sph, curl=curl, fbal=fbal, n_pairs=n_pairs,
                               mesh=mesh, q_edge=ctx.out.get("q_edge"))
 
-    def _owned_pairs(self, state, vel, nb, pos, comm):
+    def _owned_neighbours(self, pos, box, own):
+        """The neighbour search on P > 1 ranks: the smoothing lengths of every particle and
+        the pairs with a particle this rank owns, in the serial pair order, and the serial
+        number of pairs (geometry/neighbours.owned_neighbours: each rank searches for its own
+        particles).  ``DTFEHYDRO_OWNED_SEARCH=0``: the serial search on every rank, its pairs
+        with an owned particle selected (the same result)."""
+        if _owned.OWNED_SEARCH:
+            return owned_neighbours(pos, box, self.n_neighbours, own)
+        nb = neighbours(pos, box, self.n_neighbours)
+        sel = np.nonzero(own.own[nb.pi] | own.own[nb.pj])[0]
+        return Neighbours(nb.h, nb.pi[sel], nb.pj[sel], np.ascontiguousarray(nb.dx[sel]),
+                          nb.r[sel]), int(nb.pi.size)
+
+    def _owned_pairs(self, state, vel, nb, own):
         """The density, velocity derivatives and forces above on P > 1 ranks
-        (parallel/owned.py): this rank's particles over the pairs with an owned particle, in
-        the serial pair order, the owned rows exchanged (rho, div, curl; then a, du/dt,
-        v_sig): bitwise the serial arrays.  The neighbour search stays on every rank."""
+        (parallel/owned.py): this rank's particles over the pairs with an owned particle
+        (``nb``, in the serial pair order), the owned rows exchanged (rho, div, curl; then a,
+        du/dt, v_sig): bitwise the serial arrays."""
         tm, n, mass = self.timers, state.n, state.mass
+        pi, pj, dx, r = nb.pi, nb.pj, nb.dx, nb.r
         with tm("density"):
-            own = _owned.Owners.of_particles(pos, state.box, comm)
-            sel = np.nonzero(own.own[nb.pi] | own.own[nb.pj])[0]
-            pi, pj = np.ascontiguousarray(nb.pi[sel]), np.ascontiguousarray(nb.pj[sel])
-            dx, r = np.ascontiguousarray(nb.dx[sel]), np.ascontiguousarray(nb.r[sel])
             rho = np.empty(n)
             sph_density(pi, pj, r, nb.h, mass, rho)
         with tm("forces"):
@@ -153,7 +170,6 @@ class SPHScheme:
             sph_forces(pi, pj, dx, r, nb.h, mass, rho, P, cs, vel, fbal, alpha, beta, True,
                        acc, dudt, vsig)
             acc, dudt, vsig = own.exchange(acc, dudt, vsig)
-        _owned.STATS.n_local_pairs, _owned.STATS.n_pairs = int(sel.size), int(nb.pi.size)
         return rho, P, cs, div_sph, curl, fbal, acc, dudt, vsig
 
     def after_drift(self, state, d, dt):
