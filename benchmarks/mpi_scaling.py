@@ -3,6 +3,8 @@ communication (with waiting) and the work every rank repeats (docs/parallel.md).
 
     mpiexec -n 2 python benchmarks/mpi_scaling.py --n 64000 --reps 5 --json p2.json
     DTFEHYDRO_OWNED=0 mpiexec -n 2 python benchmarks/mpi_scaling.py   # the step-1 path
+    mpiexec -n 2 python benchmarks/mpi_scaling.py --sph               # SPH mode (sph viscosity)
+    DTFEHYDRO_OWNED_SEARCH=0 mpiexec -n 2 python benchmarks/mpi_scaling.py --sph  # replicated search
     python benchmarks/mpi_scaling.py --n 64000 --threads 2          # serial, 2 threads
     python benchmarks/mpi_scaling.py --set tessellation.repair=false  # serial, rebuilt
     python benchmarks/mpi_scaling.py --ghosts 64000 512000 4000000  # ghost fraction only
@@ -27,7 +29,11 @@ columns of a rank are its own timers, the table shows the slowest rank's:
   rather than the competition for the cores; MPI's waits spin and count too);
 * ``exchange``: the Allgatherv of the owned rows and the gather of the edge pressures to rank
   0 (with the wait for the slower rank), and the bytes each sends (``bytes_owned``; the
-  tetrahedron gather's are ``bytes``).
+  tetrahedron gather's are ``bytes``);
+* SPH mode (``--sph``: hydro.method = "sph", viscosity.model = "sph"): ``neighbours`` the
+  neighbour search (on P ranks the owned search, geometry/neighbours.owned_neighbours, with
+  its exchanges of h and of the edges that cross to another rank; ``DTFEHYDRO_OWNED_SEARCH=0``
+  the serial search on every rank), ``edges_sent`` the neighbour edges a rank sends.
 ``--ghosts`` counts, without tessellating, the padded points in every RCB domain with its
 ghost layer (the 3-spacing margin) against the points it owns, for P = 1 .. 256.
 """
@@ -48,6 +54,20 @@ from dtfehydro.parallel import world  # noqa: E402
 
 _REMAP = [0.0, 0.0]      # wall, CPU seconds of the flip remaps this step
 _TESS_CPU = [0.0]        # CPU seconds of the tessellation this step
+_NB_CPU = [0.0]          # CPU seconds of the SPH neighbour search this step
+_NB_COMM = [0.0]         # the owned search's exchanges (h, the crossing edges) this step
+
+
+def _comm_timed(f, acc):
+    from dtfehydro.parallel import owned as po
+
+    def g(*a, **k):
+        t0 = po.STATS.t_comm
+        try:
+            return f(*a, **k)
+        finally:
+            acc[0] += po.STATS.t_comm - t0
+    return g
 
 
 def _timed(f, acc, cpu_only=False):
@@ -73,6 +93,10 @@ def steps(n, reps, threads, overrides=()):
     dscheme.mass_remap = _timed(dscheme.mass_remap, _REMAP)
     dscheme.flip_remap = _timed(dscheme.flip_remap, _REMAP)
     dscheme.DTFEScheme.tessellate = _timed(dscheme.DTFEScheme.tessellate, _TESS_CPU, True)
+    from dtfehydro.hydro.sph import scheme as sscheme
+    sscheme.neighbours = _timed(sscheme.neighbours, _NB_CPU, True)
+    sscheme.owned_neighbours = _comm_timed(_timed(sscheme.owned_neighbours, _NB_CPU, True),
+                                           _NB_COMM)
     sim = simulation(make_state(n), [f"tessellation.threads={threads}", *overrides])
     advance(sim)                            # warm-up (numba, decomposition)
     rows = []
@@ -81,6 +105,7 @@ def steps(n, reps, threads, overrides=()):
         po.STATS.reset()
         _REMAP[:] = [0.0, 0.0]
         _TESS_CPU[0] = 0.0
+        _NB_CPU[0] = _NB_COMM[0] = 0.0
         t0, c0 = time.perf_counter(), time.process_time()
         tm = advance(sim)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -107,10 +132,13 @@ def steps(n, reps, threads, overrides=()):
                      "local_tets": o.n_local_tets, "n_tets": o.n_tets,
                      "local_edges": o.n_local_edges, "owned_particles": o.n_owned,
                      "local_pairs": o.n_local_pairs, "n_pairs": o.n_pairs,
-                     "neighbours": tm.get("neighbours", 0.0)})
+                     "neighbours": tm.get("neighbours", 0.0),
+                     "neighbours_cpu": _NB_CPU[0], "neighbours_exchange": _NB_COMM[0],
+                     "edges_sent": o.rows_gathered})
     med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     med["rest"] = med["step"] - med["tessellation"]
     med["owned_path"] = bool(comm.size > 1 and po.ENABLED)
+    med["owned_search"] = bool(comm.size > 1 and po.ENABLED and po.OWNED_SEARCH)
     med["rank"] = comm.rank
     allr = comm.allgather(med)
     return sim.state.n, allr
@@ -153,7 +181,11 @@ def main():
     ap.add_argument("--ghosts", type=int, nargs="*")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="a config override of the bench simulation (repeatable)")
+    ap.add_argument("--sph", action="store_true",
+                    help="SPH mode: --set hydro.method=sph --set viscosity.model=sph")
     a = ap.parse_args()
+    if a.sph:
+        a.set = ["hydro.method=sph", "viscosity.model=sph", *a.set]
     comm = world()
     if a.ghosts:
         rows = ghost_table(a.ghosts, [1, 2, 4, 8, 16, 32, 64, 128, 256])
@@ -173,24 +205,36 @@ def main():
                "bytes_owned_per_step": sum(r["bytes_owned"] for r in allr), "slowest": slow}
         path = ("step 2 (owned)" if slow["owned_path"] else "step 1 (replicated)") \
             if comm.size > 1 else "serial"
-        print(f"N = {n}, P = {comm.size}, threads/rank = {a.threads} {' '.join(a.set)} "
-              f"[{path}]: step {out['step']:.3f} s (tessellation {slow['tessellation']:.3f}: "
-              f"local {slow['local']:.3f}, ghost {slow['ghost']:.3f}, wait {slow['wait']:.3f}, "
-              f"comm {slow['comm']:.3f}, order of own buckets {slow['order_local']:.3f}, placing "
-              f"(every rank) {slow['order']:.3f}; remap {slow['remap']:.3f}; "
-              f"post {slow['post']:.3f} (ghost share {slow['post_ghost']:.3f}); exchange "
-              f"{slow['exchange']:.3f}); CPU s per step {slow['cpu']:.3f} (tessellation "
-              f"{slow['tess_cpu']:.3f}, remap {slow['remap_cpu']:.3f}, post "
-              f"{slow['post_cpu']:.3f}); sent per step: tetrahedra "
-              f"{out['bytes_per_step'] / 2**20:.1f} MiB, owned rows "
-              f"{out['bytes_owned_per_step'] / 2**20:.1f} MiB; local/all tetrahedra "
-              + ", ".join(f"{r['local_tets'] / max(r['n_tets'], 1):.3f}" for r in allr)
-              + (f"; local/all SPH pairs {slow['local_pairs'] / max(slow['n_pairs'], 1):.3f}, "
-                 f"neighbour search {slow['neighbours']:.3f} s" if slow["n_pairs"] else "")
-              + "; ghost/own points "
-              + ", ".join(f"{(r['points_local'] - r['points_owned']) / max(r['points_owned'], 1):.2f}"
-                          for r in allr)
-              + f"; imbalance {slow['imbalance']:.2f}")
+        if comm.size > 1 and slow["n_pairs"] and slow["owned_path"]:
+            path += ", owned search" if slow["owned_search"] else ", replicated search"
+        head = f"N = {n}, P = {comm.size}, threads/rank = {a.threads} {' '.join(a.set)} [{path}]"
+        if slow["neighbours"] > 0 and slow["tessellation"] == 0:         # SPH mode
+            pairs_comm = slow["exchange"] - slow["neighbours_exchange"]
+            print(f"{head}: step {out['step']:.3f} s (neighbour search {slow['neighbours']:.3f}, "
+                  f"of which exchanges {slow['neighbours_exchange']:.3f}; rest "
+                  f"{slow['step'] - slow['neighbours'] - pairs_comm:.3f}; exchanges of the pair "
+                  f"sums {pairs_comm:.3f}); CPU s per step {slow['cpu']:.3f} (neighbour search "
+                  f"{slow['neighbours_cpu']:.3f}); sent per step "
+                  f"{out['bytes_owned_per_step'] / 2**20:.1f} MiB; local/all SPH pairs "
+                  + ", ".join(f"{r['local_pairs'] / max(r['n_pairs'], 1):.3f}" for r in allr)
+                  + "; edges sent per rank "
+                  + ", ".join(f"{r['edges_sent']:.0f}" for r in allr))
+        else:
+            print(f"{head}: step {out['step']:.3f} s (tessellation {slow['tessellation']:.3f}: "
+                  f"local {slow['local']:.3f}, ghost {slow['ghost']:.3f}, wait {slow['wait']:.3f}, "
+                  f"comm {slow['comm']:.3f}, order of own buckets {slow['order_local']:.3f}, "
+                  f"placing (every rank) {slow['order']:.3f}; remap {slow['remap']:.3f}; "
+                  f"post {slow['post']:.3f} (ghost share {slow['post_ghost']:.3f}); exchange "
+                  f"{slow['exchange']:.3f}); CPU s per step {slow['cpu']:.3f} (tessellation "
+                  f"{slow['tess_cpu']:.3f}, remap {slow['remap_cpu']:.3f}, post "
+                  f"{slow['post_cpu']:.3f}); sent per step: tetrahedra "
+                  f"{out['bytes_per_step'] / 2**20:.1f} MiB, owned rows "
+                  f"{out['bytes_owned_per_step'] / 2**20:.1f} MiB; local/all tetrahedra "
+                  + ", ".join(f"{r['local_tets'] / max(r['n_tets'], 1):.3f}" for r in allr)
+                  + "; ghost/own points "
+                  + ", ".join(f"{(r['points_local'] - r['points_owned']) / max(r['points_owned'], 1):.2f}"
+                              for r in allr)
+                  + f"; imbalance {slow['imbalance']:.2f}")
         if a.json:
             a.json.write_text(json.dumps(out, indent=1))
 
