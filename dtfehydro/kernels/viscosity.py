@@ -330,12 +330,15 @@ def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, eps, expand, wq, mue
 
 @jit
 def limited_edge_viscosity(pos, box, pi, pj, shift, svol, vel, wq, mueff, rho, cs, alpha,
-                           beta_over_alpha, expand, mass, acc, dudt, q):
+                           beta_over_alpha, expand, kappa, mass, acc, dudt, q):
     """edge_viscosity with the limiter of edge_limiter: on an approaching edge
     q_ij = wq rho_ij (alpha_ij c_ij mueff + beta_ij mueff^2), acting along the edge with the
     edge's share of the stars' volume as edge_viscosity's; on a receding edge with
     mueff < 0 (edge_limiter's ``expand``) the linear term times ``expand``,
-    q_ij = expand wq rho_ij alpha_ij c_ij mueff < 0 (a pull against the separation).  The same
+    q_ij = expand wq rho_ij alpha_ij c_ij mueff < 0 (a pull against the separation), tapered
+    where the residual is small against the sound speed: times |mueff| / (kappa c_ij) where
+    |mueff| < kappa c_ij (kappa > 0), so that it is quadratic in the residual there and a
+    small-amplitude wave's damping by it vanishes with its amplitude.  The same
     central antisymmetric forces, and the heating is minus their power at the actual
     velocities (q A |v_ij.x_ij| / |x_ij| shared equally, >= 0 for either sign): momentum,
     angular momentum and energy exact."""
@@ -358,7 +361,10 @@ def limited_edge_viscosity(pos, box, pi, pj, shift, svol, vel, wq, mueff, rho, c
             if vdx <= 0.0 or expand <= 0.0:
                 q[e] = 0.0
                 continue
-            qe = expand * wq[e] * 0.5 * (rho[i] + rho[j]) * a * 0.5 * (cs[i] + cs[j]) * mu
+            cij = 0.5 * (cs[i] + cs[j])
+            qe = expand * wq[e] * 0.5 * (rho[i] + rho[j]) * a * cij * mu
+            if kappa > 0.0 and -mu < kappa * cij:
+                qe *= -mu / (kappa * cij)
         q[e] = qe
         f = qe * svol[e] / (2.0 * r * r)
         acc[i, 0] += f * dx / mass[i]

@@ -21,9 +21,10 @@ def _edges(s):
     return d, ed, sv
 
 
-@pytest.mark.parametrize("mode,eps,expand", [(0, 0.0, 0.0), (1, 0.0, 0.0), (1, 0.2, 0.0),
-                                             (1, 0.1, 0.5)])
-def test_limited_edge_kernels_match_twins(random_state, mode, eps, expand):
+@pytest.mark.parametrize("mode,eps,expand,kappa", [(0, 0.0, 0.0, 0.0), (1, 0.0, 0.0, 0.0),
+                                                   (1, 0.2, 0.0, 0.0), (1, 0.1, 0.5, 0.0),
+                                                   (1, 0.1, 3.0, 0.3), (1, 0.1, 3.0, 1.0)])
+def test_limited_edge_kernels_match_twins(random_state, mode, eps, expand, kappa):
     s = random_state
     d, ed, sv = _edges(s)
     gv = np.empty((s.n, 3, 3))
@@ -41,9 +42,13 @@ def test_limited_edge_kernels_match_twins(random_state, mode, eps, expand):
     alpha = np.random.default_rng(5).random(s.n)
     acc, du, q = np.zeros((s.n, 3)), np.zeros(s.n), np.empty(ed.n_edges)
     KV.limited_edge_viscosity(s.pos, s.box, ed.pi, ed.pj, ed.shift, sv, s.vel, wq, mu, d.rho,
-                              d.cs, alpha, 2.0, expand, s.mass, acc, du, q)
+                              d.cs, alpha, 2.0, expand, kappa, s.mass, acc, du, q)
     a2, du2, q2 = twins.limited_edge_viscosity(s.pos, s.box, ed.pi, ed.pj, ed.shift, sv, s.vel,
-                                               wq, mu, d.rho, d.cs, alpha, 2.0, s.mass, expand)
+                                               wq, mu, d.rho, d.cs, alpha, 2.0, s.mass, expand,
+                                               kappa)
+    if kappa > 0:                # the taper is exercised: some receding edges below kappa c
+        c_ij = 0.5 * (d.cs[ed.pi] + d.cs[ed.pj])
+        assert np.count_nonzero((mu < 0) & (-mu < kappa * c_ij)) > 10
     assert np.count_nonzero(q) > 0.1 * ed.n_edges     # a random field is not smooth
     np.testing.assert_allclose(q, q2, rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(acc, a2, rtol=1e-10, atol=1e-12 * np.abs(acc).max())
@@ -56,6 +61,40 @@ def test_limited_edge_kernels_match_twins(random_state, mode, eps, expand):
     heat = np.sum(s.mass * du)
     assert power < 0
     assert abs(power + heat) < 1e-12 * heat
+
+
+@pytest.mark.parametrize("kappa", [0.0, 0.005])
+def test_expansion_term_is_quadratic_in_small_residuals(kappa):
+    """limiter_expansion_scale: below kappa c the expansion term goes with the square of the
+    residual, so a wave of half the amplitude gets a quarter of its q (twice the relative
+    damping's reduction); without the taper (kappa = 0) half.  Velocities (a 1e-4 c sound
+    wave on a perturbed lattice) and so every residual scale with the amplitude."""
+    box = np.ones(3)
+    pos = bcc_lattice((6, 6, 6), box)
+    pos = (pos + 0.03 * np.random.default_rng(1).standard_normal(pos.shape)) % 1.0
+    n = len(pos)
+    tess = periodic_delaunay(pos, box)
+    ed = delaunay_edges(tess)
+    out = []
+    for amp in (1e-4, 0.5e-4):
+        vel = np.zeros((n, 3))
+        vel[:, 0] = amp * np.sin(2 * np.pi * pos[:, 0])
+        m = star_geometry(tess, pos, vel)
+        gv = np.empty((n, 3, 3))
+        KV.star_velocity_gradient(tess.tets, m.grad, vel, m.vstar, gv)
+        wq, mu = np.empty(ed.n_edges), np.empty(ed.n_edges)
+        KV.edge_limiter(pos, box, ed.pi, ed.pj, ed.shift, vel, gv, 1, 0.1, True, wq, mu)
+        sv = np.ones(ed.n_edges)
+        acc, du, q = np.zeros((n, 3)), np.zeros(n), np.empty(ed.n_edges)
+        KV.limited_edge_viscosity(pos, box, ed.pi, ed.pj, ed.shift, sv, vel, wq, mu,
+                                  np.ones(n), np.ones(n), np.ones(n), 2.0, 3.0, kappa,
+                                  np.ones(n), acc, du, q)
+        out.append((mu, q))
+    (mu1, q1), (mu2, q2) = out
+    rec = mu1 < 0
+    assert np.count_nonzero(rec) > 50 and np.all(-mu1[rec] < 0.005)
+    np.testing.assert_allclose(mu2[rec], 0.5 * mu1[rec], rtol=1e-9)
+    np.testing.assert_allclose(q2[rec], (0.25 if kappa > 0 else 0.5) * q1[rec], rtol=1e-9)
 
 
 @pytest.mark.parametrize("mode", ["csw", "vanleer"])

@@ -424,7 +424,7 @@ def edge_limiter(pos, box, pi, pj, shift, vel, gradv, mode, eps=0.0, expand=Fals
 
 
 def limited_edge_viscosity(pos, box, pi, pj, shift, svol, vel, wq, mueff, rho, cs, alpha,
-                           beta_over_alpha, mass, expand=0.0):
+                           beta_over_alpha, mass, expand=0.0, kappa=0.0):
     dx = pos[pi] - pos[pj] - shift * box
     r = np.linalg.norm(dx, axis=1)
     vdx = np.einsum("ij,ij->i", vel[pi] - vel[pj], dx)
@@ -434,8 +434,9 @@ def limited_edge_viscosity(pos, box, pi, pj, shift, svol, vel, wq, mueff, rho, c
     off = (vdx > 0) & ok & (mueff < 0) & (expand > 0)
     mu = np.where(on | off, mueff, 0.0)
     rho_ij, c_ij = 0.5 * (rho[pi] + rho[pj]), 0.5 * (cs[pi] + cs[pj])
+    taper = np.minimum(1.0, -mu / (kappa * c_ij)) if kappa > 0 else 1.0
     q = np.where(on, wq * rho_ij * (a * c_ij * mu + beta_over_alpha * a * mu ** 2),
-                 np.where(off, expand * wq * rho_ij * a * c_ij * mu, 0.0))
+                 np.where(off, expand * wq * rho_ij * a * c_ij * mu * taper, 0.0))
     rs = np.where(r > 0, r, 1.0)
     f = (q * svol / (2 * rs * rs))[:, None] * dx
     n = pos.shape[0]

@@ -45,6 +45,7 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         self.mode = {"csw": 0, "vanleer": 1}[cfg.viscosity.limiter]
         self.eps = cfg.viscosity.limiter_threshold
         self.expand = cfg.viscosity.limiter_expansion
+        self.kappa = cfg.viscosity.limiter_expansion_scale
         self.balsara = cfg.viscosity.limiter_balsara
         mode = cfg.viscosity.limiter_switch
         self.switched = mode == "cd"
@@ -75,7 +76,7 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         limited_edge_viscosity(ctx.pos, tess.box, ed.pi, ed.pj, ed.shift, svol, ctx.vel, wq,
                                mueff,
                                ctx.rho, ctx.cs, self._alpha(ctx.state), self.boa, self.expand,
-                               ctx.state.mass, ctx.acc, ctx.dudt, q)
+                               self.kappa, ctx.state.mass, ctx.acc, ctx.dudt, q)
         ctx.out["q_edge"] = q
 
     def courant(self, state, mesh, cs, spacing) -> float:
@@ -97,7 +98,7 @@ class LimitedEdgeViscosity(ViscosityDefaults):
         q = np.empty(pi.size)
         limited_edge_viscosity(ctx.pos, part.box, pi, pj, sh, svol, ctx.vel, wq, mueff,
                                ctx.rho, ctx.cs, self._alpha(ctx.state), self.boa, self.expand,
-                               ctx.state.mass, ctx.acc, ctx.dudt, q)
+                               self.kappa, ctx.state.mass, ctx.acc, ctx.dudt, q)
         ctx.out["q_edge"] = part.gather_edges(pi, q)
 
     def courant_owned(self, state, mesh, cs, spacing) -> float:

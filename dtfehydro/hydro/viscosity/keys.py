@@ -41,7 +41,18 @@ KEYS = {
         Key("limiter_expansion", float, 1.0, "edge_limited viscosity, 'vanleer': weight of the "
             "linear term on receding edges whose separation exceeds what the reconstruction "
             "predicts (the kinks of rarefactions; 0 = compression only)", dim="dimensionless",
-            check=NONNEG, used_by=("viscosity:edge_limited",)),
+            check=NONNEG, used_by=("viscosity:edge_limited",),
+            details="docs/shocks.md: 2-3 would halve the Sod tail's velocity overshoot but "
+                    "slow a Sedov blast under edge_limited by 5-7% at n = 16 and heat the Noh "
+                    "inflow (A/A0 1.25 at 3)"),
+        Key("limiter_expansion_scale", float, 0.005, "edge_limited viscosity, 'vanleer': the "
+            "expansion term is tapered where the residual separation speed is below this "
+            "fraction of the sound speed (times residual / (scale c): quadratic in the "
+            "residual, so that small-amplitude waves are not damped by it; 0 = no taper)",
+            dim="dimensionless", check=NONNEG, used_by=("viscosity:edge_limited",),
+            details="docs/shocks.md: the 1% glass wave's damping per period 4.3% -> 2.7% (12 "
+                    "cells per wavelength) and 0.68% -> 0.36% (24); Sod, Noh unchanged; the "
+                    "default since the fourth issue-12 session (0 before)"),
         Key("limiter_balsara", bool, True, "edge_limited viscosity: q times the mean Balsara "
             "(1995) factor |div v| / (|div v| + |curl v|) of the edge's two ends, from the star "
             "velocity gradients (less viscosity in shear layers and vortices)",
