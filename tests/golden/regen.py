@@ -16,10 +16,22 @@ from tests.golden.cases import (CASES, DATA, RESTART_CASES, RESTART_STEP, STEPS,
 
 
 def environment() -> str:
+    """What the bits of a run depend on: the numpy, scipy and numba versions, the machine, the
+    CPU numba compiles for (llvmlite's host name) and numpy's SIMD dispatch level (its libm
+    loops and numba's code for the host differ in the last bit between CPUs: the golden files
+    of 2026-12-16, written on another x86_64 machine, differed by ~1e-17 on an AVX2 AMD EPYC
+    with the same versions)."""
     import numba
     import scipy
+    from llvmlite import binding
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as feat
+    except ImportError:                     # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__ as feat
+    simd = ",".join(k for k in ("AVX2", "FMA3", "AVX512F", "AVX512_SKX", "AVX512_ICL",
+                                "AVX512_SPR") if feat.get(k))
     return (f"numpy {np.__version__}; scipy {scipy.__version__}; numba {numba.__version__}; "
-            f"{platform.machine()}")
+            f"{platform.machine()}; cpu {binding.get_host_cpu_name()}; simd {simd}")
 
 
 def main(names) -> None:
@@ -51,6 +63,7 @@ def write_checkpoints(names) -> None:
             src = sorted((Path(tmp) / "run" / "checkpoints").glob("*.h5"))[-1]
             shutil.copyfile(src, DATA / "checkpoints" / f"{name}.h5")
         print(f"{name}: checkpoint at step {RESTART_STEP}")
+    (DATA / "checkpoints" / "environment.txt").write_text(environment() + "\n")
 
 
 if __name__ == "__main__":

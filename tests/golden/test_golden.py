@@ -2,8 +2,9 @@
 
 The stored files were written by ``python -m tests.golden.regen``.  Comparison is bitwise
 (np.array_equal, NaN-aware) when the numerical environment (numpy, scipy, numba versions,
-CPU architecture) is the one that wrote the file; on another environment, where libm and SIMD
-reductions may round differently, floats are compared to 1e-9 relative and the test says so.
+machine, the CPU numba compiles for, numpy's SIMD level: regen.environment) is the one that
+wrote the file; on another environment, where libm loops and compiled code may round
+differently, floats are compared to 1e-9 relative.
 """
 from __future__ import annotations
 
@@ -30,7 +31,15 @@ def test_golden(name, deck, overrides, tmp_path):
                 f"{name}: {key} differs from the golden file (max |diff| " \
                 f"{np.max(np.abs(new - ref)) if ref.dtype.kind in 'fc' else '-'})"
         else:
-            np.testing.assert_allclose(new, ref, rtol=1e-9, atol=1e-14, err_msg=key)
+            np.testing.assert_allclose(new, ref, rtol=1e-9, atol=_atol(gold, key), err_msg=key)
+
+
+def _atol(gold, key) -> float:
+    """The tolerance path's absolute floor: 1e-14, except for the total momentum, which is
+    round-off (~1e-17 of the momentum scale sqrt(2 M E_kin)) in every case."""
+    if key in ("diag/px", "diag/py", "diag/pz"):
+        return 1e-12 * float(np.max(np.sqrt(2 * gold["diag/mass"] * gold["diag/e_kin"])))
+    return 1e-14
 
 
 @pytest.mark.parametrize("name", RESTART_CASES)
@@ -49,7 +58,10 @@ def test_old_checkpoint_restarts_bitwise(name, tmp_path):
     assert main(["-q", "restart", str(run), "--set", f"run.max_steps={STEPS}"]) == 0
     snap = read_snapshot(sorted(run.glob("snapshot_*.h5"))[-1])
     gold = dict(np.load(DATA / f"{name}.npz"))
-    bitwise = str(gold["meta/environment"]) == environment()
+    # bitwise only where the checkpoints' first steps and the golden run's ran on this same
+    # environment (checkpoints/environment.txt; the CPU was not recorded before 2026-12-21)
+    written = (DATA / "checkpoints" / "environment.txt").read_text().strip()
+    bitwise = str(gold["meta/environment"]) == environment() == written
     assert snap["step"] == STEPS
     for key in SNAP_KEYS:
         ref, new = gold[f"snap/{key}"], np.asarray(snap[key])
