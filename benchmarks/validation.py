@@ -107,7 +107,14 @@ def sod(n_x: int, extra=(), label: str = ""):
         p2[:, 0] += sh / n_x
         plat &= np.abs(mod.exact(P, g, s.t, p2)["vel"][:, 0] - vstar) < 1e-6 * abs(vstar)
     ent = d.P / d.rho ** g
+    # the particle noise alone: v_x about its local mean (bins of 2 left cells along x), so
+    # that a smooth profile error (the rarefaction tail's overshoot) does not count as noise
+    xb = np.floor(x[plat] * n_x / 2).astype(np.int64)
+    _, inv, cnt = np.unique(xb, return_inverse=True, return_counts=True)
+    vloc = np.bincount(inv, s.vel[plat, 0]) / cnt
+    noise_x = float(np.std(s.vel[plat, 0] - vloc[inv]) / abs(vstar))
     return {"n_x": n_x, "method": _method(extra), "label": label or str(n_x), "N": s.n,
+            "v_noise": noise_x,
             "L1_rho": l1, "energy_drift": _energy_drift(sim),
             "v_scatter": float(np.std(s.vel[plat, 0] - vstar) / abs(vstar)),
             "v_trans": float(np.sqrt(np.mean(s.vel[plat, 1] ** 2 + s.vel[plat, 2] ** 2))
@@ -466,6 +473,10 @@ SUMMARY = [
      "{:.2%}", _LOWER),
     ("Sod, n_x = 128: post-shock v_x scatter / v*", "sod", {"n_x": 128}, "v_scatter",
      "{:.2%}", _LOWER),
+    ("Sod, n_x = 64: post-shock v_x noise about the local mean / v*", "sod", {"n_x": 64},
+     "v_noise", "{:.2%}", _LOWER),
+    ("Sod, n_x = 128: post-shock v_x noise about the local mean / v*", "sod", {"n_x": 128},
+     "v_noise", "{:.2%}", _LOWER),
     ("Sod, n_x = 64: post-shock transverse v / v*", "sod", {"n_x": 64}, "v_trans",
      "{:.2%}", _LOWER),
     ("Sod, n_x = 64: energy drift", "sod", {"n_x": 64}, "energy_drift", "{:+.1e}", _LOWER),
@@ -704,12 +715,16 @@ def write_page(res: dict) -> None:
                   "2 x w x w with interfaces at x = 0 and 1; L1 density error against the "
                   "exact Riemann solution (P* = 0.29395, u* = 0.84119) over 0.5 < x < 1.5; "
                   "on the v = v* plateau (at least 3 cells from its ends) the scatter "
-                  "std(v_x - v*)/v* and the transverse rms(v_y, v_z)/v*.\n",
+                  "std(v_x - v*)/v* (noise and profile error: the rarefaction tail's "
+                  "overshoot counts), the noise alone, std(v_x - its mean over bins of two "
+                  "left cells along x)/v*, and the transverse rms(v_y, v_z)/v*.\n",
                   _table(res["sod"], [("method", _m), ("n_x", lambda r: r.get("label", str(r["n_x"]))),
                                       ("N", g("N", "{}")),
                                       ("L1(rho)", g("L1_rho", "{:.4f}")),
                                       ("v_x scatter / v*", lambda r: f"{r['v_scatter']:.2%}"
                                        if "v_scatter" in r else "-"),
+                                      ("v_x noise / v*", lambda r: f"{r['v_noise']:.2%}"
+                                       if "v_noise" in r else "-"),
                                       ("transverse / v*", lambda r: f"{r['v_trans']:.2%}"
                                        if "v_trans" in r else "-"),
                                       ("steps", g("steps", "{}")),
