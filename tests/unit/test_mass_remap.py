@@ -196,3 +196,56 @@ def test_remap_mach_remaps_at_a_shock():
     assert k == nodes.size
     for a, r in zip(new, ref):
         np.testing.assert_allclose(a[nodes], r[nodes], rtol=1e-12)
+
+
+def _shock_case(k_rate, grad_rate, shock):
+    """_cluster_setup's fields with cluster 1 given v = k_rate (x - x_c) and star gradients
+    grad_rate * I; the remap with remap_shock = ``shock`` and the one without (shock 0)."""
+    rng, t0, t1, vo, vn, mass, vel, u, nodes, comp = _cluster_setup(k_rate)
+    rng2 = np.random.default_rng(7)
+    p0 = rng2.random((vo.size, 3))
+    pos = np.mod(p0 + 0.01 * vo.size ** (-1 / 3) * rng2.standard_normal((vo.size, 3)), 1.0)
+    mem = nodes[comp == 1]
+    d = pos[mem] - pos[mem[0]]
+    d -= np.round(d)
+    vel[mem] = k_rate * d
+    cs = np.sqrt(5 / 3 * 2 / 3 * u)
+    g = np.zeros((vo.size, 3, 3))
+    g[:] = grad_rate * np.eye(3)
+    kw = dict(cs=cs, pos=pos, box=np.ones(3), gradv=lambda: g)
+    ref = [a.copy() for a in (mass, vel, u)]
+    mass_remap(*ref, vo, vn, t0.tets, t1.tets, **kw)
+    before = [a.copy() for a in (mass, vel, u)]
+    new = [a.copy() for a in (mass, vel, u)]
+    mass_remap(*new, vo, vn, t0.tets, t1.tets, shock=shock, **kw)
+    return new, ref, before, nodes, comp
+
+
+def test_remap_shock_turns_the_mixing_energy_into_heat_at_a_shock():
+    """remap_shock: the cluster with an unpredicted supersonic compression (a shock front)
+    keeps the transported velocities and gets the kinetic energy the mixing removed as heat;
+    total energy and momentum exact; the subsonic clusters exactly as without it."""
+    new, ref, before, nodes, comp = _shock_case(-100.0, 0.0, 0.1)
+    (m1, v1, u1), (mr, vr, ur), (m0, v0, u0) = new, ref, before
+    sh, rest = nodes[comp == 1], nodes[comp != 1]
+    np.testing.assert_array_equal(m1, mr)                      # the same mass transport
+    for a, r in ((v1, vr), (u1, ur)):
+        np.testing.assert_array_equal(a[rest], r[rest])         # untouched: no shock there
+    e = lambda m, v, u: np.sum(m * (u + 0.5 * np.sum(v * v, axis=1)))   # noqa: E731
+    k = lambda m, v, sel: 0.5 * np.sum(m[sel] * np.sum(v[sel] ** 2, axis=1))   # noqa: E731
+    assert abs(e(m1, v1, u1) - e(m0, v0, u0)) < 1e-13 * e(m0, v0, u0)
+    np.testing.assert_allclose((m1[:, None] * v1).sum(axis=0), (m0[:, None] * v0).sum(axis=0),
+                               rtol=0, atol=1e-13 * m0.sum())
+    heat = np.sum(m1[sh] * u1[sh]) - np.sum(mr[sh] * ur[sh])
+    assert heat > 1e-3 * k(m0, v0, sh)                          # the mixing's energy, as heat
+    assert abs(k(m0, v0, sh) - k(m1, v1, sh) - heat) < 1e-12 * k(m0, v0, sh)
+    assert abs(k(mr, vr, sh) - k(m0, v0, sh)) < 1e-12 * k(m0, v0, sh)   # restored without it
+
+
+@pytest.mark.parametrize("k_rate, grad_rate", [(-100.0, -100.0), (-0.1, 0.0)])
+def test_remap_shock_leaves_smooth_or_weak_compression_to_the_restore(k_rate, grad_rate):
+    """A compression the gradients predict (smooth) or one far below a tenth of the sound
+    speed per edge: no cluster is heated, the result bitwise the remap without remap_shock."""
+    new, ref, _, _, _ = _shock_case(k_rate, grad_rate, 0.1)
+    for a, r in zip(new, ref):
+        np.testing.assert_array_equal(a, r)

@@ -34,7 +34,13 @@ fluxes across the faces a mesh motion sweeps).  Here:
    about its centre-of-mass velocity (:func:`restore_kinetic_energy`), not into heat: the
    remap does not heat a cold converging flow that flips (the Noh inflow: heating it there
    raised the pre-shock entropy by 1e3), and kinetic, internal and total energy are each
-   conserved to round-off.
+   conserved to round-off.  At a shock (``shock`` > 0, :func:`shocked_clusters`) it is heat:
+   a cluster with an edge that compresses beyond the linear reconstruction by more than
+   ``shock`` times its sound speed keeps the transported velocities, and the kinetic energy
+   the mixing removed is added to its u per unit mass (total energy still exact).  Restored
+   there, it amplifies the velocity differences behind the front into noise: the kinetic
+   share of a Sedov blast comes out 0.297 at n = 16 (exact 0.283; 0.279 with the heat).  Off
+   by default: it heats the cold Noh inflow (docs/shocks.md).
 
 The particle masses are no longer all equal after flips; they are checkpointed and written to
 snapshots like any other particle field.
@@ -138,7 +144,7 @@ def _plan(vstar_old, vstar_new, tets_old, tets_new, tol):
 def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel=(),
                tol: float = 1e-12, entropy_jump: float = 0.0, gamma: float = 5.0 / 3.0,
                mach: float = 0.0, cs=None, pos=None, box=None, gradv=None,
-               smooth_eps: float = 0.1) -> int:
+               smooth_eps: float = 0.1, shock: float = 0.0) -> int:
     """Move the mass, momentum and energy that the flips between ``tets_old`` and ``tets_new``
     re-assign (module docstring).  Updates ``mass``, ``vel``, ``u`` in place (and every array
     of ``extra_vel``, further velocity fields carried with the same mass fluxes, e.g. the
@@ -155,7 +161,11 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
     supersonic flow (its velocity differences along some edge exceed ``mach`` times the edge's
     mean sound speed, and none of its edges compresses beyond what the linear reconstruction
     predicts: no shock) is left as it is (mass, velocity and u untouched: the plain scheme's
-    treatment, ``flip_remap = "none"``), see :func:`smooth_supersonic_clusters`."""
+    treatment, ``flip_remap = "none"``), see :func:`smooth_supersonic_clusters`.
+
+    ``shock`` > 0 (with ``cs``, ``pos``, ``box``, ``gradv`` as for ``mach``): the clusters
+    of :func:`shocked_clusters` turn the kinetic energy of their mixing into heat (item 4 of
+    the module docstring)."""
     plan = _plan(vstar_old, vstar_new, tets_old, tets_new, tol)
     if plan is None:
         return 0
@@ -167,6 +177,14 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
     recv = np.where(give, eb, ea)
     amount = np.abs(flux)
     keep = amount > 0
+    if gradv is not None:                   # computed once, if a test needs it
+        memo = []
+        gradv0 = gradv
+
+        def gradv():
+            if not memo:
+                memo.append(gradv0())
+            return memo[0]
     skip = None
     if mach > 0.0:
         skip = smooth_supersonic_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, mach,
@@ -195,6 +213,12 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
     np.cumsum(np.bincount(donor, minlength=k), out=ptr[1:])
     order = np.argsort(-phi, kind="stable")
     m0 = mass[nodes]
+    heat = None
+    if shock > 0.0:
+        heat = shocked_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, shock,
+                                smooth_eps)
+        if not np.any(heat):
+            heat = None
     u_new = None
     fields = [vel] + list(extra_vel)
     new_vel = []
@@ -206,9 +230,14 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
         uu = m0 * u[nodes]
         upwind_transport(order, ptr, recv, amount, mm, vol, mom, uu)
         vn = mom / mm[:, None]
-        new_vel.append(restore_kinetic_energy(m0, v, mm, vn, comp))
+        vr = restore_kinetic_energy(m0, v, mm, vn, comp)
+        if heat is not None:
+            vr = np.where(heat[:, None], vn, vr)
+        new_vel.append(vr)
         if u_new is None:
             u_new, m_new = uu / mm, mm
+            if heat is not None:
+                u_new = u_new + np.where(heat, mixing_heat(m0, v, mm, vn, comp), 0.0)
             if blocked_nodes is not None:
                 u_new = _pressure_part(u_new, m_new, vol, vstar_new[nodes], blocked_nodes,
                                        comp)
@@ -251,10 +280,19 @@ def smooth_supersonic_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, ma
         return bad[comp]
     bad[comp[ea[fast]]] = True
     cand = bad[comp[ea]]                     # the edges of the supersonic clusters
-    a, b, dvel = a[cand], b[cand], dvel[cand]
+    dvx, resid, _ = _approach_residual(vel, pos, box, gradv(), a[cand], b[cand], eps)
+    shock = (dvx < 0) & (resid < 0)
+    bad[comp[ea[cand][shock]]] = False
+    return bad[comp]
+
+
+def _approach_residual(vel, pos, box, g, a, b, eps):
+    """Per edge (a, b): dv = (v_a - v_b) . x_ab, the part of it that the van Leer-limited
+    linear reconstruction from the star velocity gradients g does not predict, minus the
+    dead zone eps |dv| (kernels.viscosity.edge_limiter, mode 1), and |x_ab|."""
+    dvel = vel[a] - vel[b]
     x = pos[a] - pos[b]
     x -= box * np.round(x / box)
-    g = gradv()
     ga = np.einsum("ij,ijk,ik->i", x, g[a], x)
     gb = np.einsum("ij,ijk,ik->i", x, g[b], x)
     dvx = np.einsum("ij,ij->i", dvel, x)
@@ -262,9 +300,32 @@ def smooth_supersonic_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, ma
         sr = np.where(ga * gb > 0, ga / gb, 0.0)
         phi = np.where(ga * gb > 0, np.minimum(1.0, 4.0 * sr / (1.0 + sr) ** 2), 0.0)
     resid = dvx - 0.5 * phi * (ga + gb) - eps * dvx
-    shock = (dvx < 0) & (resid < 0)
-    bad[comp[ea[cand][shock]]] = False
-    return bad[comp]
+    return dvx, resid, np.sqrt(np.einsum("ij,ij->i", x, x))
+
+
+def shocked_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, kappa, eps=0.1):
+    """Boolean per cluster node: True where the node's cluster has a shock-like edge, one that
+    approaches beyond what the linear reconstruction predicts (after the dead zone eps) by
+    more than kappa times the edge's mean sound speed (the residual approach speed; the
+    edge_limited viscosity's measure).  Smooth flow (a wave, a vortex, a shear layer, uniform
+    compression) has residuals of second order in the spacing, far below a tenth of c; a
+    shock's are of the order of the jump."""
+    a, b = nodes[ea], nodes[eb]
+    dvx, resid, r = _approach_residual(vel, pos, box, gradv(), a, b, eps)
+    shock = (dvx < 0) & (-resid > kappa * 0.5 * (cs[a] + cs[b]) * r)
+    out = np.zeros(int(comp.max()) + 1, dtype=bool)
+    out[comp[ea[shock]]] = True
+    return out[comp]
+
+
+def mixing_heat(m0, v0, m1, v1, comp):
+    """Per cluster node: the kinetic energy that the transport's mixing of velocities removed
+    from its cluster (K0 - K1 >= 0), per unit of the cluster's mass."""
+    ncomp = int(comp.max()) + 1
+    k0 = np.bincount(comp, weights=0.5 * m0 * np.einsum("ij,ij->i", v0, v0), minlength=ncomp)
+    k1 = np.bincount(comp, weights=0.5 * m1 * np.einsum("ij,ij->i", v1, v1), minlength=ncomp)
+    mtot = np.bincount(comp, weights=m1, minlength=ncomp)
+    return (np.maximum(k0 - k1, 0.0) / mtot)[comp]
 
 
 def _pressure_part(u, m, v_mass, v_new, sel, comp):

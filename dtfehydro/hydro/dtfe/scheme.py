@@ -129,6 +129,7 @@ class DTFEScheme:
         self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
         self.entropy_jump = cfg.hydro.remap_entropy_jump
         self.remap_mach = cfg.hydro.remap_mach
+        self.remap_shock = cfg.hydro.remap_shock
         self.conduction, self.regularise = cfg.hydro.conduction, cfg.hydro.regularise
         self.n_neighbours = cfg.hydro.n_neighbours
         self.tcfg = cfg.tessellation
@@ -224,14 +225,17 @@ class DTFEScheme:
 
     def _mass_remap(self, state, vel, carry, vstar, tess, gradv) -> int:
         """The mass remap of the flips since the last step (hydro/dtfe/remap.py), with the
-        smooth-supersonic switch (``hydro.remap_mach``; ``gradv()`` the star velocity
-        gradients of the state's velocities, computed only if a cluster needs them)."""
+        smooth-supersonic switch (``hydro.remap_mach``) and the shock heat
+        (``hydro.remap_shock``; ``gradv()`` the star velocity gradients of the state's
+        velocities, computed only if a cluster needs them)."""
         extra = (vel,) if vel is not state.vel else ()
-        cs0 = eos.sound_speed(state.u, self.gamma) if self.remap_mach > 0 else None
+        need_cs = self.remap_mach > 0 or self.remap_shock > 0
+        cs0 = eos.sound_speed(state.u, self.gamma) if need_cs else None
         return mass_remap(state.mass, state.vel, state.u, carry.vstar_old, vstar,
                           carry.tets_old, tess.tets, extra, entropy_jump=self.entropy_jump,
                           gamma=self.gamma, mach=self.remap_mach, cs=cs0,
-                          pos=wrapped_positions(state), box=state.box, gradv=gradv)
+                          pos=wrapped_positions(state), box=state.box, gradv=gradv,
+                          shock=self.remap_shock)
 
     def _evaluate_owned(self, state, vel, carry, tess, comm) -> DTFEDerivatives:
         """:meth:`evaluate` on P > 1 ranks (parallel/owned.py, docs/parallel.md step 2): the
