@@ -543,7 +543,7 @@ def _summary(res: dict) -> list:
     out = ["## DTFE and SPH side by side\n",
            "Same initial conditions and N; DTFE in its default configuration (the mass flip "
            "remap with `remap_mach = 1`, the `edge_limited` viscosity with its expansion term "
-           "and the Balsara factor; the Sedov deck: the "
+           "(tapered below 0.005 c_s) and the Balsara factor; the Sedov deck: the "
            "Delaunay-edge viscosity `edge`), SPH with 40 neighbours and Monaghan (1992) "
            "viscosity (alpha = 1, beta = 2) with the Balsara switch. \"better\": the value "
            "nearer the exact one, or the smaller error, drift, scatter or cost. Details and "
@@ -597,6 +597,11 @@ def _open_problems(res: dict) -> list:
                 "the shock and the gap edge at 0.55, the median is 0.999 and none is above 2 "
                 "(`python studies/shocks/noh_inflow.py 0.45`, docs/shocks.md): the box, not the "
                 "inflow, is the limit at t = 0.6")
+    big = [r for r in res.get("noh", []) if r["method"] == "dtfe" and r["n"] == 30]
+    if big:
+        tail_txt += (f"; in a box of side 2.5 at the same spacing (N = {big[0]['N']}, the gap "
+                     f"edge at r = 0.65) the band's median A/A0 is {big[0]['inflow_A']:.3f}, "
+                     f"the plateau {big[0]['plateau_rho']:.1f}")
     return [
         "## Known open problems\n",
         f"- **Sod at n_x = 64: the DTFE density error is in the rarefaction.** L1(rho) is "
@@ -606,12 +611,16 @@ def _open_problems(res: dict) -> list:
         "error sits in the rarefaction, which runs ~2-3 particle layers ahead at its head and "
         "lags in its middle (density 0.015-0.02 high, v 0.02-0.04 low), with or without the "
         "remap and the viscosity (the plain inviscid scheme has it too): the scheme's own "
-        "rarefaction on a uniaxially stretched lattice, open. The post-shock v_x scatter "
+        "rarefaction on a uniaxially stretched lattice: ahead of the head the gas already "
+        "moves, on its adiabat, the smooth side of the front that the scheme's dispersion "
+        "gives a kink (docs/shocks.md), open. The post-shock v_x scatter "
         f"({val('sod', 'dtfe', {'n_x': 64}, 'v_scatter', '{:.2%}')} against SPH's "
-        f"{val('sod', 'sph', {'n_x': 64}, 'v_scatter', '{:.2%}')}) sits at the plateau's ends "
-        "(the rarefaction tail's overshoot, the shock's ringing); the limiter's dead zone 0 "
-        "brings it to 1.4% but damps waves more (docs/shocks.md). The transverse noise is a "
-        "seventh of SPH's.",
+        f"{val('sod', 'sph', {'n_x': 64}, 'v_scatter', '{:.2%}')}) is the rarefaction tail's "
+        "overshoot (v 5% above v* over ~4 cells), not noise: about the local mean the DTFE "
+        f"noise is {val('sod', 'dtfe', {'n_x': 64}, 'v_noise', '{:.2%}')} against SPH's "
+        f"{val('sod', 'sph', {'n_x': 64}, 'v_noise', '{:.2%}')}. A larger expansion weight "
+        "halves the overshoot but slows a Sedov blast under edge_limited by 5-7% and heats the "
+        "Noh inflow (docs/shocks.md). The transverse noise is a seventh of SPH's.",
         f"- **A 1% sound wave on the glass** ({wave_txt} in DTFE mode at 12 cells per "
         f"wavelength; {res_txt}): at 12 cells the phase error is the DTFE scheme's own "
         "dispersion (the BCC lattice at 12 cells: 0.981 c_s, no flips; 0.989 at 16, 0.997 "
@@ -866,6 +875,9 @@ def main(argv=None):
         new["noh"] = [noh(16), noh(24),
                       noh(24, ["hydro.remap_mach=0"], "24, remap_mach 0 (remap everywhere)"),
                       noh(24, ["hydro.flip_remap=none"], "24, plain (no remap)"),
+                      # the same spacing in a box of side 2.5: the gap that opens at the box
+                      # faces (r = box_half - t along the axes) stays 0.3 away from the band
+                      noh(30, ["problem.box_half=1.25"], "30, box side 2.5 (n = 24's spacing)"),
                       noh(16, SPH), noh(24, SPH)]
     if "sedov" in which:
         new["sedov"] = [sedov(12), sedov(16), sedov(32),
