@@ -84,7 +84,7 @@ def domains_for(pos, box, size: int) -> np.ndarray:
     """The domains of the current decomposition (parallel/tessellate.py, identical on every
     rank), or an RCB cut of ``pos`` when the tessellation did not make one (qhull backend)."""
     from dtfehydro.parallel import tessellate as pt
-    st = pt._DECOMP
+    st = pt.decomp()
     if st.domains is not None and st.key is not None and st.key[0] == pos.shape[0] \
             and st.key[2] == size:
         return st.domains

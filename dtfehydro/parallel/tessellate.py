@@ -29,6 +29,20 @@ decomposition (decomposition.py) and:
    every rank's ghost region covers the whole padded box, where the domain tessellations are
    the serial one and a failure is the serial failure: then d grows, as in the serial code.
 
+**The repair on P ranks** (issue 17's repair, docs/parallel.md).  Every rank holds the whole
+previous tessellation (gathered, in the canonical order) and the whole particle state, so
+every rank repairs the *whole* periodic tessellation from it, as the serial run does
+(geometry/tessellation.repair_tessellation: flips on the torus, then the rebuild's selection,
+margin check, canonical order and volume check): a deterministic function of replicated
+inputs, so every rank gets the serial run's repaired tessellation, which is bitwise the
+rebuild's, with no gather.  The ranks agree (an all-reduction) that every one of them
+repaired, else all of them rebuild with the distributed rebuild above (a repair that gives up,
+the age limit ``rebuild_every``, the first step, a restart); the decomposition does not enter
+the repair, so a rebalance needs nothing.  The repair is *replicated*, not distributed: it
+costs the serial repair on every rank, about 2.4 us per particle at 64k against the rebuild's
+5.3 us per domain point divided among the ranks, so it pays up to ``REPAIR_MAX_RANKS`` ranks
+(DTFEHYDRO_MPI_REPAIR: "0" never, "1" on any number of ranks, unset the rule).
+
 After the gather every rank has every tetrahedron in the canonical order; the DTFE scheme then
 does the per-tetrahedron and per-particle work for the particles each rank owns over the
 tetrahedra that touch them (parallel/owned.py, step 2 of docs/parallel.md), or, with
@@ -37,6 +51,8 @@ DTFEHYDRO_OWNED=0 and in SPH mode, all of it on every rank in the serial order (
 from __future__ import annotations
 
 import logging
+import os
+import threading
 import time
 
 import numpy as np
@@ -53,6 +69,19 @@ from dtfehydro.parallel.comm import world
 log = logging.getLogger("dtfehydro")
 
 GHOST_GROWTH = 1.5
+# the replicated repair (module docstring): DTFEHYDRO_MPI_REPAIR=0 rebuilds every step (the
+# distributed rebuild, for measuring one against the other), =1 repairs on any number of
+# ranks; unset, on up to REPAIR_MAX_RANKS ranks (beyond, the distributed rebuild per rank is
+# projected to cost less than the whole repair on every rank: docs/parallel.md)
+MPI_REPAIR = os.environ.get("DTFEHYDRO_MPI_REPAIR", "auto")
+REPAIR_MAX_RANKS = 3
+
+
+def repair_on(size: int) -> bool:
+    """Do ``size`` ranks repair the last tessellation (rather than rebuild their domains)?"""
+    if MPI_REPAIR == "0":
+        return False
+    return MPI_REPAIR == "1" or size <= REPAIR_MAX_RANKS
 
 
 class Stats:
@@ -75,6 +104,9 @@ class Stats:
         self.ghost_retries = 0   # ghost growths (inconclusive circumspheres, volume check)
         self.rebalances = 0
         self.imbalance = 1.0     # max/mean of the ranks' local times, last call
+        self.repairs = 0         # calls that repaired the last tessellation (every rank)
+        self.repair_fallbacks = 0  # repairs that gave up on some rank: rebuilt
+        self.t_repair = 0.0      # the replicated repair (with the agreement), seconds
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -95,12 +127,27 @@ class _Decomp:
 
 
 _DECOMP = _Decomp()
+# thread "ranks" (tests/unit/test_owned.py's thread communicator) each keep their own
+_THREAD = threading.local()
+
+
+def decomp() -> _Decomp:
+    """This rank's decomposition state (the main thread's is ``_DECOMP``)."""
+    if threading.current_thread() is threading.main_thread():
+        return _DECOMP
+    st = getattr(_THREAD, "decomp", None)
+    if st is None:
+        st = _THREAD.decomp = _Decomp()
+    return st
 
 
 def reset() -> None:
     """Forget the decomposition (the next call cuts the box afresh) and the statistics."""
     global _DECOMP
-    _DECOMP = _Decomp()
+    if threading.current_thread() is threading.main_thread():
+        _DECOMP = _Decomp()
+    else:
+        _THREAD.decomp = _Decomp()
     STATS.reset()
 
 
@@ -113,13 +160,44 @@ def periodic_delaunay(pos, box, ids=None, margin: float = _serial.MARGIN,
     serial one (module docstring).  The same signature, so a caller swaps the import.
     ``repair`` (``previous``, ``rebuild_every``, ``check_repair``: the serial function's
     re-use of the last tessellation, issue 17) is passed on with P = 1; on P > 1 ranks every
-    step rebuilds (the repair gives the same tessellation, so the result is unchanged)."""
+    rank repairs the whole last tessellation where :func:`repair_on` says so and all ranks
+    succeed, else the domains are rebuilt (module docstring): the same tessellation either
+    way, and the same repairs and rebuilds as the serial run."""
     comm = comm or world()
     if comm.size == 1 or backend != "numba" or keep_qhull:
         return _serial.periodic_delaunay(pos, box, ids=ids, margin=margin,
                                          keep_qhull=keep_qhull, backend=backend, threads=threads,
                                          **repair)
-    return _distributed(pos, box, ids, margin, comm)
+    box, pos, ids = _serial.checked_input(pos, box, ids)
+    previous = repair.get("previous")
+    rebuild_every = repair.get("rebuild_every", _serial.REBUILD_EVERY)
+    if previous is not None and previous.pos is not None and repair_on(comm.size) \
+            and (rebuild_every <= 0 or previous.age + 1 < rebuild_every):
+        # the serial run's test (geometry/tessellation.periodic_delaunay), on replicated
+        # values: the same on every rank
+        t0 = time.perf_counter()
+        tess = _serial.repair_tessellation(previous, pos, box, ids, margin)
+        ok = all(comm.allgather(tess is not None))
+        STATS.t_repair += time.perf_counter() - t0
+        if ok:
+            STATS.repairs += 1
+            check = repair.get("check_repair")
+            if check is None:
+                check = _serial.repair_check_default()
+            if check:
+                _serial._assert_same(tess, _rebuilt(pos, box, ids, margin, comm))
+            return tess
+        STATS.repair_fallbacks += 1
+    return _rebuilt(pos, box, ids, margin, comm, previous)
+
+
+def _rebuilt(pos, box, ids, margin, comm, previous=None) -> Tessellation:
+    """The distributed rebuild, with what the next step's repair starts from (the positions,
+    ids and jitter, as the serial rebuild keeps them)."""
+    tess = _distributed(pos, box, ids, margin, comm)
+    tess.pos, tess.ids = pos.copy(), ids.copy()
+    tess._jit = _serial._jitter_for(previous, ids, mean_spacing(pos.shape[0], box))
+    return tess
 
 
 def _local(pts, pts_j, orig, shf, ids, n, dom, box, g, lo_g, hi_g, js):
@@ -205,7 +283,7 @@ def _covers(dom, g, d, box) -> bool:
 def _distributed(pos, box, ids, margin, comm) -> Tessellation:  # noqa: C901
     box, pos, ids = _serial.checked_input(pos, box, ids)
     n = pos.shape[0]
-    st = _DECOMP
+    st = decomp()
     key = (n, tuple(box.tolist()), comm.size)
     if st.key != key or st.domains is None:
         st.key, st.domains, st.since = key, dec.rcb(pos, box, comm.size), 0
