@@ -245,6 +245,63 @@ def test_tessellation_is_the_serial_one(mpi, tmp_path, nranks):
     assert r.returncode == 0 and "bitwise" in r.stdout, (r.stdout + r.stderr)[-2000:]
 
 
+REPAIR = """
+import sys
+import numpy as np
+from dtfehydro.geometry.tessellation import periodic_delaunay as serial
+from dtfehydro.parallel import world
+from dtfehydro.parallel.tessellate import STATS, periodic_delaunay, reset
+rng = np.random.default_rng(9)
+box = np.array([1.0, 0.8, 1.2])
+n = 4000
+pos = rng.random((n, 3)) * box
+vel = rng.standard_normal((n, 3)) * 0.0012
+ids = rng.permutation(n) * 3 + 7
+reset()
+a = b = None
+bad = []
+for k, f in enumerate([0.0, 1, 1, 1, 1, 50, 1, 1]):     # step 5: a jump the repair gives up on
+    pos = np.mod(pos + f * vel, box)
+    a = periodic_delaunay(pos, box, ids=ids, previous=a, rebuild_every=4)
+    b = serial(pos, box, ids=ids, threads=1, previous=b, rebuild_every=4)
+    if not (np.array_equal(a.tets, b.tets) and np.array_equal(a.shifts, b.shifts)
+            and (a.margin, a.n_images, a.retries, a.repaired, a.age, a.flips)
+            == (b.margin, b.n_images, b.retries, b.repaired, b.age, b.flips)):
+        bad.append(k)
+if world().rank == 0:
+    print(f"repairs {STATS.repairs} fallbacks {STATS.repair_fallbacks}")
+    print(f"DIFFERENT at steps {bad}" if bad else "bitwise")
+sys.exit(1 if bad else 0)
+"""
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_repaired_tessellations_are_the_serial_ones(mpi, tmp_path, nranks):
+    """Every rank repairs the last tessellation (parallel/tessellate.py): a sequence of moving
+    points, with the rebuild on age and a repair that gives up, is the serial sequence step by
+    step (tetrahedra, shifts, margin, counts, repaired or not, age, flips)."""
+    script = tmp_path / "repair.py"
+    script.write_text(REPAIR)
+    r = mpi(nranks, [], python_args=(str(script),))
+    assert r.returncode == 0 and "bitwise" in r.stdout, (r.stdout + r.stderr)[-2000:]
+    assert "repairs 5 fallbacks 1" in r.stdout, r.stdout
+
+
+def test_repair_path_is_checked_in_a_run(mpi, tmp_path):
+    """A run on 3 ranks with a rebuild every 3 steps and DTFEHYDRO_REPAIR_CHECK=1 (every
+    repair compared with the distributed rebuild, an error where they differ) is bitwise the
+    serial run; DTFEHYDRO_MPI_REPAIR=0 (every step rebuilt on the domains) too."""
+    extra = ["tessellation.rebuild_every=3"]
+    ref_out = tmp_path / "serial"
+    assert main(run_args("sod-dtfe", ref_out, extra=extra)) == 0
+    ref = read_run(ref_out)
+    for env, p in (({"DTFEHYDRO_REPAIR_CHECK": "1"}, 3), ({"DTFEHYDRO_MPI_REPAIR": "0"}, 2)):
+        out = tmp_path / f"p{p}"
+        r = mpi(p, run_args("sod-dtfe", out, extra=extra), env_extra=env)
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert_bitwise(ref, read_run(out), f"sod-dtfe on {p} ranks, {env}")
+
+
 def test_glass_on_two_ranks_is_the_serial_glass(mpi, tmp_path):
     a, b = tmp_path / "g1.h5", tmp_path / "g2.h5"
     assert main(["glass", "--n", "2000", "--box", "1.0", "--steps", "8", "--out", str(a)]) == 0
