@@ -3,6 +3,7 @@ communication (with waiting) and the work every rank repeats (docs/parallel.md).
 
     mpiexec -n 2 python benchmarks/mpi_scaling.py --n 64000 --reps 5 --json p2.json
     DTFEHYDRO_OWNED=0 mpiexec -n 2 python benchmarks/mpi_scaling.py   # the step-1 path
+    DTFEHYDRO_MPI_REPAIR=0 mpiexec -n 2 python benchmarks/mpi_scaling.py  # rebuilt every step
     mpiexec -n 2 python benchmarks/mpi_scaling.py --sph               # SPH mode (sph viscosity)
     DTFEHYDRO_OWNED_SEARCH=0 mpiexec -n 2 python benchmarks/mpi_scaling.py --sph  # replicated search
     python benchmarks/mpi_scaling.py --n 64000 --threads 2          # serial, 2 threads
@@ -13,7 +14,9 @@ The particles are the bench's (driver/bench.make_state: a displaced BCC lattice)
 is a real Simulation step.  Rank 0 prints medians over the steps after a warm-up step; the
 columns of a rank are its own timers, the table shows the slowest rank's:
 
-* the tessellation (parallel/tessellate.STATS): the Delaunay work of the rank's domain, split
+* the tessellation (parallel/tessellate.STATS): on P ranks either the repair of the last
+  tessellation, replicated on every rank (``repair``; DTFEHYDRO_MPI_REPAIR=0 rebuilds every
+  step) or the Delaunay work of the rank's domain, split
   into its own points and the ghosts (by count), the wait for the other ranks, the gather of
   the tetrahedra, the canonical order of the rank's own buckets, the placing of the gathered
   buckets and the volume check (on every rank);
@@ -124,6 +127,7 @@ def steps(n, reps, threads, overrides=()):
                      "bytes": s.bytes_sent,
                      "points_local": s.points_local, "points_owned": s.points_owned,
                      "imbalance": s.imbalance, "calls": s.calls,
+                     "repairs": s.repairs, "repair": s.t_repair,
                      "cpu": cpu, "tess_cpu": _TESS_CPU[0], "remap_cpu": _REMAP[1],
                      "post_cpu": cpu - _TESS_CPU[0] - _REMAP[1],
                      "remap": _REMAP[0], "post": post, "post_ghost": post * ghost_share,
@@ -137,6 +141,7 @@ def steps(n, reps, threads, overrides=()):
                      "edges_sent": o.rows_gathered})
     med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     med["rest"] = med["step"] - med["tessellation"]
+    med["repaired_steps"] = int(sum(r["repairs"] > 0 for r in rows))
     med["owned_path"] = bool(comm.size > 1 and po.ENABLED)
     med["owned_search"] = bool(comm.size > 1 and po.ENABLED and po.OWNED_SEARCH)
     med["rank"] = comm.rank
@@ -207,6 +212,9 @@ def main():
             if comm.size > 1 else "serial"
         if comm.size > 1 and slow["n_pairs"] and slow["owned_path"]:
             path += ", owned search" if slow["owned_search"] else ", replicated search"
+        if comm.size > 1 and slow["tessellation"] > 0:
+            path += (f", repaired {slow['repaired_steps']}/{a.reps} steps (repair "
+                     f"{slow['repair']:.3f} s)")
         head = f"N = {n}, P = {comm.size}, threads/rank = {a.threads} {' '.join(a.set)} [{path}]"
         if slow["neighbours"] > 0 and slow["tessellation"] == 0:         # SPH mode
             pairs_comm = slow["exchange"] - slow["neighbours_exchange"]
