@@ -35,7 +35,7 @@ every rank repairs the *whole* periodic tessellation from it, as the serial run 
 (geometry/tessellation.repair_tessellation: flips on the torus, then the rebuild's selection,
 margin check, canonical order and volume check): a deterministic function of replicated
 inputs, so every rank gets the serial run's repaired tessellation, which is bitwise the
-rebuild's, with no gather.  The ranks agree (an all-reduction) that every one of them
+rebuild's, with no gather.  The ranks agree (an all-gather of the flags) that every one of them
 repaired, else all of them rebuild with the distributed rebuild above (a repair that gives up,
 the age limit ``rebuild_every``, the first step, a restart); the decomposition does not enter
 the repair, so a rebalance needs nothing.  The repair is *replicated*, not distributed: it
