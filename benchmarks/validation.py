@@ -626,8 +626,9 @@ def _open_problems(res: dict) -> list:
         "dispersion (the BCC lattice at 12 cells: 0.981 c_s, no flips; 0.989 at 16, 0.997 "
         "at 32: second order), not the flips; SPH on the glass has less dispersion at equal "
         "N. The damping criterion (<= 2% per period) holds from 24 cells per wavelength.",
-        f"- **Noh: the unshocked inflow is heated by {noh_txt}** (inflow band 0.30 < r < 0.35 "
-        f"at n = 24; the issue asks for 1%){tail_txt}. The plain scheme heats it as much; the "
+        f"- **Noh: in the box of side 2 the unshocked inflow is heated by {noh_txt}** (inflow "
+        f"band 0.30 < r < 0.35 at n = 24; the issue asks for 1%){tail_txt}. The plain scheme "
+        "heats it as much; the "
         "mass remap "
         "did more (6x) until `hydro.remap_mach` left flips in smooth supersonic flow alone "
         "(docs/shocks.md).",
