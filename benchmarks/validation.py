@@ -637,13 +637,18 @@ def _open_problems(res: dict) -> list:
         f"{val('sedov', 'sph', {'n': 32}, 'kinetic_share', '{:.3f}')}; the shock radius R_KE "
         "converges inside 2%). docs/sedov.md has the study: the diagnostic and its exact value "
         "are right, the excess is the memory of the top-hat injection and falls only slowly "
-        "with resolution.",
+        "with resolution; 1% of E is velocity noise that the flip remap's energy restore "
+        "feeds. `hydro.remap_shock = 0.1` (that energy as heat at shocks) gives 0.285 at "
+        "n = 32 but heats the cold Noh inflow twentyfold, so it is off (docs/shocks.md).",
         "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov, Noh "
         "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
         "(neighbours 27 to 50) straddles the SPH kernel's edge when 2h is set by exactly 40 "
         "neighbours, so only ~26 neighbours carry weight: the SPH sound speed comes out 9% low "
         "(0.90-0.91 c_s; with n_neighbours = 64 it is 1.011 c_s at n_x = 16) and the SPH "
-        "Gresho error is large. The SPH numbers on lattice initial conditions carry this "
+        "Gresho error is large. At n_x = 64 the SPH sound-wave run is unstable (the wave grows "
+        "by ~25-30% per period) and its fitted phase speed depends on round-off: 0.884 on the "
+        "machine of 2026-12-16, 0.126 on the AVX2 machine of 2026-12-21, the same code (main "
+        "61e2aa9 gives 0.126 there too). The SPH numbers on lattice initial conditions carry this "
         "handicap; the fair comparisons are the glass rows (noise, the wave on the glass, the "
         "Gresho vortex on a glass).\n"]
 
