@@ -149,28 +149,13 @@ def test_owned_evaluation_is_bitwise_serial(variant, nranks):
 
     ref = _step(ser, state.copy(), serial_eval, dt)
     assert ref[4].n_remapped > 0 or cfg.hydro.flip_remap == "none"
-    shared = _Shared(nranks)
-    results, errors = [None] * nranks, []
 
-    def rank(r):
-        comm = ThreadComm(r, nranks, shared)
-
+    def work(comm):
         def owned_eval(sch, st, vel, carry, k):
             return sch._evaluate_owned(st, vel, carry, tess[k], comm)
-        try:
-            results[r] = _step(make_scheme(cfg), state.copy(), owned_eval, dt)
-        except Exception as exc:            # noqa: BLE001 (reported below)
-            errors.append(exc)
-            shared.barrier.abort()
+        return _step(make_scheme(cfg), state.copy(), owned_eval, dt)
 
-    threads = [threading.Thread(target=rank, args=(r,)) for r in range(nranks)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    if errors:
-        raise errors[0]
-    for r, got in enumerate(results):
+    for r, got in enumerate(_on_ranks(nranks, work)):
         d0, c0, carry, pos, d1, c1 = got
         assert isinstance(d0.mesh, OwnedStarGeometry)
         for which, a, b in (("first", ref[0], d0), ("second", ref[4], d1)):

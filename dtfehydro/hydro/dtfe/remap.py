@@ -322,10 +322,15 @@ def mixing_heat(m0, v0, m1, v1, comp):
     """Per cluster node: the kinetic energy that the transport's mixing of velocities removed
     from its cluster (K0 - K1 >= 0), per unit of the cluster's mass."""
     ncomp = int(comp.max()) + 1
-    k0 = np.bincount(comp, weights=0.5 * m0 * np.einsum("ij,ij->i", v0, v0), minlength=ncomp)
-    k1 = np.bincount(comp, weights=0.5 * m1 * np.einsum("ij,ij->i", v1, v1), minlength=ncomp)
+    k0, k1 = _cluster_kinetic(m0, v0, m1, v1, comp, ncomp)
     mtot = np.bincount(comp, weights=m1, minlength=ncomp)
     return (np.maximum(k0 - k1, 0.0) / mtot)[comp]
+
+
+def _cluster_kinetic(m0, v0, m1, v1, comp, ncomp):
+    """Each cluster's kinetic energy before (m0, v0) and after (m1, v1) the transport."""
+    return tuple(np.bincount(comp, weights=0.5 * m * np.einsum("ij,ij->i", v, v),
+                             minlength=ncomp) for m, v in ((m0, v0), (m1, v1)))
 
 
 def _pressure_part(u, m, v_mass, v_new, sel, comp):
@@ -356,8 +361,7 @@ def restore_kinetic_energy(m0, v0, m1, v1, comp):
     mtot = np.bincount(comp, weights=m1, minlength=ncomp)
     vbar = np.stack([np.bincount(comp, weights=m1 * v1[:, a], minlength=ncomp)
                      for a in range(3)], axis=1) / mtot[:, None]
-    k0 = np.bincount(comp, weights=0.5 * m0 * np.einsum("ij,ij->i", v0, v0), minlength=ncomp)
-    k1 = np.bincount(comp, weights=0.5 * m1 * np.einsum("ij,ij->i", v1, v1), minlength=ncomp)
+    k0, k1 = _cluster_kinetic(m0, v0, m1, v1, comp, ncomp)
     dev = v1 - vbar[comp]
     kdev = np.bincount(comp, weights=0.5 * m1 * np.einsum("ij,ij->i", dev, dev),
                        minlength=ncomp)
