@@ -240,6 +240,37 @@ def test_remap_shock_turns_the_mixing_energy_into_heat_at_a_shock():
     assert heat > 1e-3 * k(m0, v0, sh)                          # the mixing's energy, as heat
     assert abs(k(m0, v0, sh) - k(m1, v1, sh) - heat) < 1e-12 * k(m0, v0, sh)
     assert abs(k(mr, vr, sh) - k(m0, v0, sh)) < 1e-12 * k(m0, v0, sh)   # restored without it
+    ratio = u1[sh] / ur[sh]                  # the heat in proportion to m u: one entropy factor
+    assert ratio.min() > 1.0
+    np.testing.assert_allclose(ratio, ratio[0], rtol=1e-13)
+
+
+def test_remap_shock_heat_leaves_cold_gas_cold():
+    """A shocked cluster holding gas 1e6 times colder than the rest (the gas ahead of a
+    front): the heat raises every node's u by one factor, so the cold nodes gain ~1e6 times
+    less internal energy per unit mass than the hot ones (per unit mass they would gain as
+    much: a pre-shock entropy jump of orders of magnitude); total energy exact."""
+    _, _, before, nodes, comp = _shock_case(-100.0, 0.0, 0.1)
+    rng, t0, t1, vo, vn, *_ = _cluster_setup(-100.0)
+    sh = nodes[comp == 1]
+    cold, hot = sh[: sh.size // 2], sh[sh.size // 2:]
+    m, v, uu = [a.copy() for a in before]
+    uu[cold] *= 1e-6
+    rng2 = np.random.default_rng(7)
+    pos = np.mod(rng2.random((vo.size, 3)) + 0.01 * vo.size ** (-1 / 3)
+                 * rng2.standard_normal((vo.size, 3)), 1.0)
+    kw = dict(cs=np.sqrt(5 / 3 * 2 / 3 * uu), pos=pos, box=np.ones(3),
+              gradv=lambda: np.zeros((vo.size, 3, 3)))
+    ref = [a.copy() for a in (m, v, uu)]
+    mass_remap(*ref, vo, vn, t0.tets, t1.tets, **kw)
+    e0 = np.sum(m * (uu + 0.5 * np.sum(v * v, axis=1)))
+    mass_remap(m, v, uu, vo, vn, t0.tets, t1.tets, shock=0.1, **kw)
+    assert abs(np.sum(m * (uu + 0.5 * np.sum(v * v, axis=1))) - e0) < 1e-13 * e0
+    gain = uu - ref[2]
+    assert np.all(gain[sh] > 0)
+    pure = cold[ref[2][cold] < 1e-3 * np.median(ref[2][hot])]      # still cold after transport
+    assert pure.size > 0
+    assert np.max(gain[pure]) < 1e-3 * np.median(gain[hot])
 
 
 @pytest.mark.parametrize("k_rate, grad_rate", [(-100.0, -100.0), (-0.1, 0.0)])

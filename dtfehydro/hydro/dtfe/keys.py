@@ -29,9 +29,11 @@ KEYS = {
             "sound speed (a shock) turns the kinetic energy the remap's mixing removes into "
             "heat instead of restoring it into the velocity differences (0 = always restore)",
             dim="dimensionless", check=NONNEG, used_by=_DTFE,
-            details="docs/shocks.md: at 0.1 the Sedov kinetic share 0.297 -> 0.279 (n = 16) "
-                    "and 0.292 -> 0.285 (n = 32; exact 0.283), waves, vortices and Sod "
-                    "untouched, but the Noh inflow's entropy A/A0 1.05 -> 21: off by default"),
+            details="docs/shocks.md: the heat goes in proportion to m u (one entropy factor "
+                    "per cluster); at 0.1 the Sedov kinetic share 0.297 -> 0.277 (n = 16) "
+                    "and 0.292 -> 0.286 (n = 32; exact 0.283), Sod untouched, but the Noh "
+                    "pre-shock entropy A/A0 1.1 -> 6.5 (inflow band 1.05 -> 1.13): off by "
+                    "default"),
         Key("remap_fraction", float, 1.0, "fraction f of a flip's pressure jump that the remap "
             "removes (u *= (V_new/V_old)^f); 1 keeps P continuous", dim="dimensionless",
             check=(lambda v: 0 <= v <= 1, "must be in [0, 1]"), used_by=_DTFE),

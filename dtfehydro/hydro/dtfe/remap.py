@@ -37,10 +37,11 @@ fluxes across the faces a mesh motion sweeps).  Here:
    conserved to round-off.  At a shock (``shock`` > 0, :func:`shocked_clusters`) it is heat:
    a cluster with an edge that compresses beyond the linear reconstruction by more than
    ``shock`` times its sound speed keeps the transported velocities, and the kinetic energy
-   the mixing removed is added to its u per unit mass (total energy still exact).  Restored
+   the mixing removed is added to its internal energy in proportion to m u (every node's
+   entropy raised by one factor: :func:`mixing_heat`; total energy still exact).  Restored
    there, it amplifies the velocity differences behind the front into noise: the kinetic
-   share of a Sedov blast comes out 0.297 at n = 16 (exact 0.283; 0.279 with the heat).  Off
-   by default: it heats the cold Noh inflow (docs/shocks.md).
+   share of a Sedov blast comes out 0.297 at n = 16 (exact 0.283; 0.277 with the heat).  Off
+   by default: it still heats the cold Noh inflow ahead of the shock (docs/shocks.md).
 
 The particle masses are no longer all equal after flips; they are checkpointed and written to
 snapshots like any other particle field.
@@ -237,7 +238,7 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
         if u_new is None:
             u_new, m_new = uu / mm, mm
             if heat is not None:
-                u_new = u_new + np.where(heat, mixing_heat(m0, v, mm, vn, comp), 0.0)
+                u_new = u_new * np.where(heat, mixing_heat(m0, v, mm, vn, u_new, comp), 1.0)
             if blocked_nodes is not None:
                 u_new = _pressure_part(u_new, m_new, vol, vstar_new[nodes], blocked_nodes,
                                        comp)
@@ -318,13 +319,25 @@ def shocked_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, kappa, eps=0
     return out[comp]
 
 
-def mixing_heat(m0, v0, m1, v1, comp):
-    """Per cluster node: the kinetic energy that the transport's mixing of velocities removed
-    from its cluster (K0 - K1 >= 0), per unit of the cluster's mass."""
+def mixing_heat(m0, v0, m1, v1, u1, comp):
+    """Per cluster node: the factor 1 + (K0 - K1) / U1 by which the internal energy u1 (after
+    the transport) is raised so that the cluster's internal energy gains the kinetic energy
+    K0 - K1 >= 0 that the transport's mixing of velocities removed (U1 = sum m1 u1 over the
+    cluster).
+
+    Why in proportion to m u, not per unit mass: a cluster at a shock front holds gas already
+    shocked (hot) and gas not yet shocked (cold).  Per unit mass, the cold gas ahead of the
+    front gets as much of the heat as the hot gas behind it; in a cold inflow (the Noh
+    problem, u ~ 1e-6) that is a pre-shock entropy jump of many orders (the inflow's median
+    A/A0 21 at n = 24).  In proportion to m u every node's entropy rises by the same factor,
+    and the heat goes where the shock has put its heat already (Noh inflow 1.13, the Sedov
+    kinetic share at n = 16 0.277 against 0.279 per unit mass; docs/shocks.md)."""
     ncomp = int(comp.max()) + 1
     k0, k1 = _cluster_kinetic(m0, v0, m1, v1, comp, ncomp)
-    mtot = np.bincount(comp, weights=m1, minlength=ncomp)
-    return (np.maximum(k0 - k1, 0.0) / mtot)[comp]
+    utot = np.bincount(comp, weights=m1 * u1, minlength=ncomp)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(utot > 0, 1.0 + np.maximum(k0 - k1, 0.0) / utot, 1.0)
+    return f[comp]
 
 
 def _cluster_kinetic(m0, v0, m1, v1, comp, ncomp):
