@@ -438,6 +438,26 @@ _TEST_NAME = {"mass_below_1000": "the cold-mass test", "volume_warm": "the warm-
               "contrast": "the contrast test"}
 
 
+def compare_tables(comp: dict) -> list[str]:
+    """The page's two `compare` tables (sectors; maxima and counts above 10 <rho>), one row per
+    sector of every compare result in ``comp`` (values of :func:`compare_at` with a label)."""
+    L = ["| snapshot | sector | particles | fraction | median rho_DTFE/rho_SPH | 16-84% spread "
+         "| median rho_SPH/<rho> |", "|---|---|---|---|---|---|---|"]
+    for c in comp.values():
+        for k, r in sorted(c["sec"].items()):
+            L.append(f"| {c['label']} | {k} | {r['count']} | {r['fraction']:.3f} | "
+                     f"{_fmt(r.get('median_ratio'), '{:.3f}')} | "
+                     f"{_fmt(r.get('p16_ratio'), '{:.3f}')} - "
+                     f"{_fmt(r.get('p84_ratio'), '{:.3f}')} | "
+                     f"{_fmt(r.get('median_rho_sph_over_mean'), '{:.3g}')} |")
+    L += ["", "| snapshot | max rho_SPH/<rho> | max rho_DTFE/<rho> | particles with rho_SPH > "
+          "10 <rho> | particles with rho_DTFE > 10 <rho> |", "|---|---|---|---|---|"]
+    for c in comp.values():
+        L.append(f"| {c['label']} | {c['sph_max']:.3g} | {c['dtfe_max']:.3g} | "
+                 f"{c['n_sph_above10']} | {c['n_dtfe_above10']} |")
+    return L + [""]
+
+
 def write_page(path: Path, paths, stats, comp, first4, shown, strict: bool = True):
     L = []
     add = L.append
@@ -606,23 +626,7 @@ def write_page(path: Path, paths, stats, comp, first4, shown, strict: bool = Tru
                                    f"{MIN_SECTOR_FRACTION:.1%} of the particles up to the "
                                    f"run's end (last counts {', '.join(map(str, c4 or []))})"))
     add("")
-    add("| snapshot | sector | particles | fraction | median rho_DTFE/rho_SPH | 16-84% spread "
-        "| median rho_SPH/<rho> |")
-    add("|---|---|---|---|---|---|---|")
-    for key, c in comp.items():
-        for k, r in sorted(c["sec"].items()):
-            add(f"| {c['label']} | {k} | {r['count']} | {r['fraction']:.3f} | "
-                f"{_fmt(r.get('median_ratio'), '{:.3f}')} | "
-                f"{_fmt(r.get('p16_ratio'), '{:.3f}')} - {_fmt(r.get('p84_ratio'), '{:.3f}')} | "
-                f"{_fmt(r.get('median_rho_sph_over_mean'), '{:.3g}')} |")
-    add("")
-    add("| snapshot | max rho_SPH/<rho> | max rho_DTFE/<rho> | particles with rho_SPH > 10 <rho> "
-        "| particles with rho_DTFE > 10 <rho> |")
-    add("|---|---|---|---|---|")
-    for key, c in comp.items():
-        add(f"| {c['label']} | {c['sph_max']:.3g} | {c['dtfe_max']:.3g} | {c['n_sph_above10']} | "
-            f"{c['n_dtfe_above10']} |")
-    add("")
+    L.extend(compare_tables(comp))
     add("Figures: the seed's Fig. 5.1 (a: the particles of a 0.005 kpc slice; b, c: SPH and "
         "DTFE density slices through its middle on one n_H scale; d: rho_DTFE/rho_SPH against "
         "rho_SPH/<rho>, a 2-D histogram of the particle counts with the sector medians) and "
