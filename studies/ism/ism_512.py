@@ -34,9 +34,6 @@ import ism_study as S  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMES = (0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0)
-COLS = ("mass_below_1000", "volume_warm", "contrast", "T_median_warm", "mass_cold",
-        "n_clumps")
-
 
 def refresh_summary(run: Path) -> None:
     """ism_study.run_stats's cache (<run>/ism_summary.json), filled one snapshot at a time: the

@@ -198,13 +198,18 @@ def test_remap_mach_remaps_at_a_shock():
         np.testing.assert_allclose(a[nodes], r[nodes], rtol=1e-12)
 
 
+def _shock_positions(n):
+    """The positions _shock_case gives its clusters' velocity fields (seeded)."""
+    rng = np.random.default_rng(7)
+    p0 = rng.random((n, 3))
+    return np.mod(p0 + 0.01 * n ** (-1 / 3) * rng.standard_normal((n, 3)), 1.0)
+
+
 def _shock_case(k_rate, grad_rate, shock):
     """_cluster_setup's fields with cluster 1 given v = k_rate (x - x_c) and star gradients
     grad_rate * I; the remap with remap_shock = ``shock`` and the one without (shock 0)."""
     rng, t0, t1, vo, vn, mass, vel, u, nodes, comp = _cluster_setup(k_rate)
-    rng2 = np.random.default_rng(7)
-    p0 = rng2.random((vo.size, 3))
-    pos = np.mod(p0 + 0.01 * vo.size ** (-1 / 3) * rng2.standard_normal((vo.size, 3)), 1.0)
+    pos = _shock_positions(vo.size)
     mem = nodes[comp == 1]
     d = pos[mem] - pos[mem[0]]
     d -= np.round(d)
@@ -251,15 +256,12 @@ def test_remap_shock_heat_leaves_cold_gas_cold():
     less internal energy per unit mass than the hot ones (per unit mass they would gain as
     much: a pre-shock entropy jump of orders of magnitude); total energy exact."""
     _, _, before, nodes, comp = _shock_case(-100.0, 0.0, 0.1)
-    rng, t0, t1, vo, vn, *_ = _cluster_setup(-100.0)
+    _, t0, t1, vo, vn, *_ = _cluster_setup(-100.0)
     sh = nodes[comp == 1]
     cold, hot = sh[: sh.size // 2], sh[sh.size // 2:]
     m, v, uu = [a.copy() for a in before]
     uu[cold] *= 1e-6
-    rng2 = np.random.default_rng(7)
-    pos = np.mod(rng2.random((vo.size, 3)) + 0.01 * vo.size ** (-1 / 3)
-                 * rng2.standard_normal((vo.size, 3)), 1.0)
-    kw = dict(cs=np.sqrt(5 / 3 * 2 / 3 * uu), pos=pos, box=np.ones(3),
+    kw = dict(cs=np.sqrt(5 / 3 * 2 / 3 * uu), pos=_shock_positions(vo.size), box=np.ones(3),
               gradv=lambda: np.zeros((vo.size, 3, 3)))
     ref = [a.copy() for a in (m, v, uu)]
     mass_remap(*ref, vo, vn, t0.tets, t1.tets, **kw)
