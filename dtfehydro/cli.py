@@ -162,7 +162,7 @@ def cmd_run(args) -> int:
     if comm.rank > 0:      # MPI: rank 0 makes the initial state (below), the others receive it
         sim = Simulation(cfg, comm.idle_bcast(None), None)
         sim.run()
-        return sim.exit_code
+        return _exit_code(sim)
     # the run directory is locked and the fresh-run policy applied before the initial
     # conditions are made (dtfehydro.io.lock, .rundir); Simulation.run takes the lock again
     with RunDirLock(outdir):
@@ -177,7 +177,7 @@ def cmd_run(args) -> int:
         sim = Simulation(cfg, state, outdir)
         sim.overwrite = args.overwrite
         sim.run()
-    return getattr(sim, "exit_code", 0)
+    return _exit_code(sim)
 
 
 def _world():
@@ -201,7 +201,7 @@ def cmd_restart(args) -> int:
                                                            or s.step >= r.max_steps):
             return 0
         sim.run()
-        return sim.exit_code
+        return _exit_code(sim)
     # the lock is taken before the checkpoints are looked at (dtfehydro.io.lock); the choice
     # is by validity and lineage, each file validated in a child process first
     with RunDirLock(run_dir):
@@ -217,7 +217,20 @@ def cmd_restart(args) -> int:
         log.info("restart %r from %s (t = %g, step %d)", sim.cfg.run.name, ckpt.path,
                  ckpt.state.t, ckpt.state.step)
         sim.run()
-    return sim.exit_code
+    return _exit_code(sim)
+
+
+# a run that stopped early on a signal the ranks agreed on (SIGTERM, SIGINT: checkpoint
+# written, exit code 128 + signal) is not a failure: under MPI the ranks wait for each other
+# and exit with that code, instead of aborting the job (docs/parallel.md)
+_CLEAN_STOP = {"rc": None}
+
+
+def _exit_code(sim) -> int:
+    rc = getattr(sim, "exit_code", 0)
+    if rc != 0 and getattr(sim, "stop_reason", None) is not None:
+        _CLEAN_STOP["rc"] = rc
+    return rc
 
 
 def _finished(sim, run_dir) -> bool:
@@ -418,6 +431,9 @@ def main(argv=None) -> int:
     finally:
         quiet = sys.stderr
         sys.stdout, sys.stderr = saved
+    if rc != 0 and rc == _CLEAN_STOP["rc"]:
+        comm.barrier()                 # a stop every rank agreed on: rank 0 may still be
+        return rc                      # writing the end snapshot; no abort
     if rc != 0:
         if comm.rank > 0:
             time.sleep(2.0)            # a failure of every rank is reported by rank 0's abort

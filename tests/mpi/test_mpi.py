@@ -206,6 +206,48 @@ def test_dead_rank_takes_the_job_down(mpi, serial, tmp_path, how):
     assert_bitwise({k: v for k, v in ref.items() if k in got}, got, "restart after a dead rank")
 
 
+
+TERM = """
+import os, signal, sys, time
+from dtfehydro.parallel import world
+from dtfehydro.driver import simulation
+_step, _snap = simulation.Simulation.step, simulation.Simulation.write_snapshot
+def step(self, dt):
+    if self.state.step == 5:
+        os.kill(os.getpid(), signal.SIGTERM)    # what scancel does: every task gets it
+    _step(self, dt)
+def write_snapshot(self, path=None):
+    if self.stop_reason is not None and world().rank == 0:
+        time.sleep(4.0)                       # a slow end snapshot (a large run)
+    return _snap(self, path)
+simulation.Simulation.step = step
+simulation.Simulation.write_snapshot = write_snapshot
+from dtfehydro.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_sigterm_on_every_rank_stops_cleanly(mpi, serial, tmp_path):
+    """SIGTERM to every rank in step 5 (a batch system's cancel): the ranks agree to stop, the
+    checkpoint of step 6 and the end snapshot are written (rank 0 is made slow at the
+    snapshot, longer than a failing rank waits before it aborts), and the job exits with
+    128 + 15 without an MPI abort; a restart continues to the serial run bitwise."""
+    script = tmp_path / "term.py"
+    script.write_text(TERM)
+    out = tmp_path / "run"
+    r = mpi(2, run_args("sod-dtfe", out), timeout=300, python_args=(str(script),))
+    assert r.returncode == 143, r.stderr[-2000:]
+    assert "abort" not in r.stderr.lower(), r.stderr[-2000:]
+    assert [p.name for p in (out / "checkpoints").glob("checkpoint_*.h5")] == \
+        ["checkpoint_000006.h5"]
+    assert not list(out.glob("*.tmp")), list(out.glob("*.tmp"))
+    assert read_snapshot(sorted(out.glob("snapshot_*.h5"))[-1])["step"] == 6
+    assert main(["-q", "restart", str(out)]) == 0
+    got = read_run(out)
+    ref = serial("sod-dtfe")
+    assert_bitwise({k: v for k, v in ref.items() if k in got}, got, "restart after SIGTERM")
+    assert got.keys() == ref.keys()
+
 TESS = """
 import sys
 import numpy as np
