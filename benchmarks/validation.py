@@ -336,7 +336,9 @@ def _plots(res: dict) -> None:
         re = np.linspace(1e-3, 0.5, 400)
         t = res["noh"][0]["t"]
         rho_ex = np.where(re < t / 3, 64.0, (1 + t / re) ** 2)
-        shown = [r for r in res["noh"] if r["n"] == max(q["n"] for q in res["noh"])]
+        n_max = max(q["n"] for q in res["noh"])
+        shown = [r for r in res["noh"] if r.get("label", str(r["n"])) in
+                 (str(n_max), f"{n_max}, remap_shock 0 (the default before 2026-12-22)")]
         for r in shown:
             rr, rho, vr = (np.array(v) for v in r["profile"][:3])
             lab = f"{_m(r)}, n = {r.get('label', r['n'])}"
@@ -457,15 +459,17 @@ def _row_value(res, key, method, match, field, variant=None):
 
 
 SUMMARY = [
-    ("Noh 3D, n = 16 (N = 8192), t = 0.6: plateau density (exact 64)", "noh", {"n": 16},
+    ("Noh 3D, n = 20 (N = 16,000), t = 0.6: plateau density (exact 64)", "noh", {"n": 20},
      "plateau_rho", "{:.1f}", _closer(64.0)),
-    ("Noh 3D, n = 24 (N = 27,648): plateau density (exact 64)", "noh", {"n": 24},
+    ("Noh 3D, n = 30 (N = 54,000): plateau density (exact 64)", "noh", {"n": 30},
      "plateau_rho", "{:.1f}", _closer(64.0)),
-    ("Noh 3D, n = 24: inflow entropy A/A0, 0.30 < r < 0.35 (median; exact 1)", "noh",
-     {"n": 24}, "inflow_A", "{:.3g}", _log_closer(1.0)),
-    ("Noh 3D, n = 24: pre-shock density / exact", "noh", {"n": 24}, "preshock_rho",
+    ("Noh 3D, n = 30: inflow entropy A/A0, 0.30 < r < 0.35 (median; exact 1)", "noh",
+     {"n": 30}, "inflow_A", "{:.4g}", _log_closer(1.0)),
+    ("Noh 3D, n = 30: pre-shock entropy A/A0, 0.25 < r < 0.35 (median; exact 1)", "noh",
+     {"n": 30}, "preshock_A", "{:.4g}", _log_closer(1.0)),
+    ("Noh 3D, n = 30: pre-shock density / exact", "noh", {"n": 30}, "preshock_rho",
      "{:.3f}", _closer(1.0)),
-    ("Noh 3D, n = 24: pre-shock v_r (exact -1)", "noh", {"n": 24}, "preshock_vr",
+    ("Noh 3D, n = 30: pre-shock v_r (exact -1)", "noh", {"n": 30}, "preshock_vr",
      "{:.3f}", _closer(-1.0)),
     ("Sod, n_x = 64: L1(rho)", "sod", {"n_x": 64}, "L1_rho", "{:.4f}", _LOWER),
     ("Sod, n_x = 128: L1(rho)", "sod", {"n_x": 128}, "L1_rho", "{:.4f}", _LOWER),
@@ -533,7 +537,7 @@ def _summary(res: dict) -> list:
         import validation_sqkh as sq
         sqkh_rows = [r for r in sq.table(res)[2:] if not r.rstrip().endswith("| |")]
     for title, key, match in (("Sod, n_x = 64: s/step", "sod", {"n_x": 64}),
-                              ("Noh, n = 16: s/step", "noh", {"n": 16}),
+                              ("Noh, n = 20: s/step", "noh", {"n": 20}),
                               ("Sedov, n = 16: s/step", "sedov", {"n": 16})):
         d, s_ = (_row_value(res, key, m, match, "wall_per_step") for m in ("dtfe", "sph"))
         if d is not None and s_ is not None:
@@ -542,7 +546,7 @@ def _summary(res: dict) -> list:
         return []
     out = ["## DTFE and SPH side by side\n",
            "Same initial conditions and N; DTFE in its default configuration (the mass flip "
-           "remap with `remap_mach = 1`, the `edge_limited` viscosity with its expansion term "
+           "remap with `remap_mach = 1` and `remap_shock = 0.1`, the `edge_limited` viscosity with its expansion term "
            "(tapered below 0.005 c_s) and the Balsara factor; the Sedov deck: the "
            "Delaunay-edge viscosity `edge`), SPH with 40 neighbours and Monaghan (1992) "
            "viscosity (alpha = 1, beta = 2) with the Balsara switch. \"better\": the value "
@@ -579,29 +583,22 @@ def _open_problems(res: dict) -> list:
                         f"{wr[('sph', c)]['phase_speed']:.4f}, "
                         f"{wr[('sph', c)]['damping_per_period']:.1%})"
                         for c in (24, 48) if ("dtfe", c) in wr and ("sph", c) in wr) or "?"
-    inflow = val("noh", "dtfe", {"n": 24}, "inflow_A", "{:.3f}")
-    noh_txt = "?" if inflow == "?" else f"{(float(inflow) - 1):.0%} in entropy"
-    tails = {}
-    for r in res.get("noh", []):       # the heated tail of the band (from the stored profile)
-        if r["n"] == 24 and len(r.get("profile", ())) > 3:
-            rr, A = np.array(r["profile"][0]), np.array(r["profile"][3])
-            m = (rr > 0.30) & (rr < 0.35)
-            tails[(r["method"], r["label"])] = ((A[m] > 2).mean(), np.percentile(A[m], 90))
-    d_t, p_t = tails.get(("dtfe", "24")), tails.get(("dtfe", "24, plain (no remap)"))
-    tail_txt = ("" if d_t is None or p_t is None else
-                f" in the median; {d_t[0]:.0%} of the band's particles carry A/A0 > 2 (90th "
-                f"percentile {d_t[1]:.0f}; the plain scheme {p_t[0]:.0%}, {p_t[1]:.0f}; SPH: all, "
-                "at ~6e3), in streaks of constant A across r that the entropy panel of the "
-                "figure shows, within ~25 degrees of the axes, where the gap that opens at the "
-                "box faces has reached r = 1 - t = 0.4; at t = 0.45, with the band 0.15 ahead of "
-                "the shock and the gap edge at 0.55, the median is 0.999 and none is above 2 "
-                "(`python studies/shocks/noh_inflow.py 0.45`, docs/shocks.md): the box, not the "
-                "inflow, is the limit at t = 0.6")
-    big = [r for r in res.get("noh", []) if r["method"] == "dtfe" and r["n"] == 30]
-    if big:
-        tail_txt += (f"; in a box of side 2.5 at the same spacing (N = {big[0]['N']}, the gap "
-                     f"edge at r = 0.65) the band's median A/A0 is {big[0]['inflow_A']:.3f}, "
-                     f"the plateau {big[0]['plateau_rho']:.1f}")
+    noh_rows = {r["label"]: r for r in res.get("noh", []) if r["method"] == "dtfe"}
+    inflow = noh_rows.get("30", {}).get("inflow_A")
+    noh_item = []
+    if inflow is None or abs(inflow - 1) > 0.01:
+        noh_item = [f"- **Noh: the unshocked inflow is heated** (inflow band 0.30 < r < 0.35 at "
+                    f"n = 30, median A/A0 {'?' if inflow is None else f'{inflow:.3f}'}; the "
+                    "issue asks for 1%; docs/shocks.md)."]
+    share_v = _row_value(res, "sedov", "dtfe", {"n": 32}, "kinetic_share")
+    sedov_item = []
+    if share_v is None or share_v > 0.29:
+        sedov_item = [
+            f"- **Sedov: too much of the blast energy is kinetic** (DTFE {share} at n = 32 "
+            "against the issue's 0.29, exact 0.283, SPH "
+            f"{val('sedov', 'sph', {'n': 32}, 'kinetic_share', '{:.3f}')}). docs/sedov.md "
+            "has the study; `hydro.remap_shock` (docs/shocks.md) turns the flip remap's "
+            "mixing energy at shocks into heat."]
     return [
         "## Known open problems\n",
         f"- **Sod at n_x = 64: the DTFE density error is in the rarefaction.** L1(rho) is "
@@ -625,21 +622,10 @@ def _open_problems(res: dict) -> list:
         f"wavelength; {res_txt}): at 12 cells the phase error is the DTFE scheme's own "
         "dispersion (the BCC lattice at 12 cells: 0.981 c_s, no flips; 0.989 at 16, 0.997 "
         "at 32: second order), not the flips; SPH on the glass has less dispersion at equal "
-        "N. The damping criterion (<= 2% per period) holds from 24 cells per wavelength.",
-        f"- **Noh: in the box of side 2 the unshocked inflow is heated by {noh_txt}** (inflow "
-        f"band 0.30 < r < 0.35 at n = 24; the issue asks for 1%){tail_txt}. The plain scheme "
-        "heats it as much; the "
-        "mass remap "
-        "did more (6x) until `hydro.remap_mach` left flips in smooth supersonic flow alone "
-        "(docs/shocks.md).",
-        f"- **Sedov: too much of the blast energy is kinetic** (DTFE {share} at n = 32 against "
-        "the issue's 0.29, exact 0.283, SPH "
-        f"{val('sedov', 'sph', {'n': 32}, 'kinetic_share', '{:.3f}')}; the shock radius R_KE "
-        "converges inside 2%). docs/sedov.md has the study: the diagnostic and its exact value "
-        "are right, the excess is the memory of the top-hat injection and falls only slowly "
-        "with resolution; 1% of E is velocity noise that the flip remap's energy restore "
-        "feeds. `hydro.remap_shock = 0.1` (that energy as heat at shocks) gives 0.285 at "
-        "n = 32 but heats the cold Noh inflow twentyfold, so it is off (docs/shocks.md).",
+        "N. The damping criterion (<= 2% per period) holds from 24 cells per wavelength. "
+        "A sharpened star volume removes the dispersion on the lattice (1.001 c_s at 12 "
+        "cells) but damps the glass wave 3-6 times more (docs/dispersion.md).",
+        *noh_item, *sedov_item,
         "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov, Noh "
         "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
         "(neighbours 27 to 50) straddles the SPH kernel's edge when 2h is set by exactly 40 "
@@ -659,12 +645,17 @@ def write_page(res: dict) -> None:
              "Generated by `python benchmarks/validation.py` from the project's own runs "
              "(numbers in docs/validation_results.json, figures in docs/figures/). DTFE mode "
              "in its default configuration (issue 12: the mass flip remap, left alone in smooth "
-             "supersonic flow (`hydro.remap_mach = 1`), no regularisation, "
+             "supersonic flow (`hydro.remap_mach = 1`), its mixing energy turned into heat at "
+             "shocks (`hydro.remap_shock = 0.1`, since 2026-12-22), no regularisation, "
              "the `edge_limited` viscosity with its expansion term and the Balsara factor; the "
              "Sedov deck: the Delaunay-edge viscosity `edge`) unless a row says otherwise; the \"previous "
              "default\" rows are the pressure remap with regularise 0.5 and edge_limited "
              "without its expansion term or the Balsara factor. Wall times: this 2-core machine, "
-             "shared; indicative only.\n",
+             "shared; indicative only. The noise sections (the glass at rest, the waves on "
+             "glasses, the energy convergence) are from the run of 2026-12-21, before "
+             "`remap_shock = 0.1`: their DTFE rows with the mass remap were rerun with it on "
+             "2026-12-22 and agree to every digit stored (no flip cluster there has a "
+             "shock-like edge).\n",
              "The exact properties (round-off conservation of momentum, zero torque per "
              "tetrahedron, zero acceleration under uniform pressure, sum of star volumes = 4 "
              "box volumes, exact uniform density on BCC, kernels equal to their NumPy twins) "
@@ -705,19 +696,29 @@ def write_page(res: dict) -> None:
     if "noh" in res:
         parts += ["## Noh implosion (3D)\n",
                   "problems/noh.toml: cold gas (rho 1, P 1e-6, gamma 5/3) streaming in at |v| = 1 "
-                  "onto the centre of a periodic box of side 2 (BCC n^3 cells), t = 0.6: exact "
-                  "shock at r = 0.2 with density 64 behind it, the inflow on its initial adiabat "
-                  "with density (1 + t/r)^2. Plateau: median density at r < 0.15; pre-shock: "
-                  "0.25 < r < 0.35 (A = P / rho^gamma over its initial value); inflow: "
-                  "0.30 < r < 0.35, the gas at least ~3 compressed spacings ahead of the shock "
-                  "at n = 24 (at n = 16 both bands lie inside the smeared shock, whose heating "
-                  "they measure). `remap_mach 0`: the mass remap also in the supersonic inflow "
-                  "(the default before `hydro.remap_mach`); plain: no remap.\n",
+                  "onto the centre of a periodic box of side 2.5 (BCC n^3 cells; the deck: n = 30, "
+                  "N = 54,000), t = 0.6: exact shock at r = 0.2 with density 64 behind it, the "
+                  "inflow on its initial adiabat with density (1 + t/r)^2. Plateau: median "
+                  "density at r < 0.15; pre-shock: 0.25 < r < 0.35 (A = P / rho^gamma over its "
+                  "initial value); inflow: 0.30 < r < 0.35, the gas at least ~3 compressed "
+                  "spacings ahead of the shock at n = 30 (at n = 20 both bands lie inside the "
+                  "smeared shock, whose heating they measure). DTFE: the default scheme with "
+                  "`hydro.remap_shock = 0.1` (the default since 2026-12-22); `remap_shock 0`: "
+                  "the default before; `remap_mach 0`: the mass remap also in the supersonic "
+                  "inflow; plain: no remap. The rows `box side 2`: the deck's box before "
+                  "2026-12-22, at the same spacing (n = 24): there the gap that opens at the box "
+                  "faces has reached r = box_half - t = 0.4 along the axes at t = 0.6, and the gas "
+                  "streaming past its edge heats the inflow band (docs/shocks.md, the Noh "
+                  "section); in the box of side 2.5 the edge is at 0.65. The DTFE rows with "
+                  "`remap_shock` (n = 20, 30, remap_mach 0, box side 2) were rerun on "
+                  "2026-12-22 with the cold-cluster cap (`remap.HEAT_FACTOR_MAX`) beside a "
+                  "2-rank MPI run on the same two cores: their s/step is ~1.5x what the "
+                  "machine gives alone (n = 30 before the cap: 0.678).\n",
                   _table(res["noh"], [("method", _m), ("n", lambda r: r.get("label", str(r["n"]))),
                                       ("N", g("N", "{}")),
                                       ("plateau rho", g("plateau_rho", "{:.1f}")),
-                                      ("pre-shock A/A0", g("preshock_A", "{:.3g}")),
-                                      ("inflow A/A0", g("inflow_A", "{:.3g}")),
+                                      ("pre-shock A/A0", g("preshock_A", "{:.4g}")),
+                                      ("inflow A/A0", g("inflow_A", "{:.4g}")),
                                       ("pre-shock rho/exact", g("preshock_rho", "{:.3f}")),
                                       ("pre-shock v_r", g("preshock_vr", "{:.3f}")),
                                       ("steps", g("steps", "{}")),
@@ -878,13 +879,17 @@ def main(argv=None):
                           "64, plain (no remap, compression-only viscosity)"),
                       sod(64, SPH), sod(128, SPH)]
     if "noh" in which:
-        new["noh"] = [noh(16), noh(24),
-                      noh(24, ["hydro.remap_mach=0"], "24, remap_mach 0 (remap everywhere)"),
-                      noh(24, ["hydro.flip_remap=none"], "24, plain (no remap)"),
-                      # the same spacing in a box of side 2.5: the gap that opens at the box
-                      # faces (r = box_half - t along the axes) stays 0.3 away from the band
-                      noh(30, ["problem.box_half=1.25"], "30, box side 2.5 (n = 24's spacing)"),
-                      noh(16, SPH), noh(24, SPH)]
+        new["noh"] = [noh(20), noh(30),
+                      noh(30, ["hydro.remap_shock=0"], "30, remap_shock 0 (the default before "
+                                                        "2026-12-22)"),
+                      noh(30, ["hydro.remap_mach=0"], "30, remap_mach 0 (remap everywhere)"),
+                      noh(30, ["hydro.flip_remap=none"], "30, plain (no remap)"),
+                      # the same spacing in the deck's earlier box of side 2: the gap that
+                      # opens at the box faces (r = box_half - t along the axes) reaches 0.4
+                      noh(24, ["problem.box_half=1.0"], "24, box side 2 (n = 30's spacing)"),
+                      noh(24, ["problem.box_half=1.0", "hydro.remap_shock=0"],
+                          "24, box side 2, remap_shock 0"),
+                      noh(20, SPH), noh(30, SPH)]
     if "sedov" in which:
         new["sedov"] = [sedov(12), sedov(16), sedov(32),
                         sedov(16, ["viscosity.model=edge_limited"], "16, edge_limited"),

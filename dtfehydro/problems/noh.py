@@ -12,10 +12,13 @@ streams apart and a gap opens, whose edge moves inwards at |v| = 1 and carries t
 uniform-inflow solution with it (cold gas: nothing travels ahead of the edge).  The gas
 between the gap and the shock is the exact inflow as long as the gap has not reached the
 region that is analysed: with the default box_half = 1 the gap edge is at r = 1 - t along the
-axes (0.4 at t = 0.6, twice the shock radius).  exact() is valid for r < box_half - t.
+axes (0.4 at t = 0.6, twice the shock radius), and the gas streaming past it heats the inflow
+at r > 0.3 (docs/shocks.md); the deck uses box_half = 1.25 (edge at r = 0.65).  exact() is
+valid for r < box_half - t.
 
 Particles: a BCC lattice of n^3 cells (N = 2 n^3; offset 0.25, so no particle sits at the
-centre) or a DTFE-relaxed glass of the same N.  The deck's N = 27,648 is n = 24.
+centre) or a DTFE-relaxed glass of the same N.  The deck's N = 54,000 is n = 30 (box_half
+1.25: the spacing of n = 24 in the box of side 2).
 """
 from __future__ import annotations
 
@@ -28,7 +31,7 @@ NAME = "noh"
 T_END = 0.6      # the shock at r = 0.2 (problems/noh.toml)
 OUTPUT = {"snapshot_dt": 0.1}
 PARAMS = {
-    "n": 12,               # BCC cells per side (N = 2 n^3; the deck: 24)
+    "n": 12,               # BCC cells per side (N = 2 n^3; the deck: 30)
     "box_half": 1.0,       # half side of the periodic box (centre at box_half)
     "p0": 1e-6,            # initial pressure (rho0 = 1): a cold inflow
     "lattice": "bcc",      # "bcc" | "glass"

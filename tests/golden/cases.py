@@ -28,7 +28,7 @@ SMALL = {
 }
 # decks added after the golden files of SMALL were written: DTFE (current default) and SPH
 NEW_DECKS = {
-    "noh": ["problem.n=4"],
+    "noh": ["problem.n=4", "problem.box_half=1.0"],   # (the deck's box until 2026-12-22)
     "square": ["problem.n=8"],
     "kelvin_helmholtz": ["problem.n=8", "problem.n_z=2"],   # (the deck's n_z was 2)
 }

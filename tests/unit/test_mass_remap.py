@@ -230,7 +230,7 @@ def test_remap_shock_turns_the_mixing_energy_into_heat_at_a_shock():
     """remap_shock: the cluster with an unpredicted supersonic compression (a shock front)
     keeps the transported velocities and gets the kinetic energy the mixing removed as heat;
     total energy and momentum exact; the subsonic clusters exactly as without it."""
-    new, ref, before, nodes, comp = _shock_case(-100.0, 0.0, 0.1)
+    new, ref, before, nodes, comp = _shock_case(-30.0, 0.0, 0.1)
     (m1, v1, u1), (mr, vr, ur), (m0, v0, u0) = new, ref, before
     sh, rest = nodes[comp == 1], nodes[comp != 1]
     np.testing.assert_array_equal(m1, mr)                      # the same mass transport
@@ -250,13 +250,27 @@ def test_remap_shock_turns_the_mixing_energy_into_heat_at_a_shock():
     np.testing.assert_allclose(ratio, ratio[0], rtol=1e-13)
 
 
+def test_remap_shock_restores_where_the_mixing_energy_exceeds_the_internal_energy():
+    """A shock-like cluster whose mixing removes more kinetic energy than its whole internal
+    energy (cold supersonic flow: the Noh inflow, where c_s ~ 0 makes any reconstruction
+    error a shock-like edge) is not heated: the kinetic energy goes back into the velocity
+    differences, bitwise as without remap_shock."""
+    new, ref, before, nodes, comp = _shock_case(-100.0, 0.0, 0.1)
+    m0, v0, u0 = before
+    sh = nodes[comp == 1]
+    k0 = 0.5 * np.sum(m0[sh] * np.sum(v0[sh] ** 2, axis=1))
+    assert k0 > np.sum(m0[sh] * u0[sh])               # the case is the cold one
+    for a, r in zip(new, ref):
+        np.testing.assert_array_equal(a, r)
+
+
 def test_remap_shock_heat_leaves_cold_gas_cold():
     """A shocked cluster holding gas 1e6 times colder than the rest (the gas ahead of a
     front): the heat raises every node's u by one factor, so the cold nodes gain ~1e6 times
     less internal energy per unit mass than the hot ones (per unit mass they would gain as
     much: a pre-shock entropy jump of orders of magnitude); total energy exact."""
-    _, _, before, nodes, comp = _shock_case(-100.0, 0.0, 0.1)
-    _, t0, t1, vo, vn, *_ = _cluster_setup(-100.0)
+    _, _, before, nodes, comp = _shock_case(-10.0, 0.0, 0.1)
+    _, t0, t1, vo, vn, *_ = _cluster_setup(-10.0)
     sh = nodes[comp == 1]
     cold, hot = sh[: sh.size // 2], sh[sh.size // 2:]
     m, v, uu = [a.copy() for a in before]

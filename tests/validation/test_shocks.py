@@ -15,7 +15,7 @@ pytestmark = pytest.mark.slow
 def _noh(tmp_path, name, *sets):
     out = tmp_path / name
     args = [sys.executable, "-m", "dtfehydro.cli", "-q", "run", str(ROOT / "problems/noh.toml"),
-            "--output", str(out), "--set", "problem.n=12", "--set", "output.snapshot_dt=0.6"]
+            "--output", str(out), "--set", "problem.n=15", "--set", "output.snapshot_dt=0.6"]
     for s in sets:
         args += ["--set", s]
     subprocess.run(args, check=True)
@@ -23,7 +23,8 @@ def _noh(tmp_path, name, *sets):
 
 
 def test_noh_edge_limited_beats_sph(tmp_path):
-    """N = 3456: the limited edge viscosity forms the rho = 64 shock better than SPH mode and
+    """N = 6750 (n = 15 in the deck's box of side 2.5: the spacing of n = 12 in the former box
+    of side 2): the limited edge viscosity forms the rho = 64 shock better than SPH mode and
     keeps the inflow moving at the exact speed (docs/shocks.md)."""
     el = _noh(tmp_path, "el", "viscosity.model=edge_limited")
     sph = _noh(tmp_path, "sph", "hydro.method=sph")

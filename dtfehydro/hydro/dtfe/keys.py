@@ -24,16 +24,16 @@ KEYS = {
             dim="dimensionless", check=NONNEG, used_by=_DTFE,
             details="docs/shocks.md (the Noh inflow); default 1 since the third issue-12 "
                     "session (0 before)"),
-        Key("remap_shock", float, 0.0, "mass remap: a flip cluster with an edge that "
+        Key("remap_shock", float, 0.1, "mass remap: a flip cluster with an edge that "
             "compresses beyond the linear reconstruction by more than remap_shock times its "
             "sound speed (a shock) turns the kinetic energy the remap's mixing removes into "
             "heat instead of restoring it into the velocity differences (0 = always restore)",
             dim="dimensionless", check=NONNEG, used_by=_DTFE,
             details="docs/shocks.md: the heat goes in proportion to m u (one entropy factor "
-                    "per cluster); at 0.1 the Sedov kinetic share 0.297 -> 0.277 (n = 16) "
-                    "and 0.292 -> 0.286 (n = 32; exact 0.283), Sod untouched, but the Noh "
-                    "pre-shock entropy A/A0 1.1 -> 6.5 (inflow band 1.05 -> 1.13): off by "
-                    "default"),
+                    "per cluster); 0.1 against 0: the Sedov kinetic share 0.297 -> 0.277 "
+                    "(n = 16) and 0.292 -> 0.286 (n = 32; exact 0.283), Sod untouched, the "
+                    "Noh inflow (box of side 2.5) A/A0 1.003 and plateau 55 (58 at 0); "
+                    "default 0.1 since the fifth issue-12 session (0 before)"),
         Key("remap_fraction", float, 1.0, "fraction f of a flip's pressure jump that the remap "
             "removes (u *= (V_new/V_old)^f); 1 keeps P continuous", dim="dimensionless",
             check=(lambda v: 0 <= v <= 1, "must be in [0, 1]"), used_by=_DTFE),

@@ -40,8 +40,10 @@ fluxes across the faces a mesh motion sweeps).  Here:
    the mixing removed is added to its internal energy in proportion to m u (every node's
    entropy raised by one factor: :func:`mixing_heat`; total energy still exact).  Restored
    there, it amplifies the velocity differences behind the front into noise: the kinetic
-   share of a Sedov blast comes out 0.297 at n = 16 (exact 0.283; 0.277 with the heat).  Off
-   by default: it still heats the cold Noh inflow ahead of the shock (docs/shocks.md).
+   share of a Sedov blast comes out 0.297 at n = 16 (exact 0.283; 0.277 with the heat).  A
+   cluster whose mixing energy exceeds its whole internal energy (factor > HEAT_FACTOR_MAX:
+   cold supersonic flow, the Noh inflow) restores it instead.  On by default
+   (``hydro.remap_shock = 0.1`` since 2026-12-22; docs/shocks.md).
 
 The particle masses are no longer all equal after flips; they are checkpointed and written to
 snapshots like any other particle field.
@@ -165,8 +167,8 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
     treatment, ``flip_remap = "none"``), see :func:`smooth_supersonic_clusters`.
 
     ``shock`` > 0 (with ``cs``, ``pos``, ``box``, ``gradv`` as for ``mach``): the clusters
-    of :func:`shocked_clusters` turn the kinetic energy of their mixing into heat (item 4 of
-    the module docstring)."""
+    of :func:`shocked_clusters` turn the kinetic energy of their mixing into heat, unless it
+    exceeds their internal energy (item 4 of the module docstring)."""
     plan = _plan(vstar_old, vstar_new, tets_old, tets_new, tol)
     if plan is None:
         return 0
@@ -232,16 +234,20 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
         upwind_transport(order, ptr, recv, amount, mm, vol, mom, uu)
         vn = mom / mm[:, None]
         vr = restore_kinetic_energy(m0, v, mm, vn, comp)
+        first = u_new is None
+        if first:
+            u_new, m_new = uu / mm, mm
+            if heat is not None:
+                factor = mixing_heat(m0, v, mm, vn, u_new, comp)
+                # a cluster whose mixing energy exceeds its whole internal energy is cold
+                # supersonic flow, not a shock's gas: restored, not heated
+                heat &= factor <= HEAT_FACTOR_MAX
+                u_new = u_new * np.where(heat, factor, 1.0)
         if heat is not None:
             vr = np.where(heat[:, None], vn, vr)
         new_vel.append(vr)
-        if u_new is None:
-            u_new, m_new = uu / mm, mm
-            if heat is not None:
-                u_new = u_new * np.where(heat, mixing_heat(m0, v, mm, vn, u_new, comp), 1.0)
-            if blocked_nodes is not None:
-                u_new = _pressure_part(u_new, m_new, vol, vstar_new[nodes], blocked_nodes,
-                                       comp)
+        if first and blocked_nodes is not None:
+            u_new = _pressure_part(u_new, m_new, vol, vstar_new[nodes], blocked_nodes, comp)
     if skip is not None:            # left exactly as they were (no round-off of p / m)
         live = ~skip
         nodes, u_new, m_new = nodes[live], u_new[live], m_new[live]
@@ -317,6 +323,13 @@ def shocked_clusters(vel, cs, pos, box, gradv, nodes, ea, eb, comp, kappa, eps=0
     out = np.zeros(int(comp.max()) + 1, dtype=bool)
     out[comp[ea[shock]]] = True
     return out[comp]
+
+
+# the largest factor 1 + (K0 - K1) / U1 a shocked cluster's u is raised by: beyond it (the
+# mixing energy above the cluster's whole internal energy) the cluster is cold supersonic flow
+# (the Noh inflow, whose sound speed is ~0, so that any reconstruction error reads as a
+# shock-like edge), and its kinetic energy is restored instead (docs/shocks.md)
+HEAT_FACTOR_MAX = 2.0
 
 
 def mixing_heat(m0, v0, m1, v1, u1, comp):
