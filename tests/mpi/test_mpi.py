@@ -206,7 +206,6 @@ def test_dead_rank_takes_the_job_down(mpi, serial, tmp_path, how):
     assert_bitwise({k: v for k, v in ref.items() if k in got}, got, "restart after a dead rank")
 
 
-
 TERM = """
 import os, signal, sys, time
 from dtfehydro.parallel import world
