@@ -226,6 +226,13 @@ def gresho_run(n: int, extra=()):
 PREV = ["hydro.flip_remap=pressure", "hydro.regularise=0.5", "viscosity.limiter_expansion=0",
         "viscosity.limiter_balsara=false"]
 DEFAULT_VARIANT = "default (mass remap + edge_limited)"
+# the consistent-mass option (hydro/dtfe/inertia.py, docs/dispersion.md): rows beside the
+# default's in the Sod, Sedov, Noh and noise tables (`validation.py cm`), not the summary's
+CM = ["hydro.consistent_mass=2"]
+CM_LABEL = "consistent mass (option: hydro.consistent_mass = 2)"
+CM_VARIANT = "consistent mass (option: hydro.consistent_mass = 2)"
+
+
 NOISE_VARIANTS = {
     "plain (no remap, no viscosity)": ["hydro.flip_remap=none", "hydro.regularise=0",
                                        "viscosity.model=none"],
@@ -235,6 +242,7 @@ NOISE_VARIANTS = {
     "previous default (pressure remap + regularise 0.5 + edge_limited)": PREV,
     DEFAULT_VARIANT: [],
     "SPH mode (SPH viscosity, Balsara)": SPH,
+    CM_VARIANT: CM,
 }
 
 
@@ -288,6 +296,11 @@ def energy_convergence(variant: str, n: int = 10, t_end: float = 1.0):
 
 # --- the page -------------------------------------------------------------------------------
 def _plots(res: dict) -> None:
+    # the figures show the default, its historical variants and SPH; the consistent-mass
+    # option's rows are in the tables only
+    res = {k: ([r for r in v if not (isinstance(r, dict) and (CM_LABEL in r.get("label", "")
+                                                             or r.get("variant") == CM_VARIANT))]
+               if isinstance(v, list) else v) for k, v in res.items()}
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -617,14 +630,20 @@ def _open_problems(res: dict) -> list:
         f"noise is {val('sod', 'dtfe', {'n_x': 64}, 'v_noise', '{:.2%}')} against SPH's "
         f"{val('sod', 'sph', {'n_x': 64}, 'v_noise', '{:.2%}')}. A larger expansion weight "
         "halves the overshoot but slows a Sedov blast under edge_limited by 5-7% and heats the "
-        "Noh inflow (docs/shocks.md). The transverse noise is a seventh of SPH's.",
+        "Noh inflow (docs/shocks.md). The transverse noise is a seventh of SPH's. The "
+        "consistent-mass option (`hydro.consistent_mass = 2`, docs/dispersion.md) removes both: "
+        "L1 0.0065 and v_x scatter 0.46% at n_x = 64 (0.0032, 0.32% at 128), but the energy is "
+        "no longer exact (Sod 7e-4 against 3e-6; the Sedov blast gains 7% at n = 16): an "
+        "option, not the default.",
         f"- **A 1% sound wave on the glass** ({wave_txt} in DTFE mode at 12 cells per "
         f"wavelength; {res_txt}): at 12 cells the phase error is the DTFE scheme's own "
         "dispersion (the BCC lattice at 12 cells: 0.981 c_s, no flips; 0.989 at 16, 0.997 "
         "at 32: second order), not the flips; SPH on the glass has less dispersion at equal "
         "N. The damping criterion (<= 2% per period) holds from 24 cells per wavelength. "
         "A sharpened star volume removes the dispersion on the lattice (1.001 c_s at 12 "
-        "cells) but damps the glass wave 3-6 times more (docs/dispersion.md).",
+        "cells) but damps the glass wave 3-6 times more; the consistent-mass option "
+        "(`hydro.consistent_mass = 2`) gives 0.997 c_s and 2.17% per period on the glass, "
+        "density scatter and flips unchanged (docs/dispersion.md).",
         *noh_item, *sedov_item,
         "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov, Noh "
         "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
@@ -919,14 +938,24 @@ def main(argv=None):
         sq.plots(sres)
         SQKH.write_text(json.dumps(_compact(sres), separators=(",", ":")))
     extra_rows = {}
+    if "cm" in which:               # the consistent-mass option's rows, added to the sections
+        extra_rows = {
+            "sod": [sod(64, CM, f"64, {CM_LABEL}"), sod(128, CM, f"128, {CM_LABEL}")],
+            "sedov": [sedov(16, CM, f"16, {CM_LABEL}"), sedov(32, CM, f"32, {CM_LABEL}")],
+            "noh": [noh(30, CM, f"30, {CM_LABEL}")],
+            "noise_rest": [noise(CM_VARIANT)],
+            "noise_wave": [noise(CM_VARIANT, t_end=3.0, amplitude=0.01)]}
     if "noise_sph" in which:        # only the SPH rows of the noise tables
         v = "SPH mode (SPH viscosity, Balsara)"
         extra_rows = {"noise_rest": noise(v), "noise_wave": noise(v, t_end=3.0, amplitude=0.01)}
     # merge with what is on disk (read now: another run may have written other sections)
     res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     res.update(_compact(new))
-    for key, row in _compact(extra_rows).items():
-        res[key] = [r for r in res.get(key, []) if r["variant"] != row["variant"]] + [row]
+    for key, rows in _compact(extra_rows).items():
+        rows = rows if isinstance(rows, list) else [rows]
+        tag = "variant" if "variant" in rows[0] else "label"
+        mine = {r[tag] for r in rows}
+        res[key] = [r for r in res.get(key, []) if r.get(tag) not in mine] + rows
     RESULTS.write_text(json.dumps(res, separators=(",", ":")))
     _plots(res)
     if SQKH.exists():               # the square and KH tests (validation_sqkh.py)

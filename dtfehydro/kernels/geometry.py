@@ -165,3 +165,21 @@ def star_centroid_offset(pos, box, tets, shifts, vol, vstar, out):
     for i in range(out.shape[0]):
         for a in range(3):
             out[i, a] /= vstar[i]
+
+
+@jit
+def tet_laplacian(tets, c, a, out):
+    """out[i] = sum over the tetrahedra T of i of c_T (4 a_i - sum_{j in T} a_j): the element
+    Laplacian of the consistent-mass inertia (hydro/dtfe/inertia.py; its NumPy twin
+    ``inertia.laplacian_apply``).  Accumulated in tetrahedron order: the rows of a rank's
+    particles are the same sums over its local tetrahedra."""
+    out[:] = 0.0
+    for t in range(tets.shape[0]):
+        i0, i1, i2, i3 = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
+        ct = c[t]
+        for d in range(3):
+            s = a[i0, d] + a[i1, d] + a[i2, d] + a[i3, d]
+            out[i0, d] += ct * (4.0 * a[i0, d] - s)
+            out[i1, d] += ct * (4.0 * a[i1, d] - s)
+            out[i2, d] += ct * (4.0 * a[i2, d] - s)
+            out[i3, d] += ct * (4.0 * a[i3, d] - s)

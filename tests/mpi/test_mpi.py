@@ -29,6 +29,11 @@ CASES = {
     "sod-dtfe-edge-pressure": ("sod", SOD + ["viscosity.model=edge", "hydro.flip_remap=pressure",
                                              "hydro.regularise=0.5", "hydro.conduction=0.1"]),
     "sod-dtfe-tess": ("sod", SOD + ["viscosity.model=tess"]),
+    # the consistent-mass inertia: owned rows over the local tetrahedra (volume weights), on
+    # the full arrays on every rank (dual weights)
+    "sod-dtfe-cmass": ("sod", SOD + ["hydro.consistent_mass=2"]),
+    "sod-dtfe-cmass-dual": ("sod", SOD + ["hydro.consistent_mass=2",
+                                          "hydro.consistent_mass_weights=dual"]),
     "sod-sph": ("sod", SOD + ["hydro.method=sph", "viscosity.model=sph"]),
     "sod-sph-tessvisc": ("sod", SOD + ["hydro.method=sph", "viscosity.model=tess"]),
     "ism-dtfe-cooling": ("ism_small", ISM),
@@ -96,6 +101,7 @@ def _check(mpi, serial, case, nranks, tmp_path):
 
 @pytest.mark.parametrize("case,nranks", [("sod-dtfe", 2), ("sod-dtfe", 3), ("sod-dtfe", 4),
                                          ("sod-dtfe-edge-pressure", 3), ("sod-dtfe-tess", 2),
+                                         ("sod-dtfe-cmass", 3), ("sod-dtfe-cmass-dual", 2),
                                          ("sod-sph", 2), ("sod-sph", 3), ("sod-sph-tessvisc", 3),
                                          ("ism-dtfe-cooling", 2), ("ism-dtfe-cooling", 3),
                                          ("ism-sph-cooling", 3)])

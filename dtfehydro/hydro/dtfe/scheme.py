@@ -22,7 +22,8 @@ import numpy as np
 from dtfehydro.core.state import ParticleState
 from dtfehydro.core.timers import NO_TIMERS
 from dtfehydro.geometry.stars import StarGeometry, star_geometry
-from dtfehydro.geometry.tessellation import FlipCounter, Tessellation, mean_spacing
+from dtfehydro.geometry.tessellation import (FlipCounter, Tessellation, delaunay_edges,
+                                             mean_spacing)
 from dtfehydro.geometry.volumes import DIM_FACTOR, star_volumes, tet_volumes, wrapped_positions
 from dtfehydro.hydro import eos
 from dtfehydro.parallel.tessellate import periodic_delaunay   # on P MPI ranks: bitwise serial
@@ -32,6 +33,7 @@ from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_p
                                         tet_signal_timestep)
 from dtfehydro.kernels.viscosity import star_velocity_gradient, tet_conduction
 from dtfehydro.hydro.dtfe.remap import mass_remap
+from dtfehydro.hydro.dtfe import inertia as _inertia
 from dtfehydro.parallel.comm import world
 from dtfehydro.parallel import owned as _owned
 from dtfehydro.parallel.owned import Ownership, OwnedStarGeometry, owned_star_geometry
@@ -132,6 +134,8 @@ class DTFEScheme:
         self.remap_shock = cfg.hydro.remap_shock
         self.conduction, self.regularise = cfg.hydro.conduction, cfg.hydro.regularise
         self.n_neighbours = cfg.hydro.n_neighbours
+        self.consistent_mass = cfg.hydro.consistent_mass
+        self.cm_weights = cfg.hydro.consistent_mass_weights
         self.tcfg = cfg.tessellation
         self.viscosity = viscosity
         self.flips = FlipCounter()
@@ -199,6 +203,9 @@ class DTFEScheme:
             if self.conduction > 0:
                 tet_conduction(tess.tets, state.u, state.mass, cs, vstar, self.conduction,
                                ctx.dudt)
+        if self.consistent_mass > 0:
+            with tm("forces"):
+                ctx.acc = self._inertia(state, tess, tess.tets, mesh.vol, rho, ctx.acc)
         return DTFEDerivatives(rho, P, cs, spacing, ctx.acc, ctx.dudt, mesh.div, mesh=mesh,
                                q=q if q is not None else np.zeros(tess.n_tets),
                                n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
@@ -215,6 +222,22 @@ class DTFEScheme:
                                     self.remap_fraction)
         n = self._mass_remap(state, vel, carry, mesh.vstar, tess, gradv)
         return (restar(mesh) if n else mesh), n
+
+    def _inertia(self, state, tess, tets, vol, rho, acc):
+        """The consistent-mass accelerations a = b + beta m^-1 L b of the lumped ones b
+        (``hydro.consistent_mass`` = beta; hydro/dtfe/inertia.py): over ``tets`` with their
+        volumes ``vol`` (the ``volume`` weights), or over the tessellation's edges (``dual``)."""
+        force = acc * state.mass[:, None]
+        if self.cm_weights == "dual":
+            ed = delaunay_edges(tess)
+            area, length = _inertia.dual_face_areas(wrapped_positions(state), state.box,
+                                                    tess.tets, tess.shifts, ed.tet_edge,
+                                                    ed.pi.shape[0])
+            c = _inertia.dual_weights(rho, ed.pi, ed.pj, area, length)
+            return _inertia.explicit_edges(ed.pi, ed.pj, c, state.mass, force,
+                                           self.consistent_mass)
+        c = _inertia.element_weights(tets, vol, rho)
+        return _inertia.explicit(tets, c, state.mass, force, self.consistent_mass)
 
     def _thermo(self, state, vstar):
         """rho (the DTFE density), P, c_s and the spacing (V*/4)^(1/3) from the star volumes."""
@@ -285,6 +308,15 @@ class DTFEScheme:
                                ctx.dudt)
         with tm("forces"):
             acc, dudt = part.exchange(ctx.acc, ctx.dudt)
+            if self.consistent_mass > 0:
+                # the owned rows of a = b + beta m^-1 L b from the local tetrahedra (every
+                # tetrahedron of an owned particle is local: the serial sums, in its order);
+                # the dual weights are computed on the full arrays on every rank
+                if self.cm_weights == "dual":
+                    acc = self._inertia(state, tess, tess.tets, None, rho, acc)
+                else:
+                    acc = part.exchange(self._inertia(state, tess, part.tets,
+                                                      mesh.vol_local, rho, acc))[0]
         return DTFEDerivatives(rho, P, cs, spacing, acc, dudt, mesh.div, mesh=mesh,
                                q=q if q is not None else np.zeros(tess.n_tets),
                                n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
