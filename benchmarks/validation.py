@@ -674,7 +674,9 @@ def write_page(res: dict) -> None:
              "glasses, the energy convergence) are from the run of 2026-12-21, before "
              "`remap_shock = 0.1`: their DTFE rows with the mass remap were rerun with it on "
              "2026-12-22 and agree to every digit stored (no flip cluster there has a "
-             "shock-like edge).\n",
+             "shock-like edge). The rows labelled \"consistent mass\" are the option "
+             "`hydro.consistent_mass = 2` (docs/dispersion.md), run on 2026-12-22 "
+             "(`validation.py cm`); they are not in the summary.\n",
              "The exact properties (round-off conservation of momentum, zero torque per "
              "tetrahedron, zero acceleration under uniform pressure, sum of star volumes = 4 "
              "box volumes, exact uniform density on BCC, kernels equal to their NumPy twins) "
