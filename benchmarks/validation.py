@@ -298,9 +298,11 @@ def energy_convergence(variant: str, n: int = 10, t_end: float = 1.0):
 def _plots(res: dict) -> None:
     # the figures show the default, its historical variants and SPH; the consistent-mass
     # option's rows are in the tables only
-    res = {k: ([r for r in v if not (isinstance(r, dict) and (CM_LABEL in r.get("label", "")
-                                                             or r.get("variant") == CM_VARIANT))]
-               if isinstance(v, list) else v) for k, v in res.items()}
+    def default_or_sph(r):
+        return not (isinstance(r, dict) and (CM_LABEL in r.get("label", "")
+                                             or r.get("variant") == CM_VARIANT))
+    res = {k: [r for r in v if default_or_sph(r)] if isinstance(v, list) else v
+           for k, v in res.items()}
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -271,13 +271,15 @@ def main(argv=None) -> int:
                 - stats["S512"]["by_t"][t_cmp]["mass_below_1000"],
                 "gap64": small["P64"]["by_t"][t_cmp]["mass_below_1000"]
                 - small["S64"]["by_t"][t_cmp]["mass_below_1000"]}
-        f4 = vals["cD"].get("sec", {}).get(4, vals["cD"].get("sec", {}).get("4", {})).get(
-            "fraction") if vals["cD"] else None
-        vals["sec4_note"] = ("" if f4 is None else
-                             f"Sector 4 is nearly empty here ({f4:.4f} of the particles, below "
-                             "the 0.001 that docs/ism.md calls populated)" if f4 < 1e-3 else
-                             f"Sector 4 is populated here ({f4:.4f} of the particles; docs/ism.md "
-                             "calls 0.001 populated), but thinly")
+        f4 = vals["cD"]["sec"][4]["fraction"] if vals["cD"] else None
+        if f4 is None:
+            vals["sec4_note"] = ""
+        elif f4 < 1e-3:
+            vals["sec4_note"] = (f"Sector 4 is nearly empty here ({f4:.4f} of the particles, "
+                                 "below the 0.001 that docs/ism.md calls populated)")
+        else:
+            vals["sec4_note"] = (f"Sector 4 holds {f4:.4f} of the particles here (docs/ism.md "
+                                 "calls 0.001 populated)")
         fS = vals["fS"]
         vals["sph_phase"] = (f"the SPH run passes it from {fS['t']:g} Myr (mass below 1000 K "
                              f"{fS['mass_below_1000']:.3f}, warm volume {fS['volume_warm']:.3f})"

@@ -85,8 +85,8 @@ def _dot(a, b):
 
 
 def dual_face_areas(pos, box, tets, shifts, tet_edge, n_edges):
-    """A_e / d_e of every Delaunay edge: the area of its Voronoi face (the dual face of the
-    edge: the polygon of the circumcentres of the tetrahedra around it) over its length.
+    """(A_e, d_e) of every Delaunay edge: the area of its Voronoi face (the dual face of the
+    edge: the polygon of the circumcentres of the tetrahedra around it) and its length.
     Each tetrahedron T adds its piece of the dual face of each of its 6 edges ab: the signed
     quadrilateral (midpoint of ab, circumcentre of face abc, circumcentre of T, circumcentre
     of face abd) projected on ab.  Continuous through flips: the dual face of an edge that a
@@ -118,8 +118,6 @@ def dual_face_areas(pos, box, tets, shifts, tet_edge, n_edges):
     d = np.bincount(tet_edge.ravel(), weights=length.ravel(), minlength=n_edges) / np.maximum(
         np.bincount(tet_edge.ravel(), minlength=n_edges), 1)
     return np.maximum(area, 0.0), d
-
-
 
 
 def dual_weights(rho, pi, pj, area, length):
