@@ -5,6 +5,7 @@ from dtfehydro.hydro.base import make_scheme
 _SECTION = {"gamma": "hydro", "method": "hydro", "flip_remap": "hydro", "remap_fraction": "hydro",
             "conduction": "hydro", "regularise": "hydro", "n_neighbours": "hydro",
             "consistent_mass": "hydro", "consistent_mass_weights": "hydro",
+            "consistent_mass_mach": "hydro",
             "viscosity": "viscosity", "alpha": "viscosity", "beta": "viscosity",
             "switch": "viscosity", "alpha_min": "viscosity", "decay": "viscosity",
             "heating": "viscosity", "balsara": "viscosity", "limiter_balsara": "viscosity",

@@ -64,6 +64,11 @@ class ParticleState:
         self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
 
     def kinetic_energy(self) -> float:
+        """sum m v^2 / 2; with the Hamiltonian consistent mass (``extra["cm_w"]``, the
+        canonical momentum per mass w, v = K w) the conserved p . v / 2 = sum m w . v / 2."""
+        w = self.extra.get("cm_w")
+        if w is not None:
+            return float(0.5 * np.sum(self.mass * np.einsum("ij,ij->i", w, self.vel)))
         return float(0.5 * np.sum(self.mass * np.einsum("ij,ij->i", self.vel, self.vel)))
 
     def thermal_energy(self) -> float:

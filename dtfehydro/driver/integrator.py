@@ -66,7 +66,9 @@ def kdk_step(state: ParticleState, d, scheme, dt: float, radiate=None, timers=No
     both half kicks with the density at hand.  ``timers``: a core.timers.Timers that gets
     the evaluation's time (``evaluate``) and the rest (``integrate``)."""
     h = 0.5 * dt
-    state.vel += h * d.acc
+    kick = getattr(scheme, "kick", None)      # a scheme with its own inertia kicks itself
+    if kick is None or not kick(state, d, h):
+        state.vel += h * d.acc
     kick_energy(state, d, h, radiate)
     state.pos += dt * state.vel
     carry = scheme.after_drift(state, d, dt)
@@ -77,7 +79,8 @@ def kdk_step(state: ParticleState, d, scheme, dt: float, radiate=None, timers=No
             dn = scheme.evaluate(state, vel=vpred, carry=carry)
     else:
         dn = scheme.evaluate(state, vel=vpred, carry=carry)
-    state.vel += h * dn.acc
+    if kick is None or not kick(state, dn, h):
+        state.vel += h * dn.acc
     kick_energy(state, dn, h, radiate)
     state.t += dt
     state.step += 1

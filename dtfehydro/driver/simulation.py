@@ -381,6 +381,8 @@ class Simulation:
         """
         ckpt = source if isinstance(source, Checkpoint) else read_checkpoint(source)
         saved = tomllib.loads(ckpt.config_toml)
+        for line in _legacy_keys(saved):
+            log.info("restart: %s", line)
         cfg = config_from_dict(saved, source=str(ckpt.path or "<checkpoint>"),
                                overrides=overrides)
         for line in _config_changes(saved, cfg.to_dict()):
@@ -426,6 +428,29 @@ def _flat(d: dict, prefix: str = "") -> dict:
             out.update(_flat(v, f"{prefix}{k}."))
         else:
             out[f"{prefix}{k}"] = v
+    return out
+
+
+# Keys whose default changed when they were introduced: a checkpoint's config (complete: every
+# key of its code) that lacks one was written by code that behaved as the value here, which a
+# restart keeps, so that upgrading the code does not change a running job's scheme.
+LEGACY_VALUES = {
+    ("hydro", "consistent_mass"): 0.0,            # default 2 since the sixth issue-12 session
+    ("hydro", "remap_shock"): 0.0,                # default 0.1 since the fifth
+    ("viscosity", "limiter_expansion_scale"): 0.0,  # default 0.005 since the fourth
+}
+
+
+def _legacy_keys(saved: dict) -> list[str]:
+    """Fill the keys of :data:`LEGACY_VALUES` that a checkpoint's config lacks (in place);
+    returns what was filled, for the log."""
+    out = []
+    for (section, key), value in LEGACY_VALUES.items():
+        sec = saved.get(section)
+        if isinstance(sec, dict) and sec and key not in sec:
+            sec[key] = value
+            out.append(f"{section}.{key} is not in the checkpoint's config (written before "
+                       f"the key existed): {value!r}, the behaviour of the code that wrote it")
     return out
 
 

@@ -47,10 +47,13 @@ def low_k_power(pos: np.ndarray, box, kmax: int = 2) -> dict:
 
 
 def glass_stats(state: ParticleState, margin: float = MARGIN) -> dict:
-    d = make_scheme(physics(viscosity={"model": "none"},
+    d = make_scheme(physics(hydro=LUMPED, viscosity={"model": "none"},
                             tessellation={"margin": margin})).evaluate(state)
     return {"n": state.n, "scatter": float(np.std(d.rho) / np.mean(d.rho)),
             "power_lowk": low_k_power(state.pos, state.box)}
+
+
+LUMPED = {"consistent_mass": 0.0}
 
 
 def _cache_path(n, box, seed, steps) -> Path:
@@ -126,7 +129,9 @@ def make_glass(n: int, box, seed: int = 0, steps: int | None = None, cache: bool
         return state, glass_stats(state)
     rng = np.random.default_rng(seed)
     state = ParticleState(rng.random((n, 3)) * box, 0.0, 1.0 / n, 1.0, np.arange(n), box)
-    scheme = make_scheme(physics(viscosity={"model": "none"}))   # DTFE forces, no viscosity
+    # DTFE forces with the lumped mass (the glass's recipe: independent of the scheme's
+    # default inertia), no viscosity
+    scheme = make_scheme(physics(hydro=LUMPED, viscosity={"model": "none"}))
     u0 = 1.0
     start = 0
     partial = _partial_path(path)

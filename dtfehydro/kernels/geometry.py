@@ -183,3 +183,48 @@ def tet_laplacian(tets, c, a, out):
             out[i1, d] += ct * (4.0 * a[i1, d] - s)
             out[i2, d] += ct * (4.0 * a[i2, d] - s)
             out[i3, d] += ct * (4.0 * a[i3, d] - s)
+
+
+@jit
+def tet_energy_star(tets, c, w, half_beta_over_4, out):
+    """out[i] += (half_beta_over_4) c_T Q_T(w) over the tetrahedra T of i, Q_T = 4 sum |w_k|^2
+    - |sum w_k|^2: the consistent mass's kinetic energy split over the vertices
+    (hydro/dtfe/inertia.py particle_energies; its NumPy twin ``inertia.tet_energies`` with
+    bincounts).  Accumulated in tetrahedron order."""
+    for t in range(tets.shape[0]):
+        i0, i1, i2, i3 = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
+        sq = 0.0
+        s2 = 0.0
+        for d in range(3):
+            a0, a1, a2, a3 = w[i0, d], w[i1, d], w[i2, d], w[i3, d]
+            sq += a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3
+            s = a0 + a1 + a2 + a3
+            s2 += s * s
+        e = half_beta_over_4 * c[t] * (4.0 * sq - s2)
+        out[i0] += e
+        out[i1] += e
+        out[i2] += e
+        out[i3] += e
+
+
+@jit
+def tet_max_edge_mach2(tets, idx, vel, cs, out):
+    """out[k] = (largest |v_a - v_b| over the six edges of tetrahedron idx[k] / its smallest
+    vertex sound speed)^2 (hydro/dtfe/inertia.py mach_factors; NumPy twin there)."""
+    for k in range(idx.shape[0]):
+        t = idx[k]
+        m = 0.0
+        cmin = cs[tets[t, 0]]
+        for a in range(4):
+            ia = tets[t, a]
+            if cs[ia] < cmin:
+                cmin = cs[ia]
+            for b in range(a + 1, 4):
+                ib = tets[t, b]
+                d2 = 0.0
+                for d in range(3):
+                    x = vel[ia, d] - vel[ib, d]
+                    d2 += x * x
+                if d2 > m:
+                    m = d2
+        out[k] = m / max(cmin * cmin, 1e-300)

@@ -612,3 +612,23 @@ def edges_merge(old_pi, okey, used, new_i, new_key, order, n_new, tet_edge, pi, 
             x = tet_edge[t, e]
             tet_edge[t, e] = remap_old[x] if x >= 0 else remap_new[-1 - x]
     return nu
+
+
+@jit
+def matched_rows(a, b, out):
+    """Merge of two lexicographically sorted (M,4) row lists: out[j] = the index in a of the
+    first row equal to b[j], -1 where b[j] occurs nowhere in a (the tetrahedra that survive a
+    re-tessellation: hydro/dtfe/inertia.carried_factors)."""
+    i = 0
+    j = 0
+    na = a.shape[0]
+    nb = b.shape[0]
+    while j < nb:
+        if i >= na or _row_less(b, j, a, i):
+            out[j] = -1
+            j += 1
+        elif _row_less(a, i, b, j):
+            i += 1
+        else:
+            out[j] = i          # equal rows of b all take the first equal row of a
+            j += 1

@@ -14,8 +14,10 @@ ROOT = Path(__file__).resolve().parents[2]
 DECK = ROOT / "problems" / "sod.toml"
 # the switched tess viscosity: its checkpoints carry per-particle switch state (State/extra),
 # which the damage tests rename and flip
+# (and the lumped mass, the default when these tests were written: their step numbers are its)
 SMALL = ["problem.n_x=16", "problem.n_yz=2", "run.t_end=0.06", "output.snapshot_dt=0.02",
-         "viscosity.model=tess", "hydro.flip_remap=pressure", "hydro.regularise=0.5"]
+         "viscosity.model=tess", "hydro.flip_remap=pressure", "hydro.regularise=0.5",
+         "hydro.consistent_mass=0"]
 
 
 def sets(settings):

@@ -43,8 +43,11 @@ TESS = ["viscosity.model=tess"]
 # its expansion term) until the mass remap became the default (issue 12, second part): the
 # cases of before keep that pinned (PREV), the "-default" cases follow the current default.
 # limiter_balsara (on since the third part) is off in PREV for the same reason.
+# The lumped mass (hydro.consistent_mass = 0) and limiter_expansion_scale 0.005 were the
+# defaults until the sixth part: LUMPED pins them for the cases of before.
+LUMPED = ["hydro.consistent_mass=0", "viscosity.limiter_expansion_scale=0.005"]
 PREV = ["hydro.flip_remap=pressure", "hydro.regularise=0.5", "viscosity.limiter_expansion=0",
-        "viscosity.limiter_balsara=false"]
+        "viscosity.limiter_balsara=false"] + LUMPED
 _PINNED = {"sod": TESS, "ism_small": TESS}
 
 CASES: list[tuple[str, str, list[str]]] = []
@@ -61,7 +64,7 @@ CASES += [
     ("sod-dtfe-work-noswitch", "sod", PREV + TESS + ["viscosity.heating=work",
                                                      "viscosity.switch=none"]),
     ("sod-dtfe-plain-cond", "sod", ["hydro.flip_remap=none", "hydro.regularise=0",
-                                    "hydro.conduction=0.1", "viscosity.model=none"]),
+                                    "hydro.conduction=0.1", "viscosity.model=none"] + LUMPED),
     ("sod-dtfe-remap-half", "sod", PREV + TESS + ["hydro.remap_fraction=0.5",
                                                   "viscosity.alpha_min=0.1"]),
     ("sod-sph-tessvisc", "sod", ["hydro.method=sph", "viscosity.model=tess"]),

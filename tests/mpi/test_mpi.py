@@ -29,9 +29,12 @@ CASES = {
     "sod-dtfe-edge-pressure": ("sod", SOD + ["viscosity.model=edge", "hydro.flip_remap=pressure",
                                              "hydro.regularise=0.5", "hydro.conduction=0.1"]),
     "sod-dtfe-tess": ("sod", SOD + ["viscosity.model=tess"]),
-    # the consistent-mass inertia: owned rows over the local tetrahedra (volume weights), on
-    # the full arrays on every rank (dual weights)
+    # the consistent-mass inertia: the Hamiltonian form (count weights: the canonical
+    # momentum and the flip restore on the full arrays on every rank), the explicit form's
+    # owned rows over the local tetrahedra (volume weights) and on the full arrays (dual)
     "sod-dtfe-cmass": ("sod", SOD + ["hydro.consistent_mass=2"]),
+    "sod-dtfe-cmass-volume": ("sod", SOD + ["hydro.consistent_mass=2",
+                                            "hydro.consistent_mass_weights=volume"]),
     "sod-dtfe-cmass-dual": ("sod", SOD + ["hydro.consistent_mass=2",
                                           "hydro.consistent_mass_weights=dual"]),
     "sod-sph": ("sod", SOD + ["hydro.method=sph", "viscosity.model=sph"]),
@@ -101,7 +104,8 @@ def _check(mpi, serial, case, nranks, tmp_path):
 
 @pytest.mark.parametrize("case,nranks", [("sod-dtfe", 2), ("sod-dtfe", 3), ("sod-dtfe", 4),
                                          ("sod-dtfe-edge-pressure", 3), ("sod-dtfe-tess", 2),
-                                         ("sod-dtfe-cmass", 3), ("sod-dtfe-cmass-dual", 2),
+                                         ("sod-dtfe-cmass", 3), ("sod-dtfe-cmass-volume", 2),
+                                         ("sod-dtfe-cmass-dual", 2),
                                          ("sod-sph", 2), ("sod-sph", 3), ("sod-sph-tessvisc", 3),
                                          ("ism-dtfe-cooling", 2), ("ism-dtfe-cooling", 3),
                                          ("ism-sph-cooling", 3)])

@@ -25,7 +25,9 @@ DECK = Path(__file__).resolve().parents[2] / "problems" / "sod.toml"
 # 576 particles, 10 steps (the default edge_limited viscosity), snapshots at t = 0 ... 0.06
 SMALL = ["problem.n_x=16", "problem.n_yz=2", "run.t_end=0.06", "output.snapshot_dt=0.02"]
 VISCOSITY = {"tess": ["viscosity.model=tess"], "edge_limited": [], "none": ["viscosity.model=none"],
-             "sph": ["hydro.method=sph", "viscosity.model=sph", "hydro.n_neighbours=32"]}
+             "sph": ["hydro.method=sph", "viscosity.model=sph", "hydro.n_neighbours=32"],
+             # the Hamiltonian consistent mass: the canonical momentum is state (extra)
+             "cmass": ["hydro.consistent_mass=2"]}
 
 
 def _args(settings):
@@ -85,7 +87,7 @@ def reference(tmp_path_factory):
     return get
 
 
-@pytest.mark.parametrize("visc", ["tess", "none", "sph", "edge_limited"])
+@pytest.mark.parametrize("visc", ["tess", "none", "sph", "edge_limited", "cmass"])
 def test_restart_is_bitwise(visc, tmp_path, reference, caplog):
     ref = reference(visc)
     out = tmp_path / "run"

@@ -260,7 +260,7 @@ def test_mass_remap_in_the_scheme_keeps_density_and_conserves():
     n = 400
     s = ParticleState(rng.random((n, 3)), 0.0, 1.0 / n, 1.0, np.arange(n), 1.0)
     s.vel[:] = 0.1 * rng.normal(size=(n, 3))
-    p = scheme(viscosity="none", flip_remap="mass")
+    p = scheme(viscosity="none", flip_remap="mass", consistent_mass=0.0)   # the lumped mass
     d_old = p.evaluate(s)
     s.pos += 0.02 * rng.normal(size=(n, 3)) * d_old.spacing.mean()   # enough motion to flip
     from dtfehydro.geometry.volumes import star_volumes, tet_volumes
@@ -288,19 +288,26 @@ def test_bcc_star_centroids_are_the_particles(bcc_state):
     assert np.max(np.abs(off)) < 1e-12
 
 
-@pytest.mark.parametrize("reg,remap,visc", [(0.5, "pressure", "tess"), (0.0, "pressure", "tess"),
-                                            (0.0, "none", "tess"), (0.5, "pressure", "edge")])
-def test_kdk_step_conserves_momentum_and_energy(reg, remap, visc):
-    """A few steps on a jittered lattice with motion: momentum to round-off; energy to the
-    integrator's O(dt^2) error (remap and regularisation move no energy)."""
-    from dtfehydro.driver.integrator import kdk_step, timestep
+def _jittered_moving_lattice():
+    """250 particles of a jittered BCC lattice with random velocities of 0.05 c_s (no net
+    momentum): flips every few steps."""
     rng = np.random.default_rng(8)
     pos = bcc_lattice((5, 5, 5), 1.0)
     n = pos.shape[0]
     pos = (pos + 0.03 * rng.normal(size=pos.shape)) % 1.0
     s = ParticleState(pos, 0.05 * rng.normal(size=(n, 3)), 1.0 / n, 1.0, np.arange(n), 1.0)
     s.vel -= s.vel.mean(axis=0)
-    p = scheme(regularise=reg, flip_remap=remap, viscosity=visc)
+    return s
+
+
+@pytest.mark.parametrize("reg,remap,visc", [(0.5, "pressure", "tess"), (0.0, "pressure", "tess"),
+                                            (0.0, "none", "tess"), (0.5, "pressure", "edge")])
+def test_kdk_step_conserves_momentum_and_energy(reg, remap, visc):
+    """A few steps on a jittered lattice with motion: momentum to round-off; energy to the
+    integrator's O(dt^2) error (remap and regularisation move no energy)."""
+    from dtfehydro.driver.integrator import kdk_step, timestep
+    s = _jittered_moving_lattice()
+    p = scheme(regularise=reg, flip_remap=remap, viscosity=visc, consistent_mass=0.0)
     d = p.evaluate(s)
     p.viscosity.begin(s, d)
     e0 = s.kinetic_energy() + s.thermal_energy()
@@ -310,6 +317,29 @@ def test_kdk_step_conserves_momentum_and_energy(reg, remap, visc):
     assert np.all(np.abs(s.momentum()) < 1e-15)
     e1 = s.kinetic_energy() + s.thermal_energy()
     assert abs(e1 / e0 - 1) < 1e-4
+
+
+@pytest.mark.parametrize("remap", ["none", "pressure", "mass"])
+def test_kdk_step_with_the_consistent_mass_conserves_momentum_and_energy_to_second_order(remap):
+    """The same jittered lattice with the Hamiltonian consistent mass (the default): momentum
+    to round-off, the energy p . v / 2 + U to the integrator's O(dt^2) error through the flips
+    (restored per cluster): halving dt divides the error by ~4 (measured 2.0e-4, 4.8e-5,
+    1.2e-5 at cfl 0.3, 0.15, 0.075 without remap)."""
+    from dtfehydro.driver.integrator import kdk_step, timestep
+    errs = []
+    for cfl, steps in ((0.3, 10), (0.15, 20)):
+        s = _jittered_moving_lattice()
+        p = scheme(flip_remap=remap, viscosity="tess", consistent_mass=2.0)
+        d = p.evaluate(s)
+        p.viscosity.begin(s, d)
+        e0 = s.kinetic_energy() + s.thermal_energy()
+        for _ in range(steps):
+            dt, _ = timestep(s, d, p, cfl)
+            d = kdk_step(s, d, p, dt)
+        assert np.all(np.abs(s.momentum()) < 1e-15)
+        assert p.cm_stats.clusters > 0                   # the flips were restored
+        errs.append(abs((s.kinetic_energy() + s.thermal_energy()) / e0 - 1))
+    assert errs[0] < 5e-4 and errs[0] / errs[1] > 3.0, errs
 
 
 def test_energy_error_is_second_order_in_dt_without_flips():

@@ -15,7 +15,7 @@ def _reference_glass(n, box, seed, steps, damping=0.8):
     box = np.asarray(box, dtype=np.float64) * np.ones(3)
     rng = np.random.default_rng(seed)
     state = ParticleState(rng.random((n, 3)) * box, 0.0, 1.0 / n, 1.0, np.arange(n), box)
-    scheme = make_scheme(physics(viscosity={"model": "none"}))
+    scheme = make_scheme(physics(hydro={"consistent_mass": 0.0}, viscosity={"model": "none"}))
     for _ in range(steps):
         d = scheme.evaluate(state)
         dt = 0.3 * float(np.min(d.spacing / d.cs))

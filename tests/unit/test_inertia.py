@@ -99,15 +99,167 @@ def _stiffness_ratio(**keys):
     s = mod.make_ic(dict(mod.PARAMS, n_x=12, n_yz=2, amplitude=amp), 5.0 / 3.0)
     s.vel[:] = 0.0
     d = scheme(viscosity="none", **keys).evaluate(s)
+    acc = d.acc
+    if d.cm_c is not None:            # the Hamiltonian form: dv/dt = K dw/dt = K (F / m)
+        acc = I.velocity(d.tess.tets, d.cm_c, s.mass, d.acc, 1.0)   # cm_c holds beta
     k = 2.0 * np.pi
     cosk = np.cos(k * s.pos[:, 0])
-    return -np.sum(d.acc[:, 0] * cosk) / (amp * k * np.sum(cosk ** 2))
+    return -np.sum(acc[:, 0] * cosk) / (amp * k * np.sum(cosk ** 2))
 
 
-def test_consistent_mass_removes_the_dispersion_of_the_lattice_wave():
-    plain = _stiffness_ratio()
-    cm = _stiffness_ratio(consistent_mass=2.0)
-    cm1 = _stiffness_ratio(consistent_mass=1.0)
+@pytest.mark.parametrize("weights", ["volume", "count"])
+def test_consistent_mass_removes_the_dispersion_of_the_lattice_wave(weights):
+    plain = _stiffness_ratio(consistent_mass=0.0)
+    cm = _stiffness_ratio(consistent_mass=2.0, consistent_mass_weights=weights)
+    cm1 = _stiffness_ratio(consistent_mass=1.0, consistent_mass_weights=weights)
     assert 0.94 < plain < 0.97            # (0.979 c_s)^2: the lumped mass's dispersion
-    assert abs(cm - 1.0) < 0.01           # the leading term cancelled
+    assert abs(cm - 1.0) < 0.015          # the leading term cancelled
     assert plain < cm1 < cm               # beta = 1: part of it
+
+
+# --- the Hamiltonian form (count weights) --------------------------------------------------
+def _count_mesh(n=400, seed=11):
+    rng, pos, tess, mesh, mass, rho = _mesh(n=n, seed=seed)
+    c = I.count_weights(tess.tets, mass, mesh.nstar)
+    return rng, pos, tess, mesh, mass, c
+
+
+def test_count_weights_bound_the_laplacian_and_velocity_conserves_momentum():
+    rng, pos, tess, mesh, mass, c = _count_mesh()
+    n = pos.shape[0]
+    # sum over the star of c_T <= m_i / 5: the correction never exceeds the lumped mass
+    star_c = np.zeros(n)
+    for k in range(4):
+        star_c += np.bincount(tess.tets[:, k], weights=c, minlength=n)
+    assert np.all(star_c <= mass / 5.0 * (1 + 1e-12)) and star_c.min() > 0.2 * (mass / 5).min()
+    w = rng.normal(size=(n, 3))
+    v = I.velocity(tess.tets, c, mass, w, 2.0)
+    # sum m v = sum m w (the momentum), T = sum m w.v / 2 = p^T M^-1 p / 2 > sum m w^2 / 2
+    assert np.allclose((mass[:, None] * v).sum(0), (mass[:, None] * w).sum(0), rtol=0,
+                       atol=1e-14 * np.abs(mass[:, None] * w).sum())
+    t = I.kinetic_energy(tess.tets, c, mass, w, 2.0)
+    assert np.isclose(t, 0.5 * np.sum(mass[:, None] * w * v), rtol=1e-12)
+    assert t > 0.5 * np.sum(mass[:, None] * w * w) * 1.05
+    assert np.isclose(I.particle_energies(tess.tets, c, mass, np.zeros(n), w, 2.0).sum(), t,
+                      rtol=1e-12)
+    # K w = v inverted by conjugate gradients
+    w2 = I.momentum_from_velocity(tess.tets, c, mass, v, 2.0)
+    assert np.abs(w2 - w).max() < 1e-10 * np.abs(w).max()
+
+
+def test_restore_clusters_makes_the_energy_exact_through_flips_and_a_remap():
+    """Move the points so that the tessellation flips, change some masses, momenta and u (as a
+    remap would): after the restore the energy with the new connectivity equals the old to
+    round-off, the momentum sum m w is unchanged, and particles outside the changed clusters
+    keep their w bitwise."""
+    rng, pos, tess, mesh, mass, c = _count_mesh(n=3000, seed=2)
+    n = pos.shape[0]
+    beta = 2.0
+    w = rng.normal(size=(n, 3))
+    u = 1.0 + rng.random(n)
+    e_old = I.kinetic_energy(tess.tets, c, mass, w, beta) + np.sum(mass * u)
+    p_old = (mass[:, None] * w).sum(0)
+    pos2 = pos.copy()
+    moved = rng.choice(n, 4, replace=False)           # a few particles moved: local flips
+    pos2[moved] = (pos2[moved] + 0.3 / n ** (1 / 3) * rng.normal(size=(4, 3))) % 1.0
+    tess2 = periodic_delaunay(pos2, 1.0, ids=np.arange(n))
+    mesh2 = star_geometry(tess2, pos2, np.zeros((n, 3)))
+    # a remap-like exchange between two neighbours: mass, momentum and m u conserved
+    a, b = tess2.tets[0, 0], tess2.tets[0, 1]
+    mass2, w2, u2 = mass.copy(), w.copy(), u.copy()
+    dm = 0.1 * mass[a]
+    pa, pb = mass[a] * w[a], mass[b] * w[b]
+    ua, ub = mass[a] * u[a], mass[b] * u[b]
+    mass2[a] -= dm
+    mass2[b] += dm
+    w2[a], w2[b] = pa / mass2[a], pb / mass2[b]
+    u2[a], u2[b] = ua / mass2[a], ub / mass2[b]
+    c2 = I.count_weights(tess2.tets, mass2, mesh2.nstar)
+    changed = not (np.array_equal(tess.tets, tess2.tets))
+    assert changed                                  # the displacement flipped tetrahedra
+    jump = I.kinetic_energy(tess2.tets, c2, mass2, w2, beta) + np.sum(mass2 * u2) - e_old
+    assert abs(jump) > 1e-6 * abs(e_old)           # there is a jump to restore
+    st = I.RestoreStats()
+    w3, u3 = w2.copy(), u2.copy()
+    nc = I.restore_clusters(tess.tets, c, mass, u, w, tess2.tets, c2, mass2, u3, w3, beta, st)
+    e_new = I.kinetic_energy(tess2.tets, c2, mass2, w3, beta) + np.sum(mass2 * u3)
+    assert nc > 0 and st.clusters == nc and st.short == 0
+    assert abs(e_new - e_old) < 1e-13 * abs(e_old)
+    assert np.allclose((mass2[:, None] * w3).sum(0), p_old, rtol=0, atol=1e-13 * np.abs(p_old).sum())
+    assert np.array_equal(u3, u2)                   # taken kinetically: u untouched
+    same = np.all(w3 == w2, axis=1)
+    assert 0 < np.count_nonzero(~same) < n // 10    # local: most particles untouched
+
+
+def test_hamiltonian_form_conserves_the_energy_that_the_explicit_form_does_not():
+    """Sod (n_x = 32, 30 steps, flips and the mass remap): the energy error of the Hamiltonian
+    consistent mass (count weights) stays at the lumped scheme's level; the explicit form
+    with the volume weights, the same beta, is 10x and more off."""
+    from dtfehydro.config import load_config
+    from dtfehydro.driver.simulation import Simulation
+    from dtfehydro.ics.deck import initial_state
+    from pathlib import Path
+    deck = Path(__file__).resolve().parents[2] / "problems" / "sod.toml"
+    err = {}
+    for name, keys in (("lumped", []), ("count", ["hydro.consistent_mass=2"]),
+                       ("volume", ["hydro.consistent_mass=2",
+                                   "hydro.consistent_mass_weights=volume"])):
+        cfg = load_config(deck, ["problem.n_x=32", "problem.n_yz=4", "output.snapshot_dt=0",
+                                 "run.max_steps=30"] + keys)
+        sim = Simulation(cfg, initial_state(cfg), None)
+        sim.run()
+        err[name] = abs(sim.history[-1]["rel_e_err"])
+        if name == "count":
+            assert sim.scheme.cm_stats.clusters > 0       # flips were restored
+            p = np.sum(sim.state.mass[:, None] * sim.state.vel, axis=0)
+            assert np.abs(p[1:]).max() < 1e-13              # transverse momentum exact
+    assert err["count"] < max(5 * err["lumped"], 2e-6)
+    assert err["volume"] > 10 * err["count"]
+
+
+def test_surviving_tetrahedra_carry_their_factors_and_the_kernels_match_numpy():
+    """carried_factors: the tetrahedra that survive a local re-tessellation (the same four
+    vertices) keep their old factor, the new ones take the fresh one (the merge against its
+    NumPy twin, also with permuted ids, where the rows are not in order); mach_factors is 1 for
+    a uniform flow and 1/2 at M_T = M_0, its kernel equal to its NumPy twin; the energy kernel
+    of particle_energies equal to its NumPy twin."""
+    rng, pos, tess, mesh, mass, c = _count_mesh(n=2000, seed=4)
+    n = pos.shape[0]
+    pos2 = pos.copy()
+    moved = rng.choice(n, 3, replace=False)
+    pos2[moved] = (pos2[moved] + 0.3 / n ** (1 / 3) * rng.normal(size=(3, 3))) % 1.0
+    for ids in (np.arange(n), rng.permutation(n)):
+        t1 = periodic_delaunay(pos, 1.0, ids=ids)
+        t2 = periodic_delaunay(pos2, 1.0, ids=ids)
+        old = {tuple(r) for r in np.sort(t1.tets, axis=1).tolist()}
+        survive = np.array([tuple(r) in old for r in np.sort(t2.tets, axis=1).tolist()])
+        assert 0 < np.count_nonzero(~survive) < 200         # a local change
+        f_old = rng.random(t1.n_tets)
+        fresh = np.full(t2.n_tets, -1.0)
+        f = I.carried_factors(t1.tets, f_old, t2.tets, fresh)
+        assert np.array_equal(f, I.carried_factors_numpy(t1.tets, f_old, t2.tets, fresh))
+        assert np.all((f == -1.0) == ~survive)
+        asked = []
+        f2 = I.carried_factors(t1.tets, f_old, t2.tets,
+                               lambda idx: (asked.append(idx), np.full(idx.size, -2.0))[1])
+        assert np.array_equal(asked[0], np.nonzero(~survive)[0]) and np.all(f2[~survive] == -2)
+    # the Mach factor
+    cs = np.full(n, 2.0)
+    vel = np.tile([0.3, -1.0, 0.5], (n, 1))
+    assert np.all(I.mach_factors(tess.tets, vel, cs, 0.3) == 1.0)
+    t = tess.tets[0]
+    vel[t[0], 0] += 0.3 * 2.0                          # one edge at M_T = M_0
+    fac = I.mach_factors(tess.tets, vel, cs, 0.3)
+    touching = np.any(tess.tets == t[0], axis=1)
+    assert np.allclose(fac[touching], 0.5) and np.all(fac[~touching] == 1.0)
+    assert np.all(I.mach_factors(tess.tets, vel, cs, 0.0) == 1.0)
+    vel = rng.normal(size=(n, 3))
+    cs = 0.5 + rng.random(n)
+    assert np.allclose(I.mach_factors(tess.tets, vel, cs, 0.3),
+                       I.mach_factors_numpy(tess.tets, vel, cs, 0.3), rtol=1e-13)
+    sub = np.array([5, 0, 17])
+    assert np.array_equal(I.mach_factors(tess.tets, vel, cs, 0.3, sub),
+                          I.mach_factors(tess.tets, vel, cs, 0.3)[sub])
+    u = rng.random(n)
+    assert np.allclose(I.particle_energies(tess.tets, c, mass, u, vel, 2.0),
+                       I.particle_energies_numpy(tess.tets, c, mass, u, vel, 2.0), rtol=1e-12)

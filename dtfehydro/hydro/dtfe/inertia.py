@@ -1,4 +1,5 @@
-"""A consistent-mass inertia for the DTFE scheme (``hydro.consistent_mass``, off by default).
+"""The consistent-mass inertia of the DTFE scheme (``hydro.consistent_mass``, 2 by default since
+2026-12-22; 0 = the lumped mass).
 
 Why.  The DTFE scheme is the P1 finite-element discretisation of the Lagrangian with the
 *lumped* mass: rho_i = 4 m_i / V*_i is the lumped-mass density (V*_i / 4 is the integral of
@@ -20,17 +21,26 @@ beta >= 0 and every configuration, and with the column sums of m^-1, so that
 sum_i m_i a_i = sum_i F_i: momentum stays exact.  To leading order M = m - beta L, the
 consistent mass at beta = 1 (in 1D it halves the phase error); beta = 2 cancels the leading
 dispersion on the BCC lattice (0.979 -> 1.000 c_s at 12 cells per wavelength) and nearly on
-the glass (0.974 -> 0.997).  The energy sum m v^2 / 2 + sum m u is no longer the conserved
-one: in continuous time v^T M v / 2 + U is, for a constant M; M changes with the geometry
-and at flips, and the energy error grows (Sod n_x = 64: 7e-4 with the volume weights, 1.5e-4
-with the dual-face weights, which are continuous through flips; 3e-6 without the option; the
-Sedov blast at n = 16 gains 7% of its energy).  An option, not the default.
+the glass (0.974 -> 0.997).
+
+Two forms.  *Explicit* (``volume`` and ``dual`` weights): a = b + beta m^-1 L b with the
+lumped kinetic energy m v^2 / 2; that sum is not the conserved one (in continuous time
+v^T M v / 2 + U is, for a constant M; M changes with the geometry and at flips): Sod n_x = 64
+7e-4, the Sedov blast at n = 16 gains 7%.  *Hamiltonian* (``count`` weights, the
+default): the state carries the canonical momentum per mass w = p / m
+(``state.extra["cm_w"]``), dw/dt = F / m, dx/dt = v = K w with K = m M^-1, and the energy is
+H = p . v / 2 + U.  With weights that depend on the connectivity and the masses only (count
+weights, below) H is exact between flips to the time integration's error; at a flip or a mass
+remap it jumps locally and the jump is restored per cluster (:func:`restore_clusters`), so the
+energy is the scheme's to the integrator's error, as in the lumped scheme (docs/dispersion.md).
 
 Weights: ``volume`` c_T = rho_min,T |V_T| / 20 (rho_min the smallest DTFE density of the four
 vertices: no larger than the lumped mass allows anywhere), summed over the tetrahedra;
 ``dual`` c_ij = rho_min,ij A_ij d_ij / 10 per Delaunay edge (A_ij the area of the Voronoi face
 dual to the edge, d_ij its length; on average the same as the volume weights, since
-sum_j A_ij d_ij = 6 V_Voronoi,i), continuous through flips.  The functions here are plain
+sum_j A_ij d_ij = 6 V_Voronoi,i), continuous through flips; ``count`` c_T = min_{i in T}
+m_i / (5 n_i) (n_i the tetrahedra around i: sum_{T ~ i} c_T <= m_i / 5, the volume weights'
+sum on average; constant between flips).  The functions here are plain
 NumPy over arrays (bincounts in tetrahedron or edge order: deterministic, and for the rows of
 a rank's particles the same sums in the same order over its local tetrahedra as over all).
 """
@@ -38,7 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtfehydro.kernels.geometry import tet_laplacian
+from dtfehydro.kernels.geometry import tet_energy_star, tet_laplacian, tet_max_edge_mach2
 
 
 def element_weights(tets: np.ndarray, vol: np.ndarray, rho: np.ndarray) -> np.ndarray:
@@ -140,3 +150,274 @@ def explicit_edges(pi, pj, c, mass, force, beta):
     """a = m^-1 F + beta m^-1 L m^-1 F with the edge Laplacian of the weights c."""
     b = force / mass[:, None]
     return b + beta * edge_laplacian_apply(pi, pj, c, b, mass.shape[0]) / mass[:, None]
+
+
+# --- the Hamiltonian form with weights constant between flips (``count``, the default) ------
+#
+# H = T + U with T = p^T M^-1 p / 2 = sum_i m_i w_i . v_i / 2, w = p / m the canonical momentum
+# per mass and v = K w = w + beta m^-1 L w the velocity.  With the count weights
+# c_T = min_{i in T} m_i / (5 n_i) (n_i the tetrahedra around i; sum_{T ~ i} c_T <= m_i / 5,
+# the volume weights' sum on average) L depends on the connectivity and the masses only, so
+# between flips dT/dt = v . F exactly (dw/dt = F / m, dx/dt = v) and H is the conserved energy
+# to the time integration's error; at a flip (and at a mass remap) L changes and T jumps.  The
+# jump is local and is restored in each connected cluster of the particles whose energy
+# changed, into the cluster's velocity differences (:func:`restore_clusters`).  T in terms of w:
+#   T = sum_i m_i |w_i|^2 / 2 + (beta / 2) sum_T c_T Q_T,  Q_T = 4 sum_{i in T} |w_i|^2 -
+#   |sum_{i in T} w_i|^2 = sum_{i < j in T} |w_i - w_j|^2 >= 0.
+
+
+def count_weights(tets: np.ndarray, mass: np.ndarray, nstar: np.ndarray) -> np.ndarray:
+    """c_T = min over the four vertices of m_i / (5 n_i) (the ``count`` weights)."""
+    per = mass / (5.0 * np.asarray(nstar, dtype=np.float64))
+    return per[tets].min(axis=1)
+
+
+def velocity(tets, c, mass, w, beta) -> np.ndarray:
+    """v = K w = w + beta m^-1 L w (the inverse mass applied to the momentum m w)."""
+    w = np.ascontiguousarray(w)
+    lap = np.empty_like(w)
+    tet_laplacian(tets, c, w, lap)
+    return w + beta * lap / mass[:, None]
+
+
+def tet_energies(tets, c, w) -> np.ndarray:
+    """c_T Q_T(w) for every tetrahedron."""
+    wt = w[tets]
+    s = wt.sum(axis=1)
+    return c * (4.0 * np.einsum("mkd,mkd->m", wt, wt) - np.einsum("md,md->m", s, s))
+
+
+def particle_energies(tets, c, mass, u, w, beta) -> np.ndarray:
+    """e_i = m_i |w_i|^2 / 2 + m_i u_i + (beta / 2) sum_{T ~ i} c_T Q_T / 4: the energy H split
+    over the particles (sum_i e_i = T + U), in tetrahedron order."""
+    e = 0.5 * mass * np.einsum("ij,ij->i", w, w)
+    if u is not None:
+        e = e + mass * u
+    tet_energy_star(tets, c, np.ascontiguousarray(w), 0.125 * beta, e)   # the numba kernel
+    return e
+
+
+def particle_energies_numpy(tets, c, mass, u, w, beta) -> np.ndarray:
+    """NumPy twin of :func:`particle_energies` (bincounts of :func:`tet_energies`)."""
+    e = 0.5 * mass * np.einsum("ij,ij->i", w, w)
+    if u is not None:
+        e = e + mass * u
+    et = 0.125 * beta * tet_energies(tets, c, w)
+    for k in range(4):
+        e += np.bincount(tets[:, k], weights=et, minlength=mass.shape[0])
+    return e
+
+
+def kinetic_energy(tets, c, mass, w, beta) -> float:
+    """T = p^T M^-1 p / 2 (equal to sum m w . v / 2 with v = K w)."""
+    return float(0.5 * np.sum(mass * np.einsum("ij,ij->i", w, w))
+                 + 0.5 * beta * np.sum(tet_energies(tets, c, w)))
+
+
+def momentum_from_velocity(tets, c, mass, v, beta, rtol: float = 1e-13,
+                           maxiter: int = 200, start=None) -> np.ndarray:
+    """w with K w = v: conjugate gradients on (m + beta L) w = m v (symmetric positive
+    definite), the three components at once, from ``start`` (default v); a start-up step
+    (initial conditions give v)."""
+    b = mass[:, None] * v
+    x = (v if start is None else start).copy()
+
+    def A(y):
+        lap = np.empty_like(y)
+        tet_laplacian(tets, c, np.ascontiguousarray(y), lap)
+        return mass[:, None] * y + beta * lap
+
+    r = b - A(x)
+    z = r / mass[:, None]
+    p = z.copy()
+    rz = np.einsum("ij,ij->j", r, z)
+    bn = np.sqrt(np.einsum("ij,ij->j", b, b / mass[:, None]))
+    for _ in range(maxiter):
+        if np.all(np.sqrt(np.abs(rz)) <= rtol * np.maximum(bn, 1e-300)):
+            break
+        ap = A(p)
+        pap = np.einsum("ij,ij->j", p, ap)
+        alpha = np.where(pap > 0, rz / np.where(pap > 0, pap, 1.0), 0.0)
+        x += alpha * p
+        r -= alpha * ap
+        z = r / mass[:, None]
+        rz_new = np.einsum("ij,ij->j", r, z)
+        p = z + np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0) * p
+        rz = rz_new
+    return x
+
+
+class RestoreStats:
+    """What :func:`restore_clusters` did (summed over the run; for docs and tests)."""
+
+    def __init__(self):
+        self.clusters = 0
+        self.jump = 0.0        # sum of the restored jumps (energy)
+        self.residual = 0.0    # what a cluster could not take kinetically, put into u
+        self.short = 0         # clusters that could not take their whole jump kinetically
+
+
+def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta,
+                     stats: RestoreStats | None = None) -> int:
+    """Restore H through a change of connectivity (flips) and of the particle masses, momenta
+    and energies (a flip remap): the jump e_i(new) - e_i(old) of the particle energies
+    (:func:`particle_energies`) is summed over every connected cluster C of the particles
+    whose e_i changed (connected through the new tetrahedra), and each cluster's velocity
+    differences about its mean canonical momentum mu_C are scaled, w_i -> mu_C + s_C (w_i -
+    mu_C), so that its T returns to the value that cancels the jump: sum_C m_i w_i (the
+    momentum) is unchanged, and T(s) is a quadratic in s whose root nearest 1 is taken.  A
+    cluster whose jump is larger than its relative kinetic energy (no root) takes the
+    smallest T and the rest from its internal energy (m u, in proportion to mass; counted in
+    ``stats.residual``).  ``w`` and ``u`` are updated in place; returns the number of
+    clusters.  ``u_old = None``: the internal energy is left out of the jump (a remap that
+    conserves sum m u by itself over all the flipped particles, not per cluster: the
+    ``pressure`` remap).  Plain NumPy; every reduction in a fixed order (deterministic)."""
+    n = mass.shape[0]
+    e_old = particle_energies(tets_old, c_old, mass_old, u_old, w_old, beta)
+    e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)
+    de = e_new - e_old
+    ch = np.abs(de) > 1e-14 * (np.abs(e_old) + np.abs(e_new))
+    if not np.any(ch):
+        return 0
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    tt = tets[np.any(ch[tets], axis=1)]
+    pairs = np.array([(a, b) for a in range(4) for b in range(4) if a != b])
+    rows, cols = tt[:, pairs[:, 0]].ravel(), tt[:, pairs[:, 1]].ravel()
+    keep = ch[rows] & ch[cols]
+    g = coo_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    idx = np.nonzero(ch)[0]
+    _, L = np.unique(lab[idx], return_inverse=True)
+    nc = int(L.max()) + 1
+    comp = np.full(n, -1, dtype=np.int64)
+    comp[idx] = L
+    jump = np.bincount(L, weights=de[idx], minlength=nc)
+    mc = np.bincount(L, weights=mass[idx], minlength=nc)
+    mu = np.stack([np.bincount(L, weights=mass[idx] * w[idx, k], minlength=nc)
+                   for k in range(3)], axis=1) / mc[:, None]
+    tl = comp[tets].max(axis=1)         # a tetrahedron touches one cluster at most
+    sel = tl >= 0
+    t_sel, t_lab, c_sel = tets[sel], tl[sel], c[sel]
+    rel = w[idx] - mu[L]
+
+    def t_of(s):
+        ws = w.copy()
+        ws[idx] = mu[L] + s[L, None] * rel
+        kin = np.bincount(L, weights=0.5 * mass[idx] * np.einsum("ij,ij->i", ws[idx], ws[idx]),
+                          minlength=nc)
+        pot = np.bincount(t_lab, weights=0.5 * beta * tet_energies(t_sel, c_sel, ws),
+                          minlength=nc)
+        return kin + pot
+
+    one = np.ones(nc)
+    t1, t0, tm = t_of(one), t_of(0.0 * one), t_of(-one)
+    b2 = 0.5 * (t1 + tm) - t0          # T of the velocity differences at s = 1 (>= 0)
+    b1 = 0.5 * (t1 - tm) + 2.0 * b2    # dT/ds at s = 1
+    # b2 d^2 + b1 d + jump = 0 for s = 1 + d, the root nearest d = 0 (stable form)
+    disc = b1 * b1 - 4.0 * b2 * jump
+    ok = (disc >= 0) & (b2 > 0)
+    root = np.sqrt(np.where(ok, disc, 0.0))
+    den = b1 + np.where(b1 >= 0, root, -root)
+    d = np.where(ok & (den != 0), -2.0 * jump / np.where(den != 0, den, 1.0), 0.0)
+    short = ~ok & (jump != 0)
+    d = np.where(short & (b2 > 0), -b1 / (2.0 * np.where(b2 > 0, b2, 1.0)), d)
+    left = np.where(short, jump + b1 * d + b2 * d * d, 0.0)   # not taken kinetically
+    s = 1.0 + d
+    w[idx] = mu[L] + s[L, None] * rel
+    if np.any(short):
+        u[idx] -= (left / mc)[L]
+    if stats is not None:
+        stats.clusters += nc
+        stats.jump += float(jump.sum())
+        stats.residual += float(left.sum())
+        stats.short += int(short.sum())
+    return nc
+
+
+# --- the consistent mass tapered in supersonic relative motion -------------------------------
+#
+# The dispersion the consistent mass corrects is that of sound waves, where the velocity
+# differences across a tetrahedron are a small fraction of the sound speed.  Where they are
+# supersonic (a shock front, the cold converging inflow of the Noh problem) the correction has
+# nothing to correct, and its kinetic energy term (beta / 2) c_T Q_T, which jumps at every flip,
+# is large: the jumps restored there stir the flow (the Noh inflow's entropy rose 3x at n = 30).
+# So each tetrahedron carries a factor f_T = 1 / (1 + (M_T / M_0)^2), M_T = the largest
+# |v_i - v_j| over its six edges divided by the smallest vertex sound speed, fixed when the
+# tetrahedron is created (at the first tessellation or by a flip) and kept while it lives: the
+# weights stay constant between flips, so the Hamiltonian form stays exact.
+
+def mach_factors(tets: np.ndarray, vel: np.ndarray, cs: np.ndarray, mach0: float,
+                 idx: np.ndarray | None = None) -> np.ndarray:
+    """f_T = 1 / (1 + (M_T / mach0)^2) for the tetrahedra ``idx`` (default all; M_T: the
+    largest |v_i - v_j| of its edges over the smallest vertex sound speed); 1 when
+    mach0 <= 0.  The numba kernel kernels/geometry.tet_max_edge_mach2; NumPy twin
+    :func:`mach_factors_numpy`."""
+    idx = np.arange(tets.shape[0]) if idx is None else np.asarray(idx, dtype=np.int64)
+    if mach0 <= 0:
+        return np.ones(idx.size)
+    m2 = np.empty(idx.size)
+    tet_max_edge_mach2(tets, idx, np.ascontiguousarray(vel), np.ascontiguousarray(cs), m2)
+    return 1.0 / (1.0 + m2 / (mach0 * mach0))
+
+
+def mach_factors_numpy(tets: np.ndarray, vel: np.ndarray, cs: np.ndarray,
+                       mach0: float) -> np.ndarray:
+    """NumPy twin of :func:`mach_factors` (all tetrahedra)."""
+    if mach0 <= 0:
+        return np.ones(tets.shape[0])
+    vt = vel[tets]                                   # (M, 4, 3)
+    dv2 = np.zeros(tets.shape[0])
+    for a, b in _EDGE_AB:
+        d = vt[:, a] - vt[:, b]
+        dv2 = np.maximum(dv2, np.einsum("md,md->m", d, d))
+    c = cs[tets].min(axis=1)
+    m2 = dv2 / np.maximum(c * c, 1e-300) / (mach0 * mach0)
+    return 1.0 / (1.0 + m2)
+
+
+def carried_factors(tets_old: np.ndarray, f_old: np.ndarray, tets: np.ndarray,
+                    f_fresh) -> np.ndarray:
+    """The factors of the new tessellation: a tetrahedron that was there before (the same
+    four vertices) keeps its factor, a new one takes ``f_fresh`` (an array over all the new
+    tetrahedra, or a callable given the indices of the new ones: only those are computed).
+    A merge of the vertex-sorted rows (kernels/periodic.matched_rows; canonical tessellations
+    of particles whose ids ascend with the index list them in order already, else they are
+    sorted here); NumPy twin :func:`carried_factors_numpy`."""
+    from dtfehydro.kernels.periodic import matched_rows, rows_sorted, sorted_rows4
+    rows = []
+    for t in (tets_old, tets):
+        t = np.ascontiguousarray(t, dtype=np.int64)
+        sv = np.empty(t.shape, dtype=np.int64)
+        sorted_rows4(t, sv)
+        perm = None if rows_sorted(sv) else np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))
+        rows.append((sv if perm is None else np.ascontiguousarray(sv[perm]), perm))
+    (a, pa), (b, pb) = rows
+    m = np.empty(b.shape[0], dtype=np.int64)
+    matched_rows(a, b, m)
+    src = np.full(tets.shape[0], -1, dtype=np.int64)        # old index of every new row
+    hit_sorted = m >= 0
+    old_idx = np.where(hit_sorted, m if pa is None else pa[np.maximum(m, 0)], -1)
+    if pb is None:
+        src[:] = old_idx
+    else:
+        src[pb] = old_idx
+    out = np.empty(tets.shape[0])
+    hit = src >= 0
+    out[hit] = f_old[src[hit]]
+    miss = np.nonzero(~hit)[0]
+    out[miss] = f_fresh(miss) if callable(f_fresh) else f_fresh[miss]
+    return out
+
+
+def carried_factors_numpy(tets_old, f_old, tets, f_fresh: np.ndarray) -> np.ndarray:
+    """NumPy twin of :func:`carried_factors` (a dictionary of the old vertex sets)."""
+    first = {}
+    for i, r in enumerate(np.sort(tets_old, axis=1).tolist()):
+        first.setdefault(tuple(r), i)
+    out = np.array(f_fresh, dtype=np.float64, copy=True)
+    for j, r in enumerate(np.sort(tets, axis=1).tolist()):
+        i = first.get(tuple(r))
+        if i is not None:
+            out[j] = f_old[i]
+    return out

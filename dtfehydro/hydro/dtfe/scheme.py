@@ -47,6 +47,10 @@ class DTFEDerivatives(Derivatives):
     q: np.ndarray = None        # (M,) tetrahedron viscous pressure (zeros without one)
     n_remapped: int = 0         # particles whose u the flip remap changed this evaluation
     q_edge: np.ndarray = None   # (E,) edge viscous pressures ("edge" viscosity), else None
+    # the Hamiltonian consistent mass: the weights beta f_T c_T of every tetrahedron, its
+    # factor f_T (inertia.mach_factors, fixed at its creation)
+    cm_c: np.ndarray = None
+    cm_f: np.ndarray = None
 
     # the tessellation quantities under their historical names
     @property
@@ -78,12 +82,17 @@ class DTFEDerivatives(Derivatives):
 class DriftCarry:
     vstar_old: np.ndarray | None   # the old connectivity's star volumes at the new positions
     tets_old: np.ndarray | None = None   # the old connectivity (the "mass" remap)
+    # the Hamiltonian consistent mass: (tets, weights, mass, u, w) before the flips, the
+    # predicted canonical momentum per mass w + b dt/2, the old tetrahedra's factors
+    old: tuple | None = None
+    w_pred: np.ndarray | None = None
+    cm_f: np.ndarray | None = None
 
 
 # the derivative arrays a checkpoint keeps: not functions of the positions (mid-step u, the
 # predicted velocity); the tessellation geometry (vol, grad) is recomputed
 _MESH_ARRAYS = ("vstar", "nstar", "dvdt_tet")
-_ARRAYS = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "q", "q_edge")
+_ARRAYS = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "q", "q_edge", "cm_c", "cm_f")
 
 
 def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarray,
@@ -136,6 +145,10 @@ class DTFEScheme:
         self.n_neighbours = cfg.hydro.n_neighbours
         self.consistent_mass = cfg.hydro.consistent_mass
         self.cm_weights = cfg.hydro.consistent_mass_weights
+        # the energy-exact Hamiltonian form (count weights): the state carries w = p / m
+        self.hamiltonian = self.consistent_mass > 0 and self.cm_weights == "count"
+        self.cm_mach = cfg.hydro.consistent_mass_mach
+        self.cm_stats = _inertia.RestoreStats()
         self.tcfg = cfg.tessellation
         self.viscosity = viscosity
         self.flips = FlipCounter()
@@ -181,6 +194,10 @@ class DTFEScheme:
             mesh, n_remapped = self._flips(
                 state, vel, carry, mesh, tess, gradv,
                 lambda m: star_geometry(tess, state.pos, vel, (m.vol, m.grad)))
+            cm = (None, None)
+            if self.hamiltonian:
+                cm = self._canonical(state, vel, carry, tess, mesh.nstar)
+                mesh = star_geometry(tess, state.pos, vel, (mesh.vol, mesh.grad))
             vstar = mesh.vstar
             rho, P, cs, spacing = self._thermo(state, vstar)
         ctx = ViscosityContext(state, wrapped_positions(state), vel, rho, cs, None, None, mesh,
@@ -203,12 +220,13 @@ class DTFEScheme:
             if self.conduction > 0:
                 tet_conduction(tess.tets, state.u, state.mass, cs, vstar, self.conduction,
                                ctx.dudt)
-        if self.consistent_mass > 0:
+        if self.consistent_mass > 0 and not self.hamiltonian:
             with tm("forces"):
                 ctx.acc = self._inertia(state, tess, tess.tets, mesh.vol, rho, ctx.acc)
         return DTFEDerivatives(rho, P, cs, spacing, ctx.acc, ctx.dudt, mesh.div, mesh=mesh,
                                q=q if q is not None else np.zeros(tess.n_tets),
-                               n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
+                               n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"),
+                               cm_c=cm[0], cm_f=cm[1])
 
     def _flips(self, state, vel, carry, mesh, tess, gradv, restar):
         """The flip treatment of the flips since the last step (``hydro.flip_remap``), shared
@@ -252,6 +270,9 @@ class DTFEScheme:
         (``hydro.remap_shock``; ``gradv()`` the star velocity gradients of the state's
         velocities, computed only if a cluster needs them)."""
         extra = (vel,) if vel is not state.vel else ()
+        if self.hamiltonian and carry.w_pred is not None:
+            # the canonical momentum (and its predictor) move with the same mass fluxes
+            extra = extra + (state.extra["cm_w"], carry.w_pred)
         need_cs = self.remap_mach > 0 or self.remap_shock > 0
         cs0 = eos.sound_speed(state.u, self.gamma) if need_cs else None
         return mass_remap(state.mass, state.vel, state.u, carry.vstar_old, vstar,
@@ -280,6 +301,12 @@ class DTFEScheme:
                 state, vel, carry, mesh, tess, gradv,
                 lambda m: owned_star_geometry(part, tess, state.pos, vel,
                                               (m.vol_local, m.grad_local)))
+            cm = (None, None)
+            if self.hamiltonian:
+                # on the full (replicated) arrays on every rank: the serial operations
+                cm = self._canonical(state, vel, carry, tess, mesh.nstar)
+                mesh = owned_star_geometry(part, tess, state.pos, vel,
+                                           (mesh.vol_local, mesh.grad_local))
             vstar = mesh.vstar
             rho, P, cs, spacing = self._thermo(state, vstar)
         ctx = ViscosityContext(state, wrapped_positions(state), vel, rho, cs, None, None, mesh,
@@ -308,7 +335,7 @@ class DTFEScheme:
                                ctx.dudt)
         with tm("forces"):
             acc, dudt = part.exchange(ctx.acc, ctx.dudt)
-            if self.consistent_mass > 0:
+            if self.consistent_mass > 0 and not self.hamiltonian:
                 # the owned rows of a = b + beta m^-1 L b from the local tetrahedra (every
                 # tetrahedron of an owned particle is local: the serial sums, in its order);
                 # the dual weights are computed on the full arrays on every rank
@@ -319,7 +346,8 @@ class DTFEScheme:
                                                       mesh.vol_local, rho, acc))[0]
         return DTFEDerivatives(rho, P, cs, spacing, acc, dudt, mesh.div, mesh=mesh,
                                q=q if q is not None else np.zeros(tess.n_tets),
-                               n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"))
+                               n_remapped=n_remapped, q_edge=ctx.out.get("q_edge"),
+                               cm_c=cm[0], cm_f=cm[1])
 
     def after_drift(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> DriftCarry:
         vstar_old = None
@@ -340,7 +368,62 @@ class DTFEScheme:
                 vstar_old = star_volumes(d.tess, vol_old)
         if not mass and self.regularise > 0:
             self._regularise(state, d, dt)
-        return DriftCarry(vstar_old, d.tess.tets if mass else None)
+        carry = DriftCarry(vstar_old, d.tess.tets if mass else None)
+        w = state.extra.get("cm_w") if self.hamiltonian else None
+        if w is not None and d.cm_c is not None:
+            # the mass remap moves u per cluster (its part of the jump); the pressure remap
+            # conserves sum m u over all the flipped particles, so u stays out of the jump
+            carry.old = (d.tess.tets, d.cm_c, state.mass.copy(),
+                         state.u.copy() if mass else None, w.copy())
+            carry.w_pred = w + (0.5 * dt) * d.acc
+            carry.cm_f = d.cm_f
+        return carry
+
+    # -- the Hamiltonian consistent mass (hydro/dtfe/inertia.py) -----------------------
+    def kick(self, state: ParticleState, d: DTFEDerivatives, h: float) -> bool:
+        """The integrator's velocity kick over h: with the Hamiltonian consistent mass the
+        canonical momentum per mass w += h F / m and v = K w (the connectivity and weights of
+        ``d``); returns False (the integrator kicks v itself) otherwise."""
+        if not self.hamiltonian or d.cm_c is None:
+            return False
+        w = state.extra["cm_w"]
+        w += h * d.acc
+        state.vel[:] = _inertia.velocity(d.tess.tets, d.cm_c, state.mass, w, 1.0)
+        return True
+
+    def _canonical(self, state, vel, carry, tess, nstar):
+        """The new connectivity's weights beta f_T c_T (count weights c_T; the factor f_T of a
+        tetrahedron that survived the flips carried over, a new one's from its relative Mach
+        number: inertia.mach_factors); the jump of H through the flips and the remap restored
+        per cluster (inertia.restore_clusters); v = K w and the predicted velocity K w_pred
+        set in place.  Outside a step (no ``carry``) w solves K w = v.  Returns (weights,
+        factors)."""
+        c = _inertia.count_weights(tess.tets, state.mass, nstar)
+        cs = eos.sound_speed(state.u, self.gamma)
+
+        def fresh(idx=None):          # the factors of new tetrahedra (only those computed)
+            return _inertia.mach_factors(tess.tets, state.vel, cs, self.cm_mach, idx)
+        if carry is not None and carry.old is not None and carry.cm_f is not None:
+            f = _inertia.carried_factors(carry.old[0], carry.cm_f, tess.tets, fresh)
+        else:
+            f = fresh()
+        c = self.consistent_mass * f * c
+        w = state.extra.get("cm_w")
+        if carry is None:
+            # not inside a step (the first evaluation, a restart's check on a copy, a direct
+            # call): the state's velocity is what it is, w follows from it
+            w = state.extra["cm_w"] = _inertia.momentum_from_velocity(
+                tess.tets, c, state.mass, state.vel, 1.0, start=w)
+        elif carry.old is not None:
+            w0 = w.copy()
+            _inertia.restore_clusters(*carry.old, tess.tets, c, state.mass, state.u, w, 1.0,
+                                      self.cm_stats)
+            if carry.w_pred is not None:
+                carry.w_pred += w - w0
+        state.vel[:] = _inertia.velocity(tess.tets, c, state.mass, w, 1.0)
+        if carry is not None and carry.w_pred is not None and vel is not state.vel:
+            vel[:] = _inertia.velocity(tess.tets, c, state.mass, carry.w_pred, 1.0)
+        return c, f
 
     def _regularise(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> None:
         """Move every particle a little towards the centroid of its star (its contiguous

@@ -45,14 +45,16 @@ KEYS = {
             details="docs/shocks.md: 2-3 would halve the Sod tail's velocity overshoot but "
                     "slow a Sedov blast under edge_limited by 5-7% at n = 16 and heat the Noh "
                     "inflow (A/A0 1.25 at 3)"),
-        Key("limiter_expansion_scale", float, 0.005, "edge_limited viscosity, 'vanleer': the "
+        Key("limiter_expansion_scale", float, 0.02, "edge_limited viscosity, 'vanleer': the "
             "expansion term is tapered where the residual separation speed is below this "
             "fraction of the sound speed (times residual / (scale c): quadratic in the "
             "residual, so that small-amplitude waves are not damped by it; 0 = no taper)",
             dim="dimensionless", check=NONNEG, used_by=("viscosity:edge_limited",),
             details="docs/shocks.md: the 1% glass wave's damping per period 4.3% -> 2.7% (12 "
-                    "cells per wavelength) and 0.68% -> 0.36% (24); Sod, Noh unchanged; the "
-                    "default since the fourth issue-12 session (0 before)"),
+                    "cells per wavelength) and 0.68% -> 0.36% (24) at 0.005; Sod, Noh "
+                    "unchanged; 0.005 the default since the fourth issue-12 session (0 "
+                    "before), 0.02 since the sixth, with the consistent mass (the glass wave "
+                    "2.46% -> 1.90%: docs/dispersion.md)"),
         Key("limiter_balsara", bool, True, "edge_limited viscosity: q times the mean Balsara "
             "(1995) factor |div v| / (|div v| + |curl v|) of the edge's two ends, from the star "
             "velocity gradients (less viscosity in shear layers and vortices)",
