@@ -196,10 +196,16 @@ def sedov(n: int, extra=(), label: str = ""):
     r_ex = float(sedov_radius(E, 1.0, cfg.hydro.gamma, s.t))
     ke = s.mass * np.einsum("ij,ij->i", s.vel, s.vel)
     r_ke = float(np.sum(ke * r) / np.sum(ke)) / ke_weighted_radius_ratio(cfg.hydro.gamma)
-    share = float(0.5 * np.sum(ke) / (0.5 * np.sum(ke) + np.sum(s.mass * s.u)))
+    # the kinetic share of the scheme's own energy: with the consistent mass the kinetic
+    # energy is p . v / 2 = sum m w . v / 2 (ParticleState.kinetic_energy; <= sum m v^2 / 2),
+    # the lumped sum m v^2 / 2 otherwise; the lumped sum is kept beside it
+    ek, eth = s.kinetic_energy(), float(np.sum(s.mass * s.u))
+    share = float(ek / (ek + eth))
+    share_lumped = float(0.5 * np.sum(ke) / (0.5 * np.sum(ke) + eth))
     return {"n": n, "method": _method(extra), "label": label or str(n), "N": s.n,
             "shock_radius": r_s, "exact_radius": r_ex,
             "radius_error": r_s / r_ex - 1, "ke_radius": r_ke, "ke_radius_error": r_ke / r_ex - 1, "kinetic_share": share,
+            "kinetic_share_mv2": share_lumped,
             "energy_drift": _energy_drift(sim), "steps": s.step,
             "wall_per_step": wall / max(s.step, 1), "t": s.t,
             "profile": (r.tolist(), d.rho.tolist()), "binned": (mid.tolist(), prof.tolist())}
@@ -223,26 +229,35 @@ def gresho_run(n: int, extra=()):
 
 
 # --- noise ----------------------------------------------------------------------------------
+# the lumped mass and limiter_expansion_scale 0.005: the DTFE default until 2026-12-22 (the
+# consistent mass is the default since: hydro/dtfe/inertia.py, docs/dispersion.md); the
+# historical variants below pin it, so that their rows keep their meaning
+LUMPED = ["hydro.consistent_mass=0", "viscosity.limiter_expansion_scale=0.005"]
 PREV = ["hydro.flip_remap=pressure", "hydro.regularise=0.5", "viscosity.limiter_expansion=0",
-        "viscosity.limiter_balsara=false"]
-DEFAULT_VARIANT = "default (mass remap + edge_limited)"
-# the consistent-mass option (hydro/dtfe/inertia.py, docs/dispersion.md): rows beside the
-# default's in the Sod, Sedov, Noh and noise tables (`validation.py cm`), not the summary's
-CM = ["hydro.consistent_mass=2"]
-CM_LABEL = "consistent mass (option: hydro.consistent_mass = 2)"
-CM_VARIANT = "consistent mass (option: hydro.consistent_mass = 2)"
+        "viscosity.limiter_balsara=false"] + LUMPED
+DEFAULT_VARIANT = "default (consistent mass + mass remap + edge_limited)"
+# rows beside the default's in the Sod, Sedov, Noh and noise tables, not the summary's: the
+# lumped-mass default of before (`validation.py lumped`) and the explicit consistent-mass
+# option of before (`validation.py explicit`)
+CM = LUMPED
+CM_LABEL = "lumped mass (the default until 2026-12-22)"
+CM_VARIANT = "lumped mass: mass remap + edge_limited (the default until 2026-12-22)"
+EXPLICIT = ["hydro.consistent_mass=2", "hydro.consistent_mass_weights=volume",
+            "viscosity.limiter_expansion_scale=0.005"]
+EXPLICIT_LABEL = "explicit consistent mass, volume weights (the option until 2026-12-22)"
 
 
 NOISE_VARIANTS = {
     "plain (no remap, no viscosity)": ["hydro.flip_remap=none", "hydro.regularise=0",
-                                       "viscosity.model=none"],
-    "mass remap, no viscosity": ["viscosity.model=none"],
+                                       "viscosity.model=none"] + LUMPED,
+    "mass remap, no viscosity": ["viscosity.model=none"] + LUMPED,
     "first default (pressure remap + regularise 0.5 + tess, CD switch)": PREV + [
         "viscosity.model=tess"],
     "previous default (pressure remap + regularise 0.5 + edge_limited)": PREV,
     DEFAULT_VARIANT: [],
     "SPH mode (SPH viscosity, Balsara)": SPH,
     CM_VARIANT: CM,
+    EXPLICIT_LABEL: EXPLICIT,
 }
 
 
@@ -300,7 +315,9 @@ def _plots(res: dict) -> None:
     # option's rows are in the tables only
     def default_or_sph(r):
         return not (isinstance(r, dict) and (CM_LABEL in r.get("label", "")
-                                             or r.get("variant") == CM_VARIANT))
+                                             or EXPLICIT_LABEL in r.get("label", "")
+                                             or r.get("variant") in (CM_VARIANT,
+                                                                     EXPLICIT_LABEL)))
     res = {k: [r for r in v if default_or_sph(r)] if isinstance(v, list) else v
            for k, v in res.items()}
     import matplotlib
@@ -560,9 +577,11 @@ def _summary(res: dict) -> list:
     if not rows:
         return []
     out = ["## DTFE and SPH side by side\n",
-           "Same initial conditions and N; DTFE in its default configuration (the mass flip "
-           "remap with `remap_mach = 1` and `remap_shock = 0.1`, the `edge_limited` viscosity with its expansion term "
-           "(tapered below 0.005 c_s) and the Balsara factor; the Sedov deck: the "
+           "Same initial conditions and N; DTFE in its default configuration (the "
+           "Hamiltonian consistent mass, beta = 2, tapered in supersonic relative motion; the "
+           "mass flip remap with `remap_mach = 1` and `remap_shock = 0.1`, the `edge_limited` "
+           "viscosity with its expansion term (tapered below 0.02 c_s) and the Balsara "
+           "factor; the Sedov deck: the "
            "Delaunay-edge viscosity `edge`), SPH with 40 neighbours and Monaghan (1992) "
            "viscosity (alpha = 1, beta = 2) with the Balsara switch. \"better\": the value "
            "nearer the exact one, or the smaller error, drift, scatter or cost. Details and "
@@ -616,36 +635,24 @@ def _open_problems(res: dict) -> list:
             "mixing energy at shocks into heat."]
     return [
         "## Known open problems\n",
-        f"- **Sod at n_x = 64: the DTFE density error is in the rarefaction.** L1(rho) is "
-        f"{sod_d} against SPH's {sod_s} (at n_x = 128 DTFE wins: "
+        f"- **Sod and the sound waves: the lumped mass's dispersion, removed.** The lumped-mass "
+        "DTFE scheme of before (the rows so labelled) lost Sod at n_x = 64 (L1 0.0098 against "
+        "SPH's 0.0073; v_x scatter 2.1% against 1.6%, the rarefaction tail's overshoot) and ran "
+        "the 1% glass wave at 0.974 c_s: its dispersion (docs/dispersion.md). With the "
+        f"consistent mass: L1 {sod_d} against SPH's {sod_s} at n_x = 64, "
         f"{val('sod', 'dtfe', {'n_x': 128}, 'L1_rho', '{:.4f}')} against "
-        f"{val('sod', 'sph', {'n_x': 128}, 'L1_rho', '{:.4f}')}). Binned, most of the DTFE "
-        "error sits in the rarefaction, which runs ~2-3 particle layers ahead at its head and "
-        "lags in its middle (density 0.015-0.02 high, v 0.02-0.04 low), with or without the "
-        "remap and the viscosity (the plain inviscid scheme has it too): the scheme's own "
-        "rarefaction on a uniaxially stretched lattice: ahead of the head the gas already "
-        "moves, on its adiabat, the smooth side of the front that the scheme's dispersion "
-        "gives a kink (docs/shocks.md), open. The post-shock v_x scatter "
-        f"({val('sod', 'dtfe', {'n_x': 64}, 'v_scatter', '{:.2%}')} against SPH's "
-        f"{val('sod', 'sph', {'n_x': 64}, 'v_scatter', '{:.2%}')}) is the rarefaction tail's "
-        "overshoot (v 5% above v* over ~4 cells), not noise: about the local mean the DTFE "
-        f"noise is {val('sod', 'dtfe', {'n_x': 64}, 'v_noise', '{:.2%}')} against SPH's "
-        f"{val('sod', 'sph', {'n_x': 64}, 'v_noise', '{:.2%}')}. A larger expansion weight "
-        "halves the overshoot but slows a Sedov blast under edge_limited by 5-7% and heats the "
-        "Noh inflow (docs/shocks.md). The transverse noise is a seventh of SPH's. The "
-        "consistent-mass option (`hydro.consistent_mass = 2`, docs/dispersion.md) removes both: "
-        "L1 0.0065 and v_x scatter 0.46% at n_x = 64 (0.0032, 0.32% at 128), but the energy is "
-        "no longer exact (Sod 7e-4 against 3e-6; the Sedov blast gains 7% at n = 16): an "
-        "option, not the default.",
-        f"- **A 1% sound wave on the glass** ({wave_txt} in DTFE mode at 12 cells per "
-        f"wavelength; {res_txt}): at 12 cells the phase error is the DTFE scheme's own "
-        "dispersion (the BCC lattice at 12 cells: 0.981 c_s, no flips; 0.989 at 16, 0.997 "
-        "at 32: second order), not the flips; SPH on the glass has less dispersion at equal "
-        "N. The damping criterion (<= 2% per period) holds from 24 cells per wavelength. "
-        "A sharpened star volume removes the dispersion on the lattice (1.001 c_s at 12 "
-        "cells) but damps the glass wave 3-6 times more; the consistent-mass option "
-        "(`hydro.consistent_mass = 2`) gives 0.997 c_s and 2.17% per period on the glass, "
-        "density scatter and flips unchanged (docs/dispersion.md).",
+        f"{val('sod', 'sph', {'n_x': 128}, 'L1_rho', '{:.4f}')} at 128, v_x scatter "
+        f"{val('sod', 'dtfe', {'n_x': 64}, 'v_scatter', '{:.2%}')} against "
+        f"{val('sod', 'sph', {'n_x': 64}, 'v_scatter', '{:.2%}')}; the glass wave {wave_txt} "
+        f"at 12 cells per wavelength ({res_txt}). Open: the energy of the Hamiltonian form is "
+        "exact between flips and restored at flips per cluster, into the cluster's velocity "
+        "differences; the restore is a local, momentum-conserving change of the velocities "
+        "that the lumped scheme does not make (docs/dispersion.md); the Courant condition "
+        "does not yet include the consistent mass's faster grid-scale modes (every run here "
+        "was stable at cfl 0.3).",
+        "- **Kelvin-Helmholtz: the consistent mass costs some growth** (the KH rows below: "
+        "rate 2.10 against the lumped mass's 2.26, reference 2.60; M(1) 0.70 of the "
+        "reference, where SPH's overshoot is nearer it).",
         *noh_item, *sedov_item,
         "- **SPH with exactly 40 neighbours on BCC lattices.** The sound wave, Sod, Sedov, Noh "
         "and Gresho problems start from BCC lattices. There the 4th neighbour shell "
@@ -665,20 +672,28 @@ def write_page(res: dict) -> None:
     parts = ["# Validation\n",
              "Generated by `python benchmarks/validation.py` from the project's own runs "
              "(numbers in docs/validation_results.json, figures in docs/figures/). DTFE mode "
-             "in its default configuration (issue 12: the mass flip remap, left alone in smooth "
+             "in its default configuration (issue 12: the Hamiltonian consistent-mass inertia "
+             "`hydro.consistent_mass = 2`, tapered in supersonic relative motion, since "
+             "2026-12-22 (docs/dispersion.md), the mass flip remap, left alone in smooth "
              "supersonic flow (`hydro.remap_mach = 1`), its mixing energy turned into heat at "
              "shocks (`hydro.remap_shock = 0.1`, since 2026-12-22), no regularisation, "
-             "the `edge_limited` viscosity with its expansion term and the Balsara factor; the "
+             "the `edge_limited` viscosity with its expansion term (tapered below 0.02 c_s) and "
+             "the Balsara factor; the "
              "Sedov deck: the Delaunay-edge viscosity `edge`) unless a row says otherwise; the \"previous "
              "default\" rows are the pressure remap with regularise 0.5 and edge_limited "
-             "without its expansion term or the Balsara factor. Wall times: this 2-core machine, "
-             "shared; indicative only. The noise sections (the glass at rest, the waves on "
-             "glasses, the energy convergence) are from the run of 2026-12-21, before "
-             "`remap_shock = 0.1`: their DTFE rows with the mass remap were rerun with it on "
-             "2026-12-22 and agree to every digit stored (no flip cluster there has a "
-             "shock-like edge). The rows labelled \"consistent mass\" are the option "
-             "`hydro.consistent_mass = 2` (docs/dispersion.md), run on 2026-12-22 "
-             "(`validation.py cm`); they are not in the summary.\n",
+             "without its expansion term or the Balsara factor; they and the other historical "
+             "variant rows (plain, remap_shock 0, remap_mach 0, box side 2) keep the lumped "
+             "mass pinned. Wall times: this 2-core machine, shared; indicative only. The DTFE "
+             "default's rows were rerun on 2026-12-22 with the consistent mass "
+             "(`validation.py default_a default_b`), two runs at a time on the two cores; the "
+             "SPH rows and the pinned variants are from the earlier runs (the DTFE default does "
+             "not enter them); two of the inertia's NumPy functions were replaced by numba "
+             "kernels after the run (the same arithmetic up to the order of the sums: Sod "
+             "n_x = 64 and Sedov n = 16 rerun with the kernels agree to the digits shown, "
+             "but for the Sod energy drift, -5.4e-6). The rows labelled \"lumped mass (the default until "
+             "2026-12-22)\" are the DTFE default before (`validation.py lumped` reruns them), "
+             "those labelled \"explicit consistent mass\" the option of before "
+             "(`validation.py explicit`); neither is in the summary.\n",
              "The exact properties (round-off conservation of momentum, zero torque per "
              "tetrahedron, zero acceleration under uniform pressure, sum of star volumes = 4 "
              "box volumes, exact uniform density on BCC, kernels equal to their NumPy twins) "
@@ -778,7 +793,12 @@ def write_page(res: dict) -> None:
                   "halfway from its peak to the ambient value (sensitive to the smearing of "
                   "the front over ~2 spacings, which moves it outwards), and R_KE, the "
                   "kinetic-energy-weighted mean radius of the particles divided by its exact "
-                  "value in units of R (ke_weighted_radius_ratio: 0.933 for gamma = 5/3).\n",
+                  "value in units of R (ke_weighted_radius_ratio: 0.933 for gamma = 5/3). "
+                  "Kinetic share: the scheme's kinetic energy over the total (with the "
+                  "consistent mass p . v / 2 = sum m w . v / 2, the energy it conserves; the "
+                  "lumped sum m v^2 / 2 otherwise), and beside it the share of sum m v^2 / 2 "
+                  "(the same for SPH and the lumped mass; with the consistent mass it counts "
+                  "the grid-scale velocity differences that p . v / 2 weights less).\n",
                   _table(res["sedov"], [("method", _m), ("n", lambda r: r.get("label", str(r["n"]))),
                                         ("N", g("N", "{}")),
                                         ("t", g("t", "{:.3g}")),
@@ -790,6 +810,9 @@ def write_page(res: dict) -> None:
                                         ("kinetic share (exact 0.283)",
                                          lambda r: f"{r['kinetic_share']:.3f}"
                                          if "kinetic_share" in r else "-"),
+                                        ("share with sum m v^2 / 2",
+                                         lambda r: f"{r['kinetic_share_mv2']:.3f}"
+                                         if "kinetic_share_mv2" in r else "-"),
                                         ("energy drift", g("energy_drift", "{:.1e}")),
                                         ("s/step", g("wall_per_step", "{:.3f}"))]),
                   "\n![Sedov](figures/sedov.png)\n"]
@@ -843,10 +866,11 @@ def write_page(res: dict) -> None:
                   "The 1% wave of the previous section on glasses of 24 and 48 cells per "
                   "wavelength in narrow periodic boxes 1 x w x w (`problem.width` w = 0.25 and "
                   "0.125: 6 cells across), DTFE and SPH from the same glass, three periods. "
-                  "At 12 cells per wavelength (the section above) the DTFE phase error, ~2.5%, "
-                  "is the scheme's own dispersion: the same wave on the BCC lattice at 12 cells "
-                  "runs at 0.981 c_s without any flip (the plain scheme on the glass keeps "
-                  "0.997 only because its flip noise, 20% of c_s, carries the wave).\n",
+                  "At 12 cells per wavelength (the section above) the lumped mass's phase "
+                  "error, ~2.5%, was the scheme's own dispersion (the same wave on the BCC "
+                  "lattice at 12 cells ran at 0.981 c_s without any flip; the plain scheme on "
+                  "the glass keeps 0.997 only because its flip noise, 20% of c_s, carries the "
+                  "wave); the consistent mass removes it (docs/dispersion.md).\n",
                   _table(res["wave_res"], [("method", _m), ("cells / wavelength", g("cells", "{}")),
                                            ("N", g("N", "{}")),
                                            ("phase speed / c_s", g("phase_speed", "{:.4f}")),
@@ -875,6 +899,38 @@ def write_page(res: dict) -> None:
     (ROOT / "docs" / "validation.md").write_text("\n".join(parts))
 
 
+def _identity(r: dict) -> tuple:
+    """What makes a results row the same row (method, label or size, variant, cells)."""
+    size = r.get("n_x", r.get("n"))
+    return (r.get("method", "dtfe"), r.get("label", None if "variant" in r else str(size)),
+            r.get("variant"), r.get("cells"), None if "label" in r or "variant" in r else size)
+
+
+def _migrate_lumped(res: dict) -> None:
+    """Once, when the consistent mass became the DTFE default (2026-12-22): the rows of the
+    lumped-mass default are relabelled as such (they stay beside the new default's), and the
+    rows of the explicit consistent-mass option as that option's."""
+    old_default, old_cm = "default (mass remap + edge_limited)", \
+        "consistent mass (option: hydro.consistent_mass = 2)"
+    for key in ("sod", "noh", "sedov"):
+        for r in res.get(key, []):
+            if r.get("method", "dtfe") != "dtfe":
+                continue
+            size = str(r.get("n_x", r.get("n")))
+            if r.get("label") == size:
+                r["label"] = f"{size}, {CM_LABEL}"
+            elif old_cm in r.get("label", ""):
+                r["label"] = r["label"].replace(old_cm, EXPLICIT_LABEL)
+    # the resolution rows have no variant column: the lumped ones are replaced by the rerun
+    res["wave_res"] = [r for r in res.get("wave_res", []) if r.get("method") != "dtfe"]
+    for key in ("noise_rest", "noise_wave", "energy_dt"):
+        for r in res.get(key, []):
+            if r.get("variant") == old_default:
+                r["variant"] = CM_VARIANT
+            elif r.get("variant") == old_cm:
+                r["variant"] = EXPLICIT_LABEL
+
+
 def _compact(obj, max_points: int = 3000):
     """Round floats to 4 significant digits and thin long per-particle lists (figures only)."""
     if isinstance(obj, dict):
@@ -898,19 +954,21 @@ def main(argv=None):
     if "sod" in which:
         new["sod"] = [sod(64), sod(128),
                       sod(64, PREV, "64, previous default (pressure remap, regularise 0.5)"),
-                      sod(64, ["hydro.flip_remap=none", "viscosity.limiter_expansion=0"],
+                      sod(64, ["hydro.flip_remap=none", "viscosity.limiter_expansion=0"] + LUMPED,
                           "64, plain (no remap, compression-only viscosity)"),
                       sod(64, SPH), sod(128, SPH)]
     if "noh" in which:
         new["noh"] = [noh(20), noh(30),
-                      noh(30, ["hydro.remap_shock=0"], "30, remap_shock 0 (the default before "
-                                                        "2026-12-22)"),
-                      noh(30, ["hydro.remap_mach=0"], "30, remap_mach 0 (remap everywhere)"),
-                      noh(30, ["hydro.flip_remap=none"], "30, plain (no remap)"),
+                      noh(30, ["hydro.remap_shock=0"] + LUMPED,
+                          "30, remap_shock 0 (the default before 2026-12-22)"),
+                      noh(30, ["hydro.remap_mach=0"] + LUMPED,
+                          "30, remap_mach 0 (remap everywhere)"),
+                      noh(30, ["hydro.flip_remap=none"] + LUMPED, "30, plain (no remap)"),
                       # the same spacing in the deck's earlier box of side 2: the gap that
                       # opens at the box faces (r = box_half - t along the axes) reaches 0.4
-                      noh(24, ["problem.box_half=1.0"], "24, box side 2 (n = 30's spacing)"),
-                      noh(24, ["problem.box_half=1.0", "hydro.remap_shock=0"],
+                      noh(24, ["problem.box_half=1.0"] + LUMPED,
+                          "24, box side 2 (n = 30's spacing)"),
+                      noh(24, ["problem.box_half=1.0", "hydro.remap_shock=0"] + LUMPED,
                           "24, box side 2, remap_shock 0"),
                       noh(20, SPH), noh(30, SPH)]
     if "sedov" in which:
@@ -935,31 +993,82 @@ def main(argv=None):
                            for v in (DEFAULT_VARIANT, "SPH mode (SPH viscosity, Balsara)")]
     if "energy" in which or "noise" in which:
         new["energy_dt"] = [energy_convergence(v) for v in
-                            ("plain (no remap, no viscosity)", DEFAULT_VARIANT)]
+                            ("plain (no remap, no viscosity)", DEFAULT_VARIANT, CM_VARIANT)]
     if "sqkh" in which:             # the square and KH runs (~20 min; else from their file)
         import validation_sqkh as sq
         sres = {"square": [sq.square(), sq.square(extra=SPH)], "kh": [sq.kh(), sq.kh(extra=SPH)]}
         sq.plots(sres)
         SQKH.write_text(json.dumps(_compact(sres), separators=(",", ":")))
     extra_rows = {}
-    if "cm" in which:               # the consistent-mass option's rows, added to the sections
+    if "lumped" in which:           # the lumped-mass default of before, beside the default
         extra_rows = {
             "sod": [sod(64, CM, f"64, {CM_LABEL}"), sod(128, CM, f"128, {CM_LABEL}")],
             "sedov": [sedov(16, CM, f"16, {CM_LABEL}"), sedov(32, CM, f"32, {CM_LABEL}")],
-            "noh": [noh(30, CM, f"30, {CM_LABEL}")],
+            "noh": [noh(20, CM, f"20, {CM_LABEL}"), noh(30, CM, f"30, {CM_LABEL}")],
             "noise_rest": [noise(CM_VARIANT)],
             "noise_wave": [noise(CM_VARIANT, t_end=3.0, amplitude=0.01)]}
+    if "explicit" in which:         # the explicit consistent-mass option of before
+        extra_rows = {
+            "sod": [sod(64, EXPLICIT, f"64, {EXPLICIT_LABEL}"),
+                    sod(128, EXPLICIT, f"128, {EXPLICIT_LABEL}")],
+            "sedov": [sedov(16, EXPLICIT, f"16, {EXPLICIT_LABEL}"),
+                      sedov(32, EXPLICIT, f"32, {EXPLICIT_LABEL}")],
+            "noh": [noh(30, EXPLICIT, f"30, {EXPLICIT_LABEL}")],
+            "noise_rest": [noise(EXPLICIT_LABEL)],
+            "noise_wave": [noise(EXPLICIT_LABEL, t_end=3.0, amplitude=0.01)]}
+    if {"default", "default_a", "default_b", "default_sedov"} & which:
+        # the DTFE default's rows alone (the SPH rows and the pinned variants are unchanged
+        # by a change of the DTFE default): replaced in place, row by row
+        a, b = "default_a" in which or "default" in which, "default_b" in which or "default" in which
+        extra_rows = {}
+        if a:
+            extra_rows["noh"] = [noh(20), noh(30)]
+            extra_rows["gresho"] = [gresho_run(n) for n in (16, 32)]
+            extra_rows["glass_gresho"] = [gresho_run(n, ["problem.lattice=glass",
+                                                         "problem.n_z=4"]) for n in (16, 32)]
+        if "default_sedov" in which:
+            extra_rows["sedov"] = [sedov(12), sedov(16), sedov(32),
+                                   sedov(16, ["viscosity.model=edge_limited"], "16, edge_limited"),
+                                   sedov(32, ["viscosity.model=edge_limited"], "32, edge_limited")]
+        if b:
+            extra_rows["soundwave"] = [soundwave(n) for n in (16, 32, 64)]
+            extra_rows["sod"] = [sod(64), sod(128)]
+            extra_rows["sedov"] = [sedov(12), sedov(16), sedov(32),
+                                   sedov(16, ["viscosity.model=edge_limited"], "16, edge_limited"),
+                                   sedov(32, ["viscosity.model=edge_limited"], "32, edge_limited")]
+            extra_rows["noise_rest"] = [noise(DEFAULT_VARIANT)]
+            extra_rows["noise_wave"] = [noise(DEFAULT_VARIANT, t_end=3.0, amplitude=0.01)]
+            extra_rows["wave_res"] = [dict(noise(DEFAULT_VARIANT, n=nc, t_end=3.0,
+                                                 amplitude=0.01,
+                                                 extra=[f"problem.width={w}"]),
+                                           cells=nc, method="dtfe")
+                                      for nc, w in ((24, 0.25), (48, 0.125))]
+            extra_rows["energy_dt"] = [energy_convergence(DEFAULT_VARIANT)]
+            import validation_sqkh as sq
+            sres = json.loads(SQKH.read_text())
+            sres["square"] = [r for r in sres["square"] if r["method"] != "dtfe"] + [sq.square()]
+            sres["kh"] = [r for r in sres["kh"] if r["method"] != "dtfe"] + [sq.kh()]
+            sres = {k: sorted(v, key=lambda r: r["method"] != "dtfe") for k, v in sres.items()}
+            sq.plots(sres)
+            SQKH.write_text(json.dumps(_compact(sres), separators=(",", ":")))
     if "noise_sph" in which:        # only the SPH rows of the noise tables
         v = "SPH mode (SPH viscosity, Balsara)"
         extra_rows = {"noise_rest": noise(v), "noise_wave": noise(v, t_end=3.0, amplitude=0.01)}
     # merge with what is on disk (read now: another run may have written other sections)
     res = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     res.update(_compact(new))
+    if "migrate" in which:
+        _migrate_lumped(res)
     for key, rows in _compact(extra_rows).items():
         rows = rows if isinstance(rows, list) else [rows]
-        tag = "variant" if "variant" in rows[0] else "label"
-        mine = {r[tag] for r in rows}
-        res[key] = [r for r in res.get(key, []) if r.get(tag) not in mine] + rows
+        old = res.get(key, [])
+        for r in rows:          # a row replaces the row of the same identity, in its place
+            i = next((j for j, o in enumerate(old) if _identity(o) == _identity(r)), None)
+            if i is None:
+                old.append(r)
+            else:
+                old[i] = r
+        res[key] = old
     RESULTS.write_text(json.dumps(res, separators=(",", ":")))
     _plots(res)
     if SQKH.exists():               # the square and KH tests (validation_sqkh.py)

@@ -245,23 +245,27 @@ def table(res: dict) -> list:
 # what the numbers show (written after the runs of 2026-12-16; kept verbatim, like the shock
 # section of benchmarks/validation.py; the extra KH rows are kh(n, extra) calls)
 NOTES = """
-**What it shows.**  *Square:* DTFE keeps the square exactly: no particle crosses its edge by
-t = 2, the core density stays at 4 within 0.1% (scatter 0.4%), the corners keep all their
-particles, v_rms falls back to 2e-3 after the start-up transient (peak 0.024, the edge
+**What it shows.**  *Square:* DTFE keeps the square: no particle crosses its edge by t = 2,
+the core density stays at 4 within 0.4% (scatter 0.6%), the corners keep 97% of their
+particles, v_rms falls back to 3e-3 after the start-up transient (peak 0.028, the edge
 particles' first adjustment).  SPH rounds the square off (the corners lose a third of their
 particles, 8% of the square's particles end outside it, the edge spreads by 8%) with v_rms
-14 times DTFE's, as Saitoh & Makino (2013) and Hopkins (2015) describe for standard SPH: its
-pressure force across the density jump acts like a surface tension.  DTFE needs 1.35x the
-steps (its Courant condition over tetrahedra).
+8 times DTFE's, as Saitoh & Makino (2013) and Hopkins (2015) describe for standard SPH: its
+pressure force across the density jump acts like a surface tension.  DTFE needs 1.7x the
+steps (its Courant condition over tetrahedra).  The lumped-mass DTFE default of before
+2026-12-22 (the consistent mass off, limiter_expansion_scale 0.005): the same to within the
+run-to-run differences (0.4% intruders, core 3.992 with 0.41% scatter, v_rms 2.7e-3).
 
 *Kelvin-Helmholtz:* neither method follows the reference at N = 9472 (32 cells across x, 4
 thick; McNally et al. find converged growth with grid codes only at 256^2 and more).  DTFE
-grows at 0.85 of the reference's rate (2.21 against 2.59 over 0.6 < t < 1.5) and reaches
-0.82 and 0.71 of the reference amplitude at t = 1 and 1.5.  SPH's M rises faster than the
-reference between t = 0.45 and 0.8 and then stops at 0.055 (from t = 1 to 1.5 it grows by 4%
-while the reference triples): its M is nearer the reference at t = 1 (1.12) but it is 0.37 of
-it at 1.5, and its growth rate over the linear phase is 0.68.  What made the DTFE growth
-(third issue-12 session, docs/shocks.md): the Balsara factor in the limited viscosity
+grows at 0.81 of the reference's rate (2.10 against 2.60 over 0.6 < t < 1.5) and reaches
+0.70 and 0.57 of the reference amplitude at t = 1 and 1.5 (the lumped-mass default of
+before: rate 2.26, 0.83 and 0.74: the consistent mass, tapered in the layer's relative
+motion of Mach ~0.5, costs some growth).  SPH's M rises faster than the reference between
+t = 0.45 and 0.8 and then stops at 0.055 (from t = 1 to 1.5 it grows by 4% while the
+reference triples): its M is nearer the reference at t = 1 (1.12) but it is 0.37 of it at
+1.5, and its growth rate over the linear phase is 0.68.  What made the DTFE growth (third
+issue-12 session, docs/shocks.md): the Balsara factor in the limited viscosity
 (`viscosity.limiter_balsara`, now the default): without it, M(1.5) = 0.32 of the reference
 and the rate 1.56.  The slab is 4 cells thick: with 2, the run with the factor stopped at
 t = 1.40, a particle of the rolled-up layer meeting its own periodic image across z.  Before
