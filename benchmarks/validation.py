@@ -311,14 +311,18 @@ def energy_convergence(variant: str, n: int = 10, t_end: float = 1.0):
 
 # --- the page -------------------------------------------------------------------------------
 def _plots(res: dict) -> None:
-    # the figures show the default, its historical variants and SPH; the consistent-mass
-    # option's rows are in the tables only
+    # the figures show the default, its historical variants and SPH; the rows of the
+    # lumped-mass default of before and of the explicit consistent mass are in the tables
+    # only; DTFE rows first (the figures' colours follow the row order)
     def default_or_sph(r):
         return not (isinstance(r, dict) and (CM_LABEL in r.get("label", "")
                                              or EXPLICIT_LABEL in r.get("label", "")
                                              or r.get("variant") in (CM_VARIANT,
                                                                      EXPLICIT_LABEL)))
-    res = {k: [r for r in v if default_or_sph(r)] if isinstance(v, list) else v
+
+    def dtfe_first(rows):
+        return sorted(rows, key=lambda r: isinstance(r, dict) and r.get("method") == "sph")
+    res = {k: dtfe_first([r for r in v if default_or_sph(r)]) if isinstance(v, list) else v
            for k, v in res.items()}
     import matplotlib
     matplotlib.use("Agg")
