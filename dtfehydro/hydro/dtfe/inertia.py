@@ -271,7 +271,11 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     ``stats.residual``).  ``w`` and ``u`` are updated in place; returns the number of
     clusters.  ``u_old = None``: the internal energy is left out of the jump (a remap that
     conserves sum m u by itself over all the flipped particles, not per cluster: the
-    ``pressure`` remap).  Plain NumPy; every reduction in a fixed order (deterministic)."""
+    ``pressure`` remap).  The mass remap's ``restore_kinetic_energy`` (hydro/dtfe/remap.py)
+    does the same for the lumped kinetic energy, where T(s) has no coupling to the outside;
+    here the consistent mass couples a cluster to its neighbours, hence the quadratic.  NumPy
+    with the energy kernel of :func:`particle_energies`; every reduction in a fixed order
+    (deterministic)."""
     n = mass.shape[0]
     e_old = particle_energies(tets_old, c_old, mass_old, u_old, w_old, beta)
     e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)

@@ -239,7 +239,9 @@ class DTFEScheme:
             return mesh, flip_remap(state, carry.vstar_old, mesh.vstar, self.flip_mode,
                                     self.remap_fraction)
         n = self._mass_remap(state, vel, carry, mesh.vstar, tess, gradv)
-        return (restar(mesh) if n else mesh), n
+        # with the Hamiltonian consistent mass the volume rates are redone once, after the
+        # velocities are set from w (_canonical), not here as well
+        return (restar(mesh) if n and not self.hamiltonian else mesh), n
 
     def _inertia(self, state, tess, tets, vol, rho, acc):
         """The consistent-mass accelerations a = b + beta m^-1 L b of the lumped ones b
