@@ -228,3 +228,101 @@ def tet_max_edge_mach2(tets, idx, vel, cs, out):
                 if d2 > m:
                     m = d2
         out[k] = m / max(cmin * cmin, 1e-300)
+
+
+@jit
+def cluster_labels(tets, ch, comp):
+    """The connected clusters of the flagged particles (``ch``), connected through the
+    tetrahedra (two flagged vertices of one tetrahedron are neighbours): comp[i] = the cluster
+    of i, numbered 0, 1, ... in the order of each cluster's smallest index; -1 where not
+    flagged.  Returns the number of clusters.  Union-find with the smaller index as the root
+    (hydro/dtfe/inertia.py restore_clusters; NumPy twin there: scipy's connected
+    components)."""
+    n = ch.shape[0]
+    parent = np.arange(n)
+    for t in range(tets.shape[0]):
+        r0 = -1
+        for k in range(4):
+            v = tets[t, k]
+            if not ch[v]:
+                continue
+            while parent[v] != v:              # find, halving the path
+                parent[v] = parent[parent[v]]
+                v = parent[v]
+            if r0 < 0:
+                r0 = v
+            elif v != r0:
+                if v < r0:
+                    parent[r0] = v
+                    r0 = v
+                else:
+                    parent[v] = r0
+    nc = 0
+    for i in range(n):
+        if not ch[i]:
+            comp[i] = -1
+            continue
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if r == i:                             # the smallest index of its cluster: a new one
+            comp[i] = nc
+            nc += 1
+        else:
+            comp[i] = comp[r]
+    return nc
+
+
+@jit
+def cluster_quadratic(tets, c, w, mass, comp, mu, half_beta, a1, a2):
+    """The kinetic energy T(s) of the consistent mass with the flagged particles' canonical
+    momenta scaled about their cluster's mean, w_i -> mu_k + s (w_i - mu_k) (comp[i] = k; the
+    others fixed), is a0 + a1 s + a2 s^2 per cluster: a1[k] and a2[k] accumulated here (zero
+    them first).  Kinetic part sum m_i |w_i|^2 / 2 over the cluster's particles (index
+    order); the Laplacian part (beta / 2) c_T sum_{edges ab of T} |w_a - w_b|^2 over the
+    tetrahedra that touch the cluster (tetrahedron order): an edge inside it adds s^2
+    |w_a - w_b|^2, an edge from a inside to b outside |(mu - w_b) + s (w_a - mu)|^2.  a2 is a sum
+    of non-negative terms (hydro/dtfe/inertia.py restore_clusters; NumPy twin there: T at
+    s = -1, 0, 1)."""
+    n = mass.shape[0]
+    for i in range(n):
+        k = comp[i]
+        if k < 0:
+            continue
+        lin = 0.0
+        sq = 0.0
+        for d in range(3):
+            r = w[i, d] - mu[k, d]
+            lin += mu[k, d] * r
+            sq += r * r
+        a1[k] += mass[i] * lin
+        a2[k] += 0.5 * mass[i] * sq
+    for t in range(tets.shape[0]):
+        k = -1
+        for v in range(4):
+            kv = comp[tets[t, v]]
+            if kv > k:
+                k = kv
+        if k < 0:
+            continue
+        h = half_beta * c[t]
+        l1 = 0.0
+        l2 = 0.0
+        for a in range(3):
+            ia = tets[t, a]
+            ina = comp[ia] >= 0
+            for b in range(a + 1, 4):
+                ib = tets[t, b]
+                inb = comp[ib] >= 0
+                if ina and inb:
+                    for d in range(3):
+                        x = w[ia, d] - w[ib, d]
+                        l2 += x * x
+                elif ina or inb:
+                    i_in, i_out = (ia, ib) if ina else (ib, ia)
+                    for d in range(3):
+                        r = w[i_in, d] - mu[k, d]
+                        l1 += 2.0 * (mu[k, d] - w[i_out, d]) * r
+                        l2 += r * r
+        a1[k] += h * l1
+        a2[k] += h * l2

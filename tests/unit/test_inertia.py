@@ -263,3 +263,80 @@ def test_surviving_tetrahedra_carry_their_factors_and_the_kernels_match_numpy():
     u = rng.random(n)
     assert np.allclose(I.particle_energies(tess.tets, c, mass, u, vel, 2.0),
                        I.particle_energies_numpy(tess.tets, c, mass, u, vel, 2.0), rtol=1e-12)
+
+
+@pytest.mark.parametrize("n_moved", [3, 40, 2000])
+def test_restore_kernels_match_their_numpy_twin(n_moved):
+    """restore_clusters (union-find clusters, the quadratic's coefficients accumulated by a
+    kernel) against restore_clusters_numpy (scipy's connected components, T at s = -1, 0, 1):
+    the same clusters (the partition of cluster_labels equal to scipy's, numbered by smallest
+    index), the same restored w and u to round-off, the energy exact with both; from a few
+    separate clusters to one cluster spanning the set; a short cluster (its jump larger than
+    its relative kinetic energy) takes the rest from u in both."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic
+    rng, pos, tess, mesh, mass, c = _count_mesh(n=2000, seed=7)
+    n = pos.shape[0]
+    beta = 2.0
+    w = rng.normal(size=(n, 3))
+    u = 1.0 + rng.random(n)
+    pos2 = pos.copy()
+    moved = rng.choice(n, n_moved, replace=False)
+    pos2[moved] = (pos2[moved] + 0.3 / n ** (1 / 3) * rng.normal(size=(n_moved, 3))) % 1.0
+    tess2 = periodic_delaunay(pos2, 1.0, ids=np.arange(n))
+    c2 = I.count_weights(tess2.tets, mass, star_geometry(tess2, pos2, np.zeros((n, 3))).nstar)
+    # the clusters: union-find against scipy on a flagged subset
+    ch = np.zeros(n, dtype=bool)
+    ch[np.unique(tess2.tets[rng.choice(tess2.n_tets, max(n_moved, 5))])] = True
+    comp = np.empty(n, dtype=np.int64)
+    nc = cluster_labels(tess2.tets.astype(np.int64), ch, comp)
+    pairs = [(a, b) for a in range(4) for b in range(4) if a != b]
+    r = np.concatenate([tess2.tets[:, a] for a, _ in pairs])
+    q = np.concatenate([tess2.tets[:, b] for _, b in pairs])
+    keep = ch[r] & ch[q]
+    _, lab = connected_components(coo_matrix((np.ones(keep.sum()), (r[keep], q[keep])),
+                                             shape=(n, n)), directed=False)
+    _, ref = np.unique(lab[ch], return_inverse=True)
+    assert nc == ref.max() + 1 and np.array_equal(comp[ch], ref) and np.all(comp[~ch] == -1)
+    if n_moved == 40:
+        assert nc > 1
+    # the quadratic's coefficients: T(s) of one cluster at five values of s
+    mu = np.array([(mass[ch, None] * w[ch]).sum(0) / mass[ch].sum()]) if nc == 1 else None
+    if mu is not None:
+        one = np.zeros(n, dtype=np.int64) - 1
+        one[ch] = 0
+        a1, a2 = np.zeros(1), np.zeros(1)
+        cluster_quadratic(tess2.tets.astype(np.int64), c2, w, mass, one, mu, 0.5 * beta, a1, a2)
+        ts = []
+        for s in (-1.0, 0.0, 1.0):
+            ws = w.copy()
+            ws[ch] = mu[0] + s * (w[ch] - mu[0])
+            ts.append(I.kinetic_energy(tess2.tets, c2, mass, ws, beta))
+        scale = abs(ts[1])
+        assert abs(0.5 * (ts[2] - ts[0]) - a1[0]) < 1e-11 * scale
+        assert abs(0.5 * (ts[2] + ts[0]) - ts[1] - a2[0]) < 1e-11 * scale and a2[0] > 0
+    # the whole restore
+    e_old = I.kinetic_energy(tess.tets, c, mass, w, beta) + np.sum(mass * u)
+    got = []
+    for f in (I.restore_clusters, I.restore_clusters_numpy):
+        w3, u3, st = w.copy(), u.copy(), I.RestoreStats()
+        k = f(tess.tets, c, mass, u, w, tess2.tets, c2, mass, u3, w3, beta, st)
+        e_new = I.kinetic_energy(tess2.tets, c2, mass, w3, beta) + np.sum(mass * u3)
+        assert abs(e_new - e_old) < 1e-12 * abs(e_old)
+        got.append((k, w3, u3))
+    assert got[0][0] == got[1][0] > 0
+    assert np.allclose(got[0][1], got[1][1], rtol=0, atol=1e-12 * np.abs(w).max())
+    assert np.allclose(got[0][2], got[1][2], rtol=1e-13)
+    # a cluster that cannot take its jump kinetically: w nearly uniform, u raised by the
+    # change (a jump far larger than the relative kinetic energy)
+    wu = np.tile([1.0, 0.0, 0.0], (n, 1)) + 1e-6 * rng.normal(size=(n, 3))
+    u_old = u.copy()
+    u_old[moved] *= 0.9
+    res = []
+    for f in (I.restore_clusters, I.restore_clusters_numpy):
+        w3, u3, st = wu.copy(), u.copy(), I.RestoreStats()
+        f(tess.tets, c, mass, u_old, wu, tess2.tets, c2, mass, u3, w3, beta, st)
+        res.append((st.short, st.residual, u3))
+    assert res[0][0] == res[1][0] > 0 and np.isclose(res[0][1], res[1][1], rtol=1e-9)
+    assert np.allclose(res[0][2], res[1][2], rtol=1e-12)

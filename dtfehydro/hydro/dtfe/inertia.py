@@ -273,9 +273,75 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     conserves sum m u by itself over all the flipped particles, not per cluster: the
     ``pressure`` remap).  The mass remap's ``restore_kinetic_energy`` (hydro/dtfe/remap.py)
     does the same for the lumped kinetic energy, where T(s) has no coupling to the outside;
-    here the consistent mass couples a cluster to its neighbours, hence the quadratic.  NumPy
-    with the energy kernel of :func:`particle_energies`; every reduction in a fixed order
-    (deterministic)."""
+    here the consistent mass couples a cluster to its neighbours, hence the quadratic.
+
+    The clusters are found by union-find and the quadratic's coefficients accumulated
+    directly (T(1 + d) = T(1) + (a1 + 2 a2) d + a2 d^2, a2 a sum of non-negative terms), both
+    numba kernels (kernels/geometry.cluster_labels, cluster_quadratic), in a fixed order
+    (deterministic); NumPy twin :func:`restore_clusters_numpy` (scipy's connected components,
+    T evaluated at s = -1, 0, 1).  Until 2026-12-22 the twin was the code: 0.65 s of a 0.9 s
+    step at 64k where the whole set is one cluster; the kernels take ~0.03 s there."""
+    from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic
+    n = mass.shape[0]
+    e_old = particle_energies(tets_old, c_old, mass_old, u_old, w_old, beta)
+    e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)
+    de = e_new - e_old
+    ch = np.abs(de) > 1e-14 * (np.abs(e_old) + np.abs(e_new))
+    if not np.any(ch):
+        return 0
+    comp = np.empty(n, dtype=np.int64)
+    nc = int(cluster_labels(np.ascontiguousarray(tets, dtype=np.int64), ch, comp))
+    idx = np.nonzero(ch)[0]
+    L = comp[idx]
+    jump, mc, mu = _cluster_means(L, nc, de, mass, w, idx)
+    a1, a2 = np.zeros(nc), np.zeros(nc)
+    cluster_quadratic(np.ascontiguousarray(tets, dtype=np.int64), np.ascontiguousarray(c),
+                      np.ascontiguousarray(w), mass, comp, mu, 0.5 * beta, a1, a2)
+    return _restore_apply(a2, a1 + 2.0 * a2, jump, mc, mu, L, idx, w, u, stats)
+
+
+def _cluster_means(L, nc, de, mass, w, idx):
+    """The jump, mass and mean canonical momentum of every cluster (index order)."""
+    jump = np.bincount(L, weights=de[idx], minlength=nc)
+    mc = np.bincount(L, weights=mass[idx], minlength=nc)
+    mu = np.stack([np.bincount(L, weights=mass[idx] * w[idx, k], minlength=nc)
+                   for k in range(3)], axis=1) / mc[:, None]
+    return jump, mc, mu
+
+
+def _restore_apply(b2, b1, jump, mc, mu, L, idx, w, u, stats):
+    """Scale every cluster's differences by s = 1 + d, b2 d^2 + b1 d + jump = 0 (the root
+    nearest d = 0, stable form; a cluster without a root takes the smallest T and the rest
+    from u); w and u in place; returns the number of clusters."""
+    nc = jump.shape[0]
+    rel = w[idx] - mu[L]
+    disc = b1 * b1 - 4.0 * b2 * jump
+    ok = (disc >= 0) & (b2 > 0)
+    root = np.sqrt(np.where(ok, disc, 0.0))
+    den = b1 + np.where(b1 >= 0, root, -root)
+    d = np.where(ok & (den != 0), -2.0 * jump / np.where(den != 0, den, 1.0), 0.0)
+    short = ~ok & (jump != 0)
+    d = np.where(short & (b2 > 0), -b1 / (2.0 * np.where(b2 > 0, b2, 1.0)), d)
+    left = np.where(short, jump + b1 * d + b2 * d * d, 0.0)   # not taken kinetically
+    s = 1.0 + d
+    w[idx] = mu[L] + s[L, None] * rel
+    if np.any(short):
+        u[idx] -= (left / mc)[L]
+    if stats is not None:
+        stats.clusters += nc
+        stats.jump += float(jump.sum())
+        stats.residual += float(left.sum())
+        stats.short += int(short.sum())
+    return nc
+
+
+def restore_clusters_numpy(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta,
+                           stats: RestoreStats | None = None) -> int:
+    """NumPy twin of :func:`restore_clusters`: the clusters by scipy's connected components of
+    the graph of the flagged particles, the quadratic T(s) from its values at s = -1, 0, 1
+    (:func:`tet_energies`).  The particle energies are :func:`particle_energies`' (its own
+    twin is tested apart): a particle whose energy changed by ~1e-14 may be flagged by one sum
+    and not by the other, which changes a cluster's mass."""
     n = mass.shape[0]
     e_old = particle_energies(tets_old, c_old, mass_old, u_old, w_old, beta)
     e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)
@@ -296,10 +362,7 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     nc = int(L.max()) + 1
     comp = np.full(n, -1, dtype=np.int64)
     comp[idx] = L
-    jump = np.bincount(L, weights=de[idx], minlength=nc)
-    mc = np.bincount(L, weights=mass[idx], minlength=nc)
-    mu = np.stack([np.bincount(L, weights=mass[idx] * w[idx, k], minlength=nc)
-                   for k in range(3)], axis=1) / mc[:, None]
+    jump, mc, mu = _cluster_means(L, nc, de, mass, w, idx)
     tl = comp[tets].max(axis=1)         # a tetrahedron touches one cluster at most
     sel = tl >= 0
     t_sel, t_lab, c_sel = tets[sel], tl[sel], c[sel]
@@ -318,25 +381,7 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     t1, t0, tm = t_of(one), t_of(0.0 * one), t_of(-one)
     b2 = 0.5 * (t1 + tm) - t0          # T of the velocity differences at s = 1 (>= 0)
     b1 = 0.5 * (t1 - tm) + 2.0 * b2    # dT/ds at s = 1
-    # b2 d^2 + b1 d + jump = 0 for s = 1 + d, the root nearest d = 0 (stable form)
-    disc = b1 * b1 - 4.0 * b2 * jump
-    ok = (disc >= 0) & (b2 > 0)
-    root = np.sqrt(np.where(ok, disc, 0.0))
-    den = b1 + np.where(b1 >= 0, root, -root)
-    d = np.where(ok & (den != 0), -2.0 * jump / np.where(den != 0, den, 1.0), 0.0)
-    short = ~ok & (jump != 0)
-    d = np.where(short & (b2 > 0), -b1 / (2.0 * np.where(b2 > 0, b2, 1.0)), d)
-    left = np.where(short, jump + b1 * d + b2 * d * d, 0.0)   # not taken kinetically
-    s = 1.0 + d
-    w[idx] = mu[L] + s[L, None] * rel
-    if np.any(short):
-        u[idx] -= (left / mc)[L]
-    if stats is not None:
-        stats.clusters += nc
-        stats.jump += float(jump.sum())
-        stats.residual += float(left.sum())
-        stats.short += int(short.sum())
-    return nc
+    return _restore_apply(b2, b1, jump, mc, mu, L, idx, w, u, stats)
 
 
 # --- the consistent mass tapered in supersonic relative motion -------------------------------
