@@ -326,3 +326,16 @@ def cluster_quadratic(tets, c, w, mass, comp, mu, half_beta, a1, a2):
                         l2 += r * r
         a1[k] += h * l1
         a2[k] += h * l2
+
+
+@jit
+def tet_vertex_min(tets, f, out):
+    """out[t] = the smallest f over the four vertices of t (hydro/dtfe/inertia.py
+    count_weights; NumPy twin f[tets].min(axis=1))."""
+    for t in range(tets.shape[0]):
+        m = f[tets[t, 0]]
+        for k in range(1, 4):
+            x = f[tets[t, k]]
+            if x < m:
+                m = x
+        out[t] = m

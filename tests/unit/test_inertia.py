@@ -260,6 +260,8 @@ def test_surviving_tetrahedra_carry_their_factors_and_the_kernels_match_numpy():
     sub = np.array([5, 0, 17])
     assert np.array_equal(I.mach_factors(tess.tets, vel, cs, 0.3, sub),
                           I.mach_factors(tess.tets, vel, cs, 0.3)[sub])
+    assert np.array_equal(I.count_weights(tess.tets, mass, mesh.nstar),
+                          I.count_weights_numpy(tess.tets, mass, mesh.nstar))
     u = rng.random(n)
     assert np.allclose(I.particle_energies(tess.tets, c, mass, u, vel, 2.0),
                        I.particle_energies_numpy(tess.tets, c, mass, u, vel, 2.0), rtol=1e-12)

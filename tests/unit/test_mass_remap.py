@@ -296,3 +296,27 @@ def test_remap_shock_leaves_smooth_or_weak_compression_to_the_restore(k_rate, gr
     new, ref, _, _, _ = _shock_case(k_rate, grad_rate, 0.1)
     for a, r in zip(new, ref):
         np.testing.assert_array_equal(a, r)
+
+
+def test_flux_graph_edges_are_the_row_wise_unique_edges():
+    """flux_graph's int64 keys give the unique edges in the order np.unique(axis=0) does (the
+    code before 2026-12-22): nodes, edge ends and clusters equal, on random tetrahedra with
+    repeated edges and two separate groups."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from dtfehydro.hydro.dtfe.remap import _TET_EDGES, flux_graph
+    rng = np.random.default_rng(5)
+    n = 5000
+    t = np.concatenate([rng.integers(0, 60, size=(40, 4)), rng.integers(4000, 4100, (30, 4))])
+    t = t[np.all(np.diff(np.sort(t, axis=1), axis=1) > 0, axis=1)]   # four distinct vertices
+    nodes, ea, eb, comp = flux_graph(t, n)
+    pairs = np.unique(np.concatenate([np.sort(t[:, [a, b]], axis=1) for a, b in _TET_EDGES]),
+                      axis=0)
+    ref_nodes, inv = np.unique(pairs.ravel(), return_inverse=True)
+    inv = inv.reshape(-1, 2)
+    assert np.array_equal(nodes, ref_nodes)
+    assert np.array_equal(ea, inv[:, 0]) and np.array_equal(eb, inv[:, 1])
+    k = ref_nodes.size
+    _, ref_comp = connected_components(coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])),
+                                                  shape=(k, k)), directed=False)
+    assert np.array_equal(comp, ref_comp) and comp.max() >= 1

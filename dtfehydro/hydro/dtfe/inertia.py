@@ -167,7 +167,17 @@ def explicit_edges(pi, pj, c, mass, force, beta):
 
 
 def count_weights(tets: np.ndarray, mass: np.ndarray, nstar: np.ndarray) -> np.ndarray:
-    """c_T = min over the four vertices of m_i / (5 n_i) (the ``count`` weights)."""
+    """c_T = min over the four vertices of m_i / (5 n_i) (the ``count`` weights; the kernel
+    kernels/geometry.tet_vertex_min, NumPy twin :func:`count_weights_numpy`)."""
+    from dtfehydro.kernels.geometry import tet_vertex_min
+    per = mass / (5.0 * np.asarray(nstar, dtype=np.float64))
+    out = np.empty(tets.shape[0])
+    tet_vertex_min(np.ascontiguousarray(tets), per, out)
+    return out
+
+
+def count_weights_numpy(tets: np.ndarray, mass: np.ndarray, nstar: np.ndarray) -> np.ndarray:
+    """NumPy twin of :func:`count_weights`."""
     per = mass / (5.0 * np.asarray(nstar, dtype=np.float64))
     return per[tets].min(axis=1)
 
