@@ -102,7 +102,8 @@ def _step(scheme, st, evaluate, dt):
     d0 = evaluate(scheme, st, st.vel, None, 0)
     c0 = scheme.courant(st, d0, 0.3)
     h = 0.5 * dt
-    st.vel += h * d0.acc
+    if not scheme.kick(st, d0, h):         # the consistent mass kicks w, v = K w
+        st.vel += h * d0.acc
     st.u += h * d0.dudt
     st.pos += dt * st.vel
     carry = scheme.after_drift(st, d0, dt)
@@ -111,7 +112,9 @@ def _step(scheme, st, evaluate, dt):
     vpred = st.vel + h * d0.acc
     d1 = evaluate(scheme, st, vpred, carry, 1)
     c1 = scheme.courant(st, d1, 0.3)
-    return d0, c0, carry, pos_after, d1, c1
+    if not scheme.kick(st, d1, h):
+        st.vel += h * d1.acc
+    return d0, c0, carry, pos_after, d1, c1, st
 
 
 def _arrays(d):
@@ -122,7 +125,7 @@ def _arrays(d):
 
 
 VARIANTS = {
-    "default": [],                                     # edge_limited, mass remap
+    "default": [],                     # edge_limited, mass remap, the Hamiltonian consistent mass
     "edge-pressure-regularise-conduction": ["viscosity.model=edge", "hydro.flip_remap=pressure",
                                             "hydro.regularise=0.5", "hydro.conduction=0.1"],
     "tess-mass-regularise": ["viscosity.model=tess", "hydro.regularise=0.5"],
@@ -130,6 +133,8 @@ VARIANTS = {
     # remap_mach 0.01: most clusters count as supersonic, so the switch's star velocity
     # gradients (exchanged between the ranks) and its shock test decide
     "mass-mach-low-no-balsara": ["hydro.remap_mach=0.01", "viscosity.limiter_balsara=false"],
+    "lumped": ["hydro.consistent_mass=0"],
+    "cmass-volume": ["hydro.consistent_mass_weights=volume"],
 }
 
 
@@ -156,7 +161,14 @@ def test_owned_evaluation_is_bitwise_serial(variant, nranks):
         return _step(make_scheme(cfg), state.copy(), owned_eval, dt)
 
     for r, got in enumerate(_on_ranks(nranks, work)):
-        d0, c0, carry, pos, d1, c1 = got
+        d0, c0, carry, pos, d1, c1, st = got
+        # the state after the step: v (with the consistent mass v = K w, owned and exchanged)
+        # and the canonical momentum
+        assert np.array_equal(ref[6].vel, st.vel), f"{variant}, rank {r}: velocities"
+        for k in ("cm_w",):
+            assert (k in ref[6].extra) == (k in st.extra)
+            if k in st.extra:
+                assert np.array_equal(ref[6].extra[k], st.extra[k]), f"{variant}: {k}"
         assert isinstance(d0.mesh, OwnedStarGeometry)
         for which, a, b in (("first", ref[0], d0), ("second", ref[4], d1)):
             ra, ga = _arrays(a), _arrays(b)

@@ -305,8 +305,9 @@ class DTFEScheme:
                                               (m.vol_local, m.grad_local)))
             cm = (None, None)
             if self.hamiltonian:
-                # on the full (replicated) arrays on every rank: the serial operations
-                cm = self._canonical(state, vel, carry, tess, mesh.nstar)
+                # the weights, factors and the restore on the full (replicated) arrays on
+                # every rank (the serial operations); v = K w owned, exchanged
+                cm = self._canonical(state, vel, carry, tess, mesh.nstar, part)
                 mesh = owned_star_geometry(part, tess, state.pos, vel,
                                            (mesh.vol_local, mesh.grad_local))
             vstar = mesh.vstar
@@ -390,10 +391,20 @@ class DTFEScheme:
             return False
         w = state.extra["cm_w"]
         w += h * d.acc
-        state.vel[:] = _inertia.velocity(d.tess.tets, d.cm_c, state.mass, w, 1.0)
+        part = d.mesh.part if isinstance(d.mesh, OwnedStarGeometry) else None
+        state.vel[:] = self._velocity(part, d.tess.tets, d.cm_c, state.mass, w)
         return True
 
-    def _canonical(self, state, vel, carry, tess, nstar):
+    @staticmethod
+    def _velocity(part, tets, c, mass, w):
+        """v = K w (inertia.velocity); on P > 1 ranks (``part``) the owned rows from the local
+        tetrahedra (every tetrahedron of an owned particle is local: the serial sums in the
+        serial order), exchanged: bitwise the serial product."""
+        if part is None:
+            return _inertia.velocity(tets, c, mass, w, 1.0)
+        return part.exchange(_inertia.velocity(part.tets, c[part.lt], mass, w, 1.0))[0]
+
+    def _canonical(self, state, vel, carry, tess, nstar, part=None):
         """The new connectivity's weights beta f_T c_T (count weights c_T; the factor f_T of a
         tetrahedron that survived the flips carried over, a new one's from its relative Mach
         number: inertia.mach_factors); the jump of H through the flips and the remap restored
@@ -422,9 +433,9 @@ class DTFEScheme:
                                       self.cm_stats)
             if carry.w_pred is not None:
                 carry.w_pred += w - w0
-        state.vel[:] = _inertia.velocity(tess.tets, c, state.mass, w, 1.0)
+        state.vel[:] = self._velocity(part, tess.tets, c, state.mass, w)
         if carry is not None and carry.w_pred is not None and vel is not state.vel:
-            vel[:] = _inertia.velocity(tess.tets, c, state.mass, carry.w_pred, 1.0)
+            vel[:] = self._velocity(part, tess.tets, c, state.mass, carry.w_pred)
         return c, f
 
     def _regularise(self, state: ParticleState, d: DTFEDerivatives, dt: float) -> None:
