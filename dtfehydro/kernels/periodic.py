@@ -632,3 +632,16 @@ def matched_rows(a, b, out):
         else:
             out[j] = i          # equal rows of b all take the first equal row of a
             j += 1
+
+
+@jit
+def flagged_rows(tets, flag, out):
+    """The rows of ``tets`` (M,4) with at least one vertex i where flag[i] (ascending) into
+    ``out`` (M,); returns their number (parallel/owned.py: a rank's local tetrahedra; NumPy
+    twin np.nonzero(np.any(flag[tets], axis=1))[0])."""
+    k = 0
+    for t in range(tets.shape[0]):
+        if flag[tets[t, 0]] or flag[tets[t, 1]] or flag[tets[t, 2]] or flag[tets[t, 3]]:
+            out[k] = t
+            k += 1
+    return k

@@ -38,7 +38,7 @@ import numpy as np
 
 from dtfehydro.geometry.volumes import tet_volumes
 from dtfehydro.kernels.geometry import star_count, star_sum, tet_geometry, tet_rate
-from dtfehydro.kernels.periodic import unique_edges
+from dtfehydro.kernels.periodic import flagged_rows, unique_edges
 from dtfehydro.kernels.viscosity import edge_volume_sum
 from dtfehydro.parallel import decomposition as dec
 
@@ -72,6 +72,7 @@ class Stats:
         self.n_local_pairs = 0   # SPH: pairs with an owned particle
         self.n_pairs = 0
         self.rows_gathered = 0   # rows this rank sent by gather_others (SPH: neighbour edges)
+        self.edges_seeded = 0    # local edge lists made from the last evaluation's
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -197,10 +198,13 @@ class Ownership(Owners):
         super().__init__(owner, rank, size, comm)
         self.tess = tess
         self.box = tess.box
-        self.lt = np.nonzero(np.any(self.own[tess.tets], axis=1))[0]
+        lt = np.empty(tess.n_tets, dtype=np.int64)
+        self.lt = lt[:flagged_rows(tess.tets, self.own, lt)]     # the local tetrahedra
         self.tets = np.ascontiguousarray(tess.tets[self.lt])
         self.shifts = np.ascontiguousarray(tess.shifts[self.lt])
         self._edges = None
+        self._all_edges = None    # every edge of the local tetrahedra (the next one's seed)
+        self.previous = None      # the last evaluation's Ownership (its edges seed ours)
         STATS.calls += 1
         STATS.n_local_tets, STATS.n_tets = int(self.lt.size), int(tess.n_tets)
         STATS.t_setup += time.perf_counter() - t0
@@ -233,15 +237,22 @@ class Ownership(Owners):
         tetrahedron volumes: (pi, pj, shift, svol), cached for this tessellation."""
         if self._edges is None:
             m = self.n_local_tets
-            tet_edge = np.empty((m, 6), dtype=np.int64)
-            for size in (self.n + m, 6 * m):
-                pi, pj = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-                sh = np.empty((size, 3), dtype=np.int64)
-                ne = unique_edges(self.tets, self.shifts, self.n, pi, pj, sh, tet_edge)
-                if ne != -2:
-                    break
-            if ne < 0:
-                raise ValueError("delaunay_edges: box shift out of range")
+            ed = self._edges_from_previous()
+            if ed is not None:
+                pi, pj, sh, tet_edge = ed.pi, ed.pj, ed.shift, ed.tet_edge
+                ne = pi.shape[0]
+                STATS.edges_seeded += 1
+            else:
+                tet_edge = np.empty((m, 6), dtype=np.int64)
+                for size in (self.n + m, 6 * m):
+                    pi, pj = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                    sh = np.empty((size, 3), dtype=np.int64)
+                    ne = unique_edges(self.tets, self.shifts, self.n, pi, pj, sh, tet_edge)
+                    if ne != -2:
+                        break
+                if ne < 0:
+                    raise ValueError("delaunay_edges: box shift out of range")
+            self._all_edges = (pi[:ne], pj[:ne], sh[:ne])
             svol = np.empty(ne)
             edge_volume_sum(tet_edge, vol_local, svol)
             pi, pj, sh = pi[:ne], pj[:ne], sh[:ne]
@@ -250,6 +261,32 @@ class Ownership(Owners):
                            np.ascontiguousarray(sh[keep]), np.ascontiguousarray(svol[keep]))
             STATS.n_local_edges, STATS.n_edges_found = int(np.count_nonzero(keep)), int(ne)
         return self._edges
+
+    def _edges_from_previous(self):
+        """The edges of the local tetrahedra from the last evaluation's (its local edges,
+        their shifts moved by the particles' wraps between the two tessellations:
+        geometry/tessellation._edges_from_previous, the serial repair's seeded edges): the
+        same sorted unique list and tet_edge as unique_edges, bitwise, whatever the seed (an
+        edge is kept only where a tetrahedron has it; the checks there fall back on a seed
+        out of order).  None without a seed or where it does not apply."""
+        from types import SimpleNamespace
+        from dtfehydro.geometry.tessellation import Edges, _edges_from_previous
+        prev, self.previous = self.previous, None
+        if prev is None or prev._all_edges is None or prev.n != self.n:
+            return None
+        p0, p1 = getattr(prev.tess, "pos", None), getattr(self.tess, "pos", None)
+        if p0 is None or p1 is None or p0.shape != p1.shape \
+                or not np.array_equal(prev.box, self.box):
+            return None
+        wrap = np.rint((p0 - p1) / self.box).astype(np.int64)
+        pi, pj, sh = prev._all_edges
+        prev._all_edges = None
+        local = SimpleNamespace(n_particles=self.n, n_tets=self.n_local_tets, tets=self.tets,
+                                shifts=self.shifts)
+        try:
+            return _edges_from_previous(local, Edges(pi, pj, sh, None), wrap)
+        except ValueError:
+            return None
 
     def edge_order_block(self, pi, values):
         """(values of the edges whose lower end pi this rank owns, their count per owned

@@ -160,7 +160,13 @@ def test_owned_evaluation_is_bitwise_serial(variant, nranks):
             return sch._evaluate_owned(st, vel, carry, tess[k], comm)
         return _step(make_scheme(cfg), state.copy(), owned_eval, dt)
 
-    for r, got in enumerate(_on_ranks(nranks, work)):
+    from dtfehydro.parallel import owned as po
+    po.STATS.reset()
+    results = _on_ranks(nranks, work)
+    if cfg.viscosity.model in ("edge_limited", "edge"):
+        # the second evaluation's local edges came from the first's (seeded), bitwise
+        assert po.STATS.edges_seeded == nranks, variant
+    for r, got in enumerate(results):
         d0, c0, carry, pos, d1, c1, st = got
         # the state after the step: v (with the consistent mass v = K w, owned and exchanged)
         # and the canonical momentum
@@ -201,6 +207,8 @@ def test_ownership_partitions_and_local_edges():
         dom = dec.rcb(state.pos, state.box, p)
         owner = dec.owners(state.pos, dom, state.box)
         parts = [Ownership(tess, owner, r, p) for r in range(p)]
+        for pt in parts:                  # the local rows' kernel against its NumPy twin
+            assert np.array_equal(pt.lt, np.nonzero(np.any(pt.own[tess.tets], axis=1))[0])
         assert sum(pt.idx.size for pt in parts) == state.n
         assert np.all(np.any(np.stack([np.isin(np.arange(tess.n_tets), pt.lt)
                                        for pt in parts]), axis=0))
@@ -341,3 +349,43 @@ def test_owned_neighbour_search_error_on_every_rank():
             errors.append(str(exc))
     _on_ranks(3, work)
     assert len(errors) == 3 and all("coincide" in e for e in errors)
+
+
+def test_seeded_local_edges_equal_the_edges_from_scratch():
+    """Ownership.edges seeded by the last evaluation's edges (moved particles, wraps across
+    the box, a new decomposition so that particles change owner; a seed from another rank,
+    which mostly falls back) equals unique_edges over the local tetrahedra, bitwise, and the
+    tet_edge map too."""
+    from dtfehydro.parallel import owned as po
+    state = make_state(3000, seed=4)
+    sch = make_scheme(_cfg([]))
+    t0 = sch.tessellate(state)
+    rng = np.random.default_rng(1)
+    st2 = state.copy()
+    st2.pos += 0.03 * 3000 ** (-1 / 3) * rng.normal(size=st2.pos.shape)
+    st2.pos[:40, 0] += 0.999                         # some cross the box
+    st2.wrap()
+    t1 = sch.tessellate(st2)
+    assert not np.array_equal(t0.tets, t1.tets)
+    for p, cut2 in ((2, False), (3, True)):
+        d0 = dec.rcb(state.pos, state.box, p)
+        d1 = dec.rcb((st2.pos + 0.02) % 1.0, st2.box, p) if cut2 else d0
+        o0 = dec.owners(state.pos, d0, state.box)
+        o1 = dec.owners(st2.pos, d1, st2.box)
+        for r in range(p):
+            for seed_rank in (r, (r + 1) % p):
+                prev = Ownership(t0, o0, seed_rank, p)
+                prev.edges(np.zeros(prev.n_local_tets))
+                got = Ownership(t1, o1, r, p)
+                got.previous = prev
+                n0 = po.STATS.edges_seeded
+                vol = np.linspace(1.0, 2.0, t1.n_tets) ** 2     # svol checks tet_edge
+                e_seed = got.edges(vol[got.lt])
+                if seed_rank == r:        # another rank's seed has too few of our edges
+                    assert po.STATS.edges_seeded == n0 + 1
+                ref = Ownership(t1, o1, r, p)
+                e_ref = ref.edges(vol[ref.lt])
+                for a, b in zip(e_seed, e_ref):
+                    assert np.array_equal(a, b), (p, r, seed_rank)
+                assert all(np.array_equal(a, b) for a, b in zip(got._all_edges,
+                                                                  ref._all_edges))

@@ -268,7 +268,7 @@ class RestoreStats:
 
 
 def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta,
-                     stats: RestoreStats | None = None) -> int:
+                     stats: RestoreStats | None = None, energies=None) -> int:
     """Restore H through a change of connectivity (flips) and of the particle masses, momenta
     and energies (a flip remap): the jump e_i(new) - e_i(old) of the particle energies
     (:func:`particle_energies`) is summed over every connected cluster C of the particles
@@ -290,11 +290,16 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     numba kernels (kernels/geometry.cluster_labels, cluster_quadratic), in a fixed order
     (deterministic); NumPy twin :func:`restore_clusters_numpy` (scipy's connected components,
     T evaluated at s = -1, 0, 1).  Until 2026-12-22 the twin was the code: 0.65 s of a 0.9 s
-    step at 64k where the whole set is one cluster; the kernels take ~0.03 s there."""
+    step at 64k where the whole set is one cluster; the kernels take ~0.03 s there.
+    ``energies``: (e_old, e_new) of :func:`particle_energies` computed by the caller (on P
+    ranks: owned over the local tetrahedra and exchanged, bitwise these)."""
     from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic
     n = mass.shape[0]
-    e_old = particle_energies(tets_old, c_old, mass_old, u_old, w_old, beta)
-    e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)
+    if energies is not None:
+        e_old, e_new = energies
+    else:
+        e_old = particle_energies(tets_old, c_old, mass_old, u_old, w_old, beta)
+        e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)
     de = e_new - e_old
     ch = np.abs(de) > 1e-14 * (np.abs(e_old) + np.abs(e_new))
     if not np.any(ch):

@@ -153,6 +153,7 @@ class DTFEScheme:
         self.viscosity = viscosity
         self.flips = FlipCounter()
         self._last_tess = None     # the previous tessellation (repaired at the next step)
+        self._last_part = None     # the last owned evaluation's Ownership (P > 1: seeds its edges)
 
     # -- geometry ---------------------------------------------------------------------
     def tessellate(self, state: ParticleState) -> Tessellation:
@@ -293,6 +294,8 @@ class DTFEScheme:
         tm = self.timers
         with tm("density"):
             part = Ownership.of(tess, state.pos, comm)
+            prev = part.previous = self._last_part     # seeds the edges, the old energies
+            self._last_part = part
             mesh = owned_star_geometry(part, tess, state.pos, vel)
 
             def gradv(part=part, grad=mesh.grad_local, vs=mesh.vstar):
@@ -307,7 +310,7 @@ class DTFEScheme:
             if self.hamiltonian:
                 # the weights, factors and the restore on the full (replicated) arrays on
                 # every rank (the serial operations); v = K w owned, exchanged
-                cm = self._canonical(state, vel, carry, tess, mesh.nstar, part)
+                cm = self._canonical(state, vel, carry, tess, mesh.nstar, part, prev)
                 mesh = owned_star_geometry(part, tess, state.pos, vel,
                                            (mesh.vol_local, mesh.grad_local))
             vstar = mesh.vstar
@@ -404,7 +407,7 @@ class DTFEScheme:
             return _inertia.velocity(tets, c, mass, w, 1.0)
         return part.exchange(_inertia.velocity(part.tets, c[part.lt], mass, w, 1.0))[0]
 
-    def _canonical(self, state, vel, carry, tess, nstar, part=None):
+    def _canonical(self, state, vel, carry, tess, nstar, part=None, prev=None):
         """The new connectivity's weights beta f_T c_T (count weights c_T; the factor f_T of a
         tetrahedron that survived the flips carried over, a new one's from its relative Mach
         number: inertia.mach_factors); the jump of H through the flips and the remap restored
@@ -429,8 +432,19 @@ class DTFEScheme:
                 tess.tets, c, state.mass, state.vel, 1.0, start=w)
         elif carry.old is not None:
             w0 = w.copy()
+            en = None
+            if part is not None and prev is not None and prev.tess.tets is carry.old[0]:
+                # P > 1 ranks: the particle energies owned (the old ones over the last
+                # evaluation's local tetrahedra, with its owners), exchanged: bitwise
+                t_o, c_o, m_o, u_o, w_o = carry.old
+                e_old, = prev.exchange(_inertia.particle_energies(prev.tets, c_o[prev.lt], m_o,
+                                                                  u_o, w_o, 1.0))
+                e_new, = part.exchange(_inertia.particle_energies(
+                    part.tets, c[part.lt], state.mass, None if u_o is None else state.u, w,
+                    1.0))
+                en = (e_old, e_new)
             _inertia.restore_clusters(*carry.old, tess.tets, c, state.mass, state.u, w, 1.0,
-                                      self.cm_stats)
+                                      self.cm_stats, energies=en)
             if carry.w_pred is not None:
                 carry.w_pred += w - w0
         state.vel[:] = self._velocity(part, tess.tets, c, state.mass, w)
