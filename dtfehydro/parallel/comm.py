@@ -81,13 +81,19 @@ class MPIComm:
     is_mpi = True
 
     def __init__(self, comm):
+        from mpi4py.util import pkl5
         self.comm = comm
+        # the objects of bcast (the initial state, a checkpoint) travel by pickle protocol 5
+        # with out-of-band buffers: no 2 GiB limit on an MPI-3 library either (on MPI-4,
+        # plain pickles pass it too: a 2.3 GiB bcast and an Allgatherv past 2^31 elements
+        # measured, docs/parallel.md)
+        self._pkl5 = pkl5.Intracomm(comm)
         self.rank = comm.Get_rank()
         self.size = comm.Get_size()
         self.bytes_sent = 0          # array payload this rank sent (allgatherv, gatherv), total
 
     def bcast(self, obj, root: int = 0):
-        return self.comm.bcast(obj, root=root)
+        return self._pkl5.bcast(obj, root=root)
 
     def allgather(self, obj) -> list:
         return self.comm.allgather(obj)
@@ -146,7 +152,7 @@ class MPIComm:
                 time.sleep(0.005)
         else:
             req.Wait()
-        return self.comm.bcast(obj, root=root)
+        return self._pkl5.bcast(obj, root=root)
 
     def abort(self, code: int = 1) -> None:
         sys.stdout.flush()
