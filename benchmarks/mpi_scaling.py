@@ -138,7 +138,7 @@ def steps(n, reps, threads, overrides=()):
                      "local_pairs": o.n_local_pairs, "n_pairs": o.n_pairs,
                      "neighbours": tm.get("neighbours", 0.0),
                      "neighbours_cpu": _NB_CPU[0], "neighbours_exchange": _NB_COMM[0],
-                     "edges_sent": o.rows_gathered})
+                     "edges_sent": o.rows_gathered, "edges_seeded": o.edges_seeded})
     med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     med["rest"] = med["step"] - med["tessellation"]
     med["repaired_steps"] = int(sum(r["repairs"] > 0 for r in rows))
