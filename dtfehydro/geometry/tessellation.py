@@ -645,16 +645,46 @@ def _check_volume(tess: Tessellation, pos: np.ndarray) -> None:
                                 f"{vbox:.15g}: the tessellation is incomplete")
 
 
+_VERTEX_ROWS: list = []      # [(weakref to a tets array, sv, perm)], the last few
+_VERTEX_ROWS_KEEP = 3
+
+
+def vertex_rows(tets: np.ndarray):
+    """(sv, perm) of a tetrahedron array: sv (M,4) int64 its rows with the vertices sorted (in
+    row order), perm the lexicographic order of those rows (None where they are in order
+    already: canonical tessellations of particles whose ids ascend with the index).  One step
+    asks for the same rows up to five times (the flip count, the flip remap's changed
+    tetrahedra, the consistent mass's carried factors; this step's rows are the next step's
+    old rows), so the results for the last few arrays still alive are kept, by the identity of
+    the array; the array and sv are made read-only then (a write would raise instead of going
+    stale)."""
+    import weakref
+    _VERTEX_ROWS[:] = [e for e in _VERTEX_ROWS if e[0]() is not None]   # dead arrays' rows
+    for ref, sv, perm in list(_VERTEX_ROWS):
+        if ref() is tets:
+            return sv, perm
+    t = np.ascontiguousarray(tets, dtype=np.int64)
+    sv = np.empty(t.shape, dtype=np.int64)
+    sorted_rows4(t, sv)
+    perm = None if rows_sorted(sv) else np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))
+    sv.flags.writeable = False
+    try:
+        ref = weakref.ref(tets)
+        tets.flags.writeable = False
+    except (TypeError, ValueError):     # not an ndarray that can be referenced or frozen
+        return sv, perm
+    _VERTEX_ROWS.append((ref, sv, perm))
+    del _VERTEX_ROWS[:-_VERTEX_ROWS_KEEP]
+    return sv, perm
+
+
 def tet_keys(tess: Tessellation) -> np.ndarray:
     """The vertex sets of the tetrahedra, (M,4) int64: every row sorted, rows in lexicographic
     order (for counting changes with :func:`changed_tets`).  The canonical tetrahedron order
     already sorts the rows when particle ids increase with the index (the usual case); otherwise
-    they are sorted here."""
-    sv = np.empty(tess.tets.shape, dtype=np.int64)
-    sorted_rows4(tess.tets, sv)
-    if not rows_sorted(sv):
-        sv = sv[np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))]
-    return np.ascontiguousarray(sv)
+    they are sorted here (:func:`vertex_rows`)."""
+    sv, perm = vertex_rows(tess.tets)
+    return sv if perm is None else np.ascontiguousarray(sv[perm])
 
 
 def changed_tets(old_keys: np.ndarray, new_keys: np.ndarray) -> int:
@@ -672,12 +702,7 @@ def changed_tetrahedra(tets_old: np.ndarray, tets_new: np.ndarray, touched: np.n
     Returns (old_only, new_only), (k,4) int64 arrays."""
     keys, flags, perms = [], [], []
     for t in (tets_old, tets_new):
-        t = np.ascontiguousarray(t, dtype=np.int64)
-        sv = np.empty(t.shape, dtype=np.int64)
-        sorted_rows4(t, sv)
-        perm = None
-        if not rows_sorted(sv):
-            perm = np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))
+        sv, perm = vertex_rows(t)
         keys.append(sv)
         perms.append(perm)
         flags.append(np.empty(t.shape[0], dtype=np.uint8))

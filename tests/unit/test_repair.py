@@ -275,6 +275,41 @@ def test_changed_tetrahedra_matches_the_remap_twin(case):
         assert np.unique(keys, axis=0).shape[0] < keys.shape[0]     # repeated rows
 
 
+def test_vertex_rows_are_shared_and_frozen():
+    """geometry.tessellation.vertex_rows: the rows sorted per vertex and their lexicographic
+    order (None for ascending ids), equal to np.sort / np.lexsort; the second call on the same
+    array returns the kept result; the array and the rows become read-only (a write raises);
+    a copy of the array (another object) is computed afresh; the rows of dead arrays are
+    dropped."""
+    import gc
+    rng = np.random.default_rng(3)
+    pos = rng.random((600, 3))
+    for ids in (None, rng.permutation(600)):
+        t = periodic_delaunay(pos, 1.0, ids=ids).tets
+        sv, perm = T.vertex_rows(t)
+        assert np.array_equal(sv, np.sort(t, axis=1))
+        ref = np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))
+        if ids is None:
+            assert perm is None and np.array_equal(ref, np.arange(t.shape[0]))
+        else:
+            assert perm is not None and np.array_equal(perm, ref)
+        sv2, perm2 = T.vertex_rows(t)
+        assert sv2 is sv and perm2 is perm
+        with pytest.raises(ValueError):
+            t[0, 0] = 1
+        with pytest.raises(ValueError):
+            sv[0, 0] = 1
+        c = t.copy()
+        sv3, _ = T.vertex_rows(c)
+        assert sv3 is not sv and np.array_equal(sv3, sv)
+    del t, c, sv, sv2, sv3
+    gc.collect()
+    x = np.array([[0, 1, 2, 3]])
+    T.vertex_rows(x)                     # purges the dead arrays' rows first
+    assert all(ref() is not None for ref, _, _ in T._VERTEX_ROWS)
+    assert any(ref() is x for ref, _, _ in T._VERTEX_ROWS)
+
+
 @pytest.mark.parametrize("name,amp", [("random", 0.01), ("glass", 0.03), ("slab", 0.01),
                                       ("perturbed-bcc", 0.05)])
 def test_edges_from_the_previous_edges_are_bitwise_the_full_list(name, amp):

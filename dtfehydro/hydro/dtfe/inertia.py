@@ -448,13 +448,11 @@ def carried_factors(tets_old: np.ndarray, f_old: np.ndarray, tets: np.ndarray,
     A merge of the vertex-sorted rows (kernels/periodic.matched_rows; canonical tessellations
     of particles whose ids ascend with the index list them in order already, else they are
     sorted here); NumPy twin :func:`carried_factors_numpy`."""
-    from dtfehydro.kernels.periodic import matched_rows, rows_sorted, sorted_rows4
+    from dtfehydro.geometry.tessellation import vertex_rows
+    from dtfehydro.kernels.periodic import matched_rows
     rows = []
     for t in (tets_old, tets):
-        t = np.ascontiguousarray(t, dtype=np.int64)
-        sv = np.empty(t.shape, dtype=np.int64)
-        sorted_rows4(t, sv)
-        perm = None if rows_sorted(sv) else np.lexsort((sv[:, 3], sv[:, 2], sv[:, 1], sv[:, 0]))
+        sv, perm = vertex_rows(t)          # shared with the flip count and the remap
         rows.append((sv if perm is None else np.ascontiguousarray(sv[perm]), perm))
     (a, pa), (b, pb) = rows
     m = np.empty(b.shape[0], dtype=np.int64)
