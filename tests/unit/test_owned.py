@@ -389,3 +389,21 @@ def test_seeded_local_edges_equal_the_edges_from_scratch():
                     assert np.array_equal(a, b), (p, r, seed_rank)
                 assert all(np.array_equal(a, b) for a, b in zip(got._all_edges,
                                                                   ref._all_edges))
+
+
+def test_owned_evaluations_keep_one_previous_ownership():
+    """The scheme links each owned evaluation's Ownership to the last one (for its edges and
+    old energies) and no further back, whatever the viscosity (tess viscosity computes no
+    edges, so nothing consumes the link)."""
+    cfg = _cfg(["viscosity.model=tess"])
+    state = make_state(1500, seed=3)
+    ser = make_scheme(cfg)
+    tess = [ser.tessellate(state)]
+
+    def work(comm):
+        sch = make_scheme(cfg)
+        for _ in range(3):
+            sch._evaluate_owned(state.copy(), state.vel, None, tess[0], comm)
+        last = sch._last_part
+        return last.previous is not None and last.previous.previous is None
+    assert all(_on_ranks(2, work))

@@ -295,6 +295,8 @@ class DTFEScheme:
         with tm("density"):
             part = Ownership.of(tess, state.pos, comm)
             prev = part.previous = self._last_part     # seeds the edges, the old energies
+            if prev is not None:
+                prev.previous = None        # one step back only (no chain kept alive)
             self._last_part = part
             mesh = owned_star_geometry(part, tess, state.pos, vel)
 
