@@ -150,21 +150,28 @@ def delaunay_edges(tess: Tessellation) -> Edges:
         if ed is not None:
             tess._edges = ed
             return ed
-    m = tess.n_tets
+    tess._edges = edges_of(tess.tets, tess.shifts, tess.n_particles)
+    return tess._edges
+
+
+def edges_of(tets: np.ndarray, shifts: np.ndarray, n: int) -> Edges:
+    """The unique periodic edges of the tetrahedra ``tets`` (M,4) / ``shifts`` of ``n``
+    particles, from scratch (kernels/periodic.unique_edges): the whole tessellation's in
+    :func:`delaunay_edges`, a rank's local tetrahedra's in parallel/owned.py."""
+    m = tets.shape[0]
     tet_edge = np.empty((m, 6), dtype=np.int64)
     # a triangulation of the 3-torus has exactly N + M edges (Euler); room for 6M otherwise
-    for size in (tess.n_particles + m, 6 * m):
+    for size in (n + m, 6 * m):
         pi, pj = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
         sh = np.empty((size, 3), dtype=np.int64)
-        ne = unique_edges(tess.tets, tess.shifts, tess.n_particles, pi, pj, sh, tet_edge)
+        ne = unique_edges(tets, shifts, n, pi, pj, sh, tet_edge)
         if ne != -2:
             break
     if ne < 0:
         raise ValueError("delaunay_edges: box shift out of range")
     if ne < size:
         pi, pj, sh = pi[:ne].copy(), pj[:ne].copy(), sh[:ne].copy()
-    tess._edges = Edges(pi, pj, sh, tet_edge)
-    return tess._edges
+    return Edges(pi, pj, sh, tet_edge)
 
 
 EDGE_NEW_MAX = 0.1      # the most tetrahedron edges not among the previous edges (of 6M)

@@ -38,7 +38,7 @@ import numpy as np
 
 from dtfehydro.geometry.volumes import tet_volumes
 from dtfehydro.kernels.geometry import star_count, star_sum, tet_geometry, tet_rate
-from dtfehydro.kernels.periodic import flagged_rows, unique_edges
+from dtfehydro.kernels.periodic import flagged_rows
 from dtfehydro.kernels.viscosity import edge_volume_sum
 from dtfehydro.parallel import decomposition as dec
 
@@ -236,26 +236,17 @@ class Ownership(Owners):
         """The Delaunay edges with an owned end, in the serial edge order, and their summed
         tetrahedron volumes: (pi, pj, shift, svol), cached for this tessellation."""
         if self._edges is None:
-            m = self.n_local_tets
+            from dtfehydro.geometry.tessellation import edges_of
             ed = self._edges_from_previous()
             if ed is not None:
-                pi, pj, sh, tet_edge = ed.pi, ed.pj, ed.shift, ed.tet_edge
-                ne = pi.shape[0]
                 STATS.edges_seeded += 1
             else:
-                tet_edge = np.empty((m, 6), dtype=np.int64)
-                for size in (self.n + m, 6 * m):
-                    pi, pj = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-                    sh = np.empty((size, 3), dtype=np.int64)
-                    ne = unique_edges(self.tets, self.shifts, self.n, pi, pj, sh, tet_edge)
-                    if ne != -2:
-                        break
-                if ne < 0:
-                    raise ValueError("delaunay_edges: box shift out of range")
-            self._all_edges = (pi[:ne], pj[:ne], sh[:ne])
+                ed = edges_of(self.tets, self.shifts, self.n)
+            pi, pj, sh = ed.pi, ed.pj, ed.shift
+            ne = pi.shape[0]
+            self._all_edges = (pi, pj, sh)
             svol = np.empty(ne)
-            edge_volume_sum(tet_edge, vol_local, svol)
-            pi, pj, sh = pi[:ne], pj[:ne], sh[:ne]
+            edge_volume_sum(ed.tet_edge, vol_local, svol)
             keep = self.own[pi] | self.own[pj]
             self._edges = (np.ascontiguousarray(pi[keep]), np.ascontiguousarray(pj[keep]),
                            np.ascontiguousarray(sh[keep]), np.ascontiguousarray(svol[keep]))

@@ -295,6 +295,27 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     ranks: owned over the local tetrahedra and exchanged, bitwise these)."""
     from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic
     n = mass.shape[0]
+    de, ch = _energy_jumps(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta,
+                           energies)
+    if ch is None:
+        return 0
+    t64 = np.ascontiguousarray(tets, dtype=np.int64)
+    comp = np.empty(n, dtype=np.int64)
+    nc = int(cluster_labels(t64, ch, comp))
+    idx = np.nonzero(ch)[0]
+    L = comp[idx]
+    jump, mc, mu = _cluster_means(L, nc, de, mass, w, idx)
+    a1, a2 = np.zeros(nc), np.zeros(nc)
+    cluster_quadratic(t64, np.ascontiguousarray(c), np.ascontiguousarray(w), mass, comp, mu,
+                      0.5 * beta, a1, a2)
+    return _restore_apply(a2, a1 + 2.0 * a2, jump, mc, mu, L, idx, w, u, stats)
+
+
+def _energy_jumps(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta,
+                  energies=None):
+    """(de, ch): the jump of every particle energy e_i(new) - e_i(old)
+    (:func:`particle_energies`, or ``energies`` = (e_old, e_new) given) and the particles
+    whose energy changed beyond round-off; ch None where none did."""
     if energies is not None:
         e_old, e_new = energies
     else:
@@ -302,17 +323,7 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
         e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)
     de = e_new - e_old
     ch = np.abs(de) > 1e-14 * (np.abs(e_old) + np.abs(e_new))
-    if not np.any(ch):
-        return 0
-    comp = np.empty(n, dtype=np.int64)
-    nc = int(cluster_labels(np.ascontiguousarray(tets, dtype=np.int64), ch, comp))
-    idx = np.nonzero(ch)[0]
-    L = comp[idx]
-    jump, mc, mu = _cluster_means(L, nc, de, mass, w, idx)
-    a1, a2 = np.zeros(nc), np.zeros(nc)
-    cluster_quadratic(np.ascontiguousarray(tets, dtype=np.int64), np.ascontiguousarray(c),
-                      np.ascontiguousarray(w), mass, comp, mu, 0.5 * beta, a1, a2)
-    return _restore_apply(a2, a1 + 2.0 * a2, jump, mc, mu, L, idx, w, u, stats)
+    return de, (ch if np.any(ch) else None)
 
 
 def _cluster_means(L, nc, de, mass, w, idx):
@@ -358,11 +369,8 @@ def restore_clusters_numpy(tets_old, c_old, mass_old, u_old, w_old, tets, c, mas
     twin is tested apart): a particle whose energy changed by ~1e-14 may be flagged by one sum
     and not by the other, which changes a cluster's mass."""
     n = mass.shape[0]
-    e_old = particle_energies(tets_old, c_old, mass_old, u_old, w_old, beta)
-    e_new = particle_energies(tets, c, mass, None if u_old is None else u, w, beta)
-    de = e_new - e_old
-    ch = np.abs(de) > 1e-14 * (np.abs(e_old) + np.abs(e_new))
-    if not np.any(ch):
+    de, ch = _energy_jumps(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta)
+    if ch is None:
         return 0
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
