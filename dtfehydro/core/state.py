@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dtfehydro.core import reprosum as _reprosum
+
 
 def as_box(box) -> np.ndarray:
     """Return the periodic box as a float64 array of three side lengths.
@@ -63,19 +65,25 @@ class ParticleState:
         # np.mod can return L itself for tiny negative values
         self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
 
-    def kinetic_energy(self) -> float:
-        """sum m v^2 / 2; with the Hamiltonian consistent mass (``extra["cm_w"]``, the
-        canonical momentum per mass w, v = K w) the conserved p . v / 2 = sum m w . v / 2."""
+    # the sums are reproducible (core/reprosum.py): they depend on the particles, not on
+    # their order or on how they are split between MPI ranks (driver/diagnostics.py)
+    def kinetic_terms(self) -> np.ndarray:
+        """m_i v_i . v_i, or m_i w_i . v_i with the Hamiltonian consistent mass
+        (``extra["cm_w"]``, the canonical momentum per mass w, v = K w): twice the terms of
+        :meth:`kinetic_energy`."""
         w = self.extra.get("cm_w")
-        if w is not None:
-            return float(0.5 * np.sum(self.mass * np.einsum("ij,ij->i", w, self.vel)))
-        return float(0.5 * np.sum(self.mass * np.einsum("ij,ij->i", self.vel, self.vel)))
+        return self.mass * np.einsum("ij,ij->i", self.vel if w is None else w, self.vel)
+
+    def kinetic_energy(self) -> float:
+        """sum m v^2 / 2; with the Hamiltonian consistent mass the conserved
+        p . v / 2 = sum m w . v / 2."""
+        return 0.5 * _reprosum.total(self.kinetic_terms())
 
     def thermal_energy(self) -> float:
-        return float(np.sum(self.mass * self.u))
+        return _reprosum.total(self.mass * self.u)
 
     def momentum(self) -> np.ndarray:
-        return np.sum(self.mass[:, None] * self.vel, axis=0)
+        return _reprosum.total(self.mass[:, None] * self.vel)
 
 
 class StateError(ValueError):

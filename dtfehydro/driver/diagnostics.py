@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from dtfehydro.core import reprosum
 from dtfehydro.io.diagnostics import DiagnosticsWriter, RunLogHandler
 from dtfehydro.io.safewrite import atomic_write_bytes
 
@@ -18,9 +19,9 @@ DIAG_COLUMNS = ["step", "t", "dt", "dt_criterion", "mass", "px", "py", "pz", "e_
 
 
 def radiated_energy(state) -> float:
-    """Energy radiated since the start (negative: net heating), summed in index order."""
+    """Energy radiated since the start (negative: net heating), a reproducible sum."""
     e_rad = state.extra.get("e_rad")
-    return float(np.sum(e_rad)) if e_rad is not None else 0.0
+    return reprosum.total(e_rad) if e_rad is not None else 0.0
 
 
 def total_energy(state) -> float:
@@ -28,23 +29,54 @@ def total_energy(state) -> float:
     return state.kinetic_energy() + state.thermal_energy() + radiated_energy(state)
 
 
+def _sum_owners(scheme, n: int):
+    """On P > 1 ranks, the particles this rank sums (the scheme's last ownership, any
+    partition of the particles will do: the sums are reproducible) and its communicator;
+    None where every rank sums all of them (one rank; a scheme without an ownership)."""
+    part = getattr(scheme, "_last_part", None)
+    if part is None or part.size <= 1 or part.n != n:
+        return None
+    return part
+
+
 def diagnostics_row(state, d, scheme, e0, wall_s: float, dt: float = 0.0,
                     criterion: str = "") -> dict:
+    """One row of diagnostics.csv.  Every sum is a reproducible sum (core/reprosum.py); on
+    P > 1 ranks each rank sums the particles it owns and the sums are reduced (bitwise the
+    serial row: tests/mpi), the extrema are exact in any order."""
     s = state
-    p = s.momentum()
-    ek, eth, erad = s.kinetic_energy(), s.thermal_energy(), radiated_energy(s)
-    et = ek + eth
-    mtot = float(s.mass.sum())
-    vrms = float(np.sqrt(np.sum(s.mass * np.einsum("ij,ij->i", s.vel, s.vel)) / mtot))
+    n = s.n
+    part = _sum_owners(scheme, n)
+    e_rad = s.extra.get("e_rad")
+    cols = [s.mass, s.mass[:, None] * s.vel, s.kinetic_terms(), s.mass * s.u,
+            s.mass * np.einsum("ij,ij->i", s.vel, s.vel), d.rho]
     alpha = s.extra.get("alpha")
-    row = {"step": s.step, "t": s.t, "dt": dt, "dt_criterion": criterion, "mass": mtot,
-           "px": p[0], "py": p[1], "pz": p[2], "e_kin": ek, "e_th": eth, "e_tot": et,
-           "e_rad": erad,
-           "rel_e_err": (et + erad - e0) / abs(e0) if e0 else 0.0,
-           "v_rms": vrms, "rho_scatter": float(np.std(d.rho) / np.mean(d.rho)),
-           "rho_max": float(np.max(d.rho) / (mtot / np.prod(s.box))),
-           "rho_min": float(np.min(d.rho) / (mtot / np.prod(s.box))),
-           "alpha_mean": float(alpha.mean()) if alpha is not None else 0.0,
+    if alpha is not None:
+        cols.append(alpha)
+    if e_rad is not None:
+        cols.append(e_rad)
+    x = np.column_stack(cols)
+    comm = None
+    if part is not None:
+        x, comm = x[part.idx], part.comm
+    tot = reprosum.total(x, n_terms=n, comm=comm)
+    mtot, p, ek, eth, mv2, rho_sum = tot[0], tot[1:4], 0.5 * tot[4], tot[5], tot[6], tot[7]
+    alpha_sum = tot[8] if alpha is not None else 0.0
+    erad = float(tot[-1]) if e_rad is not None else 0.0
+    rho_mean = rho_sum / n
+    dev = (d.rho - rho_mean) ** 2
+    rho_var = reprosum.total(dev if part is None else dev[part.idx], n_terms=n, comm=comm) / n
+    et = ek + eth
+    vrms = float(np.sqrt(mv2 / mtot))
+    rho_bar = mtot / np.prod(s.box)
+    row = {"step": s.step, "t": s.t, "dt": dt, "dt_criterion": criterion, "mass": float(mtot),
+           "px": float(p[0]), "py": float(p[1]), "pz": float(p[2]), "e_kin": float(ek),
+           "e_th": float(eth), "e_tot": float(et), "e_rad": erad,
+           "rel_e_err": float((et + erad - e0) / abs(e0)) if e0 else 0.0,
+           "v_rms": vrms, "rho_scatter": float(np.sqrt(rho_var) / rho_mean),
+           "rho_max": float(np.max(d.rho) / rho_bar),
+           "rho_min": float(np.min(d.rho) / rho_bar),
+           "alpha_mean": float(alpha_sum / n) if alpha is not None else 0.0,
            "alpha_max": float(alpha.max()) if alpha is not None else 0.0}
     row.update(scheme.diagnostics(s, d))
     row["wall_s"] = wall_s

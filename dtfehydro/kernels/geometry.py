@@ -274,30 +274,36 @@ def cluster_labels(tets, ch, comp):
 
 
 @jit
-def cluster_quadratic(tets, c, w, mass, comp, mu, half_beta, a1, a2):
-    """The kinetic energy T(s) of the consistent mass with the flagged particles' canonical
-    momenta scaled about their cluster's mean, w_i -> mu_k + s (w_i - mu_k) (comp[i] = k; the
-    others fixed), is a0 + a1 s + a2 s^2 per cluster: a1[k] and a2[k] accumulated here (zero
-    them first).  Kinetic part sum m_i |w_i|^2 / 2 over the cluster's particles (index
-    order); the Laplacian part (beta / 2) c_T sum_{edges ab of T} |w_a - w_b|^2 over the
-    tetrahedra that touch the cluster (tetrahedron order): an edge inside it adds s^2
-    |w_a - w_b|^2, an edge from a inside to b outside |(mu - w_b) + s (w_a - mu)|^2.  a2 is a sum
-    of non-negative terms (hydro/dtfe/inertia.py restore_clusters; NumPy twin there: T at
-    s = -1, 0, 1)."""
-    n = mass.shape[0]
-    for i in range(n):
+def cluster_quadratic_terms(tets, c, w, mass, comp, mu, half_beta, pidx, tsel, grp, terms):
+    """The terms of the kinetic energy T(s) of the consistent mass with the flagged particles'
+    canonical momenta scaled about their cluster's mean, w_i -> mu_k + s (w_i - mu_k)
+    (comp[i] = k; the others fixed): T = a0 + a1 s + a2 s^2 per cluster, and every row r of
+    (grp[r], terms[r, 0:2]) is one term of (a1, a2) of cluster grp[r].  Kinetic terms
+    m_i (mu . (w_i - mu), |w_i - mu|^2 / 2) for the flagged particles ``pidx``; Laplacian terms
+    (beta / 2) c_T sum_{edges ab of T} for the tetrahedra ``tsel`` that touch a cluster: an
+    edge inside it adds s^2 |w_a - w_b|^2, an edge from a inside to b outside
+    |(mu - w_b) + s (w_a - mu)|^2.  The a2 terms are non-negative.  Returns the number of rows
+    written; the caller sums them per cluster (core/reprosum.py: any split of pidx and tsel
+    between ranks gives the same sums; hydro/dtfe/inertia.py restore_clusters; NumPy twin
+    there: T at s = -1, 0, 1)."""
+    r = 0
+    for ii in range(pidx.shape[0]):
+        i = pidx[ii]
         k = comp[i]
         if k < 0:
             continue
         lin = 0.0
         sq = 0.0
         for d in range(3):
-            r = w[i, d] - mu[k, d]
-            lin += mu[k, d] * r
-            sq += r * r
-        a1[k] += mass[i] * lin
-        a2[k] += 0.5 * mass[i] * sq
-    for t in range(tets.shape[0]):
+            x = w[i, d] - mu[k, d]
+            lin += mu[k, d] * x
+            sq += x * x
+        grp[r] = k
+        terms[r, 0] = mass[i] * lin
+        terms[r, 1] = 0.5 * mass[i] * sq
+        r += 1
+    for tt in range(tsel.shape[0]):
+        t = tsel[tt]
         k = -1
         for v in range(4):
             kv = comp[tets[t, v]]
@@ -321,11 +327,14 @@ def cluster_quadratic(tets, c, w, mass, comp, mu, half_beta, a1, a2):
                 elif ina or inb:
                     i_in, i_out = (ia, ib) if ina else (ib, ia)
                     for d in range(3):
-                        r = w[i_in, d] - mu[k, d]
-                        l1 += 2.0 * (mu[k, d] - w[i_out, d]) * r
-                        l2 += r * r
-        a1[k] += h * l1
-        a2[k] += h * l2
+                        x = w[i_in, d] - mu[k, d]
+                        l1 += 2.0 * (mu[k, d] - w[i_out, d]) * x
+                        l2 += x * x
+        grp[r] = k
+        terms[r, 0] = h * l1
+        terms[r, 1] = h * l2
+        r += 1
+    return r
 
 
 @jit

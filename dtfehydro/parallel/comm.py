@@ -59,6 +59,9 @@ class SerialComm:
     def allreduce_sum(self, x):
         return x
 
+    def allreduce_array(self, arr: np.ndarray, op: str) -> np.ndarray:
+        return np.array(arr, dtype=np.float64)
+
     def allgatherv(self, arr: np.ndarray) -> tuple[np.ndarray, list[int]]:
         return arr, [arr.shape[0]]
 
@@ -105,6 +108,17 @@ class MPIComm:
     def allreduce_sum(self, x):
         from mpi4py import MPI
         return self.comm.allreduce(x, op=MPI.SUM)
+
+    def allreduce_array(self, arr: np.ndarray, op: str) -> np.ndarray:
+        """The elementwise ``op`` ("sum" or "max") of every rank's float64 ``arr`` (same
+        shape), on every rank (the reproducible sums' reductions, core/reprosum.py: their
+        maxima and their exact level sums do not depend on the reduction's order)."""
+        from mpi4py import MPI
+        a = np.ascontiguousarray(arr, dtype=np.float64)
+        out = np.empty_like(a)
+        self.comm.Allreduce([a, MPI.DOUBLE], [out, MPI.DOUBLE],
+                            op={"sum": MPI.SUM, "max": MPI.MAX}[op])
+        return out
 
     def allgatherv(self, arr: np.ndarray) -> tuple[np.ndarray, list[int]]:
         """Concatenate every rank's ``arr`` (same dtype and trailing shape) in rank order;

@@ -277,7 +277,7 @@ def test_restore_kernels_match_their_numpy_twin(n_moved):
     its relative kinetic energy) takes the rest from u in both."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
-    from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic
+    from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic_terms
     rng, pos, tess, mesh, mass, c = _count_mesh(n=2000, seed=7)
     n = pos.shape[0]
     beta = 2.0
@@ -308,8 +308,13 @@ def test_restore_kernels_match_their_numpy_twin(n_moved):
     if mu is not None:
         one = np.zeros(n, dtype=np.int64) - 1
         one[ch] = 0
-        a1, a2 = np.zeros(1), np.zeros(1)
-        cluster_quadratic(tess2.tets.astype(np.int64), c2, w, mass, one, mu, 0.5 * beta, a1, a2)
+        t64 = tess2.tets.astype(np.int64)
+        grp = np.empty(n + t64.shape[0], dtype=np.int64)
+        terms = np.empty((grp.size, 2))
+        m = cluster_quadratic_terms(t64, c2, w, mass, one, mu, 0.5 * beta, np.arange(n),
+                                    np.arange(t64.shape[0]), grp, terms)
+        assert np.all(grp[:m] == 0) and np.all(terms[:m, 1] >= 0)
+        a1, a2 = terms[:m].sum(axis=0)[:, None]
         ts = []
         for s in (-1.0, 0.0, 1.0):
             ws = w.copy()

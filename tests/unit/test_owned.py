@@ -55,6 +55,13 @@ class ThreadComm:
     def allreduce_sum(self, x):
         return sum(self._all(x))
 
+    def allreduce_array(self, arr, op):
+        parts = self._all(np.asarray(arr, dtype=np.float64))
+        out = parts[-1].copy()
+        for p in parts[-2::-1]:      # reverse rank order (MPI picks its own: the sums are exact)
+            out = np.maximum(out, p) if op == "max" else out + p
+        return out
+
     def allgatherv(self, arr):
         parts = self._all(np.ascontiguousarray(arr))
         self.bytes_sent += arr.nbytes * (self.size - 1)
@@ -154,6 +161,10 @@ def test_owned_evaluation_is_bitwise_serial(variant, nranks):
 
     ref = _step(ser, state.copy(), serial_eval, dt)
     assert ref[4].n_remapped > 0 or cfg.hydro.flip_remap == "none"
+    if cfg.hydro.consistent_mass > 0 and cfg.hydro.consistent_mass_weights == "count" \
+            and cfg.hydro.flip_remap != "none":
+        # the consistent mass restored clusters: their sums were split between the ranks
+        assert ser.cm_stats.clusters > 0, variant
 
     def work(comm):
         def owned_eval(sch, st, vel, carry, k):

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dtfehydro.core import reprosum as _reprosum
 from dtfehydro.kernels.geometry import tet_energy_star, tet_laplacian, tet_max_edge_mach2
 
 
@@ -268,7 +269,7 @@ class RestoreStats:
 
 
 def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta,
-                     stats: RestoreStats | None = None, energies=None) -> int:
+                     stats: RestoreStats | None = None, energies=None, part=None) -> int:
     """Restore H through a change of connectivity (flips) and of the particle masses, momenta
     and energies (a flip remap): the jump e_i(new) - e_i(old) of the particle energies
     (:func:`particle_energies`) is summed over every connected cluster C of the particles
@@ -285,15 +286,20 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     does the same for the lumped kinetic energy, where T(s) has no coupling to the outside;
     here the consistent mass couples a cluster to its neighbours, hence the quadratic.
 
-    The clusters are found by union-find and the quadratic's coefficients accumulated
-    directly (T(1 + d) = T(1) + (a1 + 2 a2) d + a2 d^2, a2 a sum of non-negative terms), both
-    numba kernels (kernels/geometry.cluster_labels, cluster_quadratic), in a fixed order
-    (deterministic); NumPy twin :func:`restore_clusters_numpy` (scipy's connected components,
-    T evaluated at s = -1, 0, 1).  Until 2026-12-22 the twin was the code: 0.65 s of a 0.9 s
-    step at 64k where the whole set is one cluster; the kernels take ~0.03 s there.
+    The clusters are found by union-find (kernels/geometry.cluster_labels) and the quadratic's
+    terms written by a kernel (cluster_quadratic_terms); every per-cluster sum (jump, mass,
+    momentum, the quadratic's a1 and a2) is a reproducible sum (core/reprosum.py: its result
+    depends on the set of terms, not their order).  NumPy twin :func:`restore_clusters_numpy`
+    (scipy's connected components, T evaluated at s = -1, 0, 1).  Until 2026-12-22 the twin
+    was the code: 0.65 s of a 0.9 s step at 64k where the whole set is one cluster; the
+    kernels take ~0.03 s there.
     ``energies``: (e_old, e_new) of :func:`particle_energies` computed by the caller (on P
-    ranks: owned over the local tetrahedra and exchanged, bitwise these)."""
-    from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic
+    ranks: owned over the local tetrahedra and exchanged, bitwise these).  ``part`` (P > 1
+    ranks: parallel/owned.Ownership of the new tessellation): the cluster labels on every
+    rank (the whole tessellation), the sums' terms split between the ranks (a particle's to
+    its owner, a tetrahedron's to the owner of its first vertex) and the sums reduced: bitwise
+    the serial result, and every rank applies it to every particle."""
+    from dtfehydro.kernels.geometry import cluster_labels, cluster_quadratic_terms
     n = mass.shape[0]
     de, ch = _energy_jumps(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, beta,
                            energies)
@@ -304,10 +310,21 @@ def restore_clusters(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, 
     nc = int(cluster_labels(t64, ch, comp))
     idx = np.nonzero(ch)[0]
     L = comp[idx]
-    jump, mc, mu = _cluster_means(L, nc, de, mass, w, idx)
-    a1, a2 = np.zeros(nc), np.zeros(nc)
-    cluster_quadratic(t64, np.ascontiguousarray(c), np.ascontiguousarray(w), mass, comp, mu,
-                      0.5 * beta, a1, a2)
+    comm = None
+    if part is not None and part.size > 1:
+        comm = part.comm
+        pidx = idx[part.own[idx]]                        # the flagged particles it owns
+        tsel = part.lt[part.owner[t64[part.lt, 0]] == part.rank]
+    else:
+        pidx, tsel = idx, np.arange(t64.shape[0])
+    jump, mc, mu = _cluster_means(comp, nc, de, mass, w, pidx, comm)
+    grp = np.empty(pidx.size + tsel.size, dtype=np.int64)
+    terms = np.empty((grp.size, 2))
+    m = cluster_quadratic_terms(t64, np.ascontiguousarray(c), np.ascontiguousarray(w), mass,
+                                comp, mu, 0.5 * beta, pidx, np.ascontiguousarray(tsel), grp,
+                                terms)
+    a = _reprosum.group_sums(terms[:m], grp[:m], nc, n_terms=n + t64.shape[0], comm=comm)
+    a1, a2 = a[:, 0], a[:, 1]
     return _restore_apply(a2, a1 + 2.0 * a2, jump, mc, mu, L, idx, w, u, stats)
 
 
@@ -326,12 +343,14 @@ def _energy_jumps(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, 
     return de, (ch if np.any(ch) else None)
 
 
-def _cluster_means(L, nc, de, mass, w, idx):
-    """The jump, mass and mean canonical momentum of every cluster (index order)."""
-    jump = np.bincount(L, weights=de[idx], minlength=nc)
-    mc = np.bincount(L, weights=mass[idx], minlength=nc)
-    mu = np.stack([np.bincount(L, weights=mass[idx] * w[idx, k], minlength=nc)
-                   for k in range(3)], axis=1) / mc[:, None]
+def _cluster_means(comp, nc, de, mass, w, pidx, comm=None):
+    """The jump, mass and mean canonical momentum of every cluster (reproducible sums over the
+    flagged particles ``pidx``, comp their clusters; on P ranks each rank's own, reduced)."""
+    mi = mass[pidx]
+    cols = np.column_stack([de[pidx], mi, mi * w[pidx, 0], mi * w[pidx, 1], mi * w[pidx, 2]])
+    s = _reprosum.group_sums(cols, comp[pidx], nc, n_terms=mass.shape[0], comm=comm)
+    jump, mc = s[:, 0], s[:, 1]
+    mu = s[:, 2:5] / mc[:, None]
     return jump, mc, mu
 
 
@@ -385,7 +404,7 @@ def restore_clusters_numpy(tets_old, c_old, mass_old, u_old, w_old, tets, c, mas
     nc = int(L.max()) + 1
     comp = np.full(n, -1, dtype=np.int64)
     comp[idx] = L
-    jump, mc, mu = _cluster_means(L, nc, de, mass, w, idx)
+    jump, mc, mu = _cluster_means(comp, nc, de, mass, w, idx)
     tl = comp[tets].max(axis=1)         # a tetrahedron touches one cluster at most
     sel = tl >= 0
     t_sel, t_lab, c_sel = tets[sel], tl[sel], c[sel]

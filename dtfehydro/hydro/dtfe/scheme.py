@@ -446,7 +446,7 @@ class DTFEScheme:
                     1.0))
                 en = (e_old, e_new)
             _inertia.restore_clusters(*carry.old, tess.tets, c, state.mass, state.u, w, 1.0,
-                                      self.cm_stats, energies=en)
+                                      self.cm_stats, energies=en, part=part)
             if carry.w_pred is not None:
                 carry.w_pred += w - w0
         state.vel[:] = self._velocity(part, tess.tets, c, state.mass, w)
