@@ -62,6 +62,9 @@ class SerialComm:
     def allreduce_array(self, arr: np.ndarray, op: str) -> np.ndarray:
         return np.array(arr, dtype=np.float64)
 
+    def alltoallv(self, blocks: list) -> list:
+        return [np.array(blocks[0], dtype=np.float64)]
+
     def allgatherv(self, arr: np.ndarray) -> tuple[np.ndarray, list[int]]:
         return arr, [arr.shape[0]]
 
@@ -119,6 +122,24 @@ class MPIComm:
         self.comm.Allreduce([a, MPI.DOUBLE], [out, MPI.DOUBLE],
                             op={"sum": MPI.SUM, "max": MPI.MAX}[op])
         return out
+
+    def alltoallv(self, blocks: list) -> list:
+        """Point-to-point rows: ``blocks[q]`` (rows, k) float64 goes to rank q; returns the
+        blocks every rank sent to this one, in rank order (each (rows, k); the halo
+        exchanges of parallel/halo.py).  One Alltoall of the counts, one Alltoallv."""
+        from mpi4py import MPI
+        k = int(blocks[0].shape[1]) if blocks[0].ndim > 1 else 1
+        send = np.ascontiguousarray(np.concatenate([np.asarray(b, dtype=np.float64).reshape(-1, k)
+                                                    for b in blocks]))
+        scounts = [int(np.asarray(b).shape[0]) * k for b in blocks]
+        rcounts = self.comm.alltoall(scounts)
+        sdispl = np.concatenate([[0], np.cumsum(scounts)[:-1]]).astype(np.int64).tolist()
+        rdispl = np.concatenate([[0], np.cumsum(rcounts)[:-1]]).astype(np.int64).tolist()
+        recv = np.empty(int(sum(rcounts)), dtype=np.float64)
+        self.comm.Alltoallv([send, (scounts, sdispl), MPI.DOUBLE],
+                            [recv, (rcounts, rdispl), MPI.DOUBLE])
+        self.bytes_sent += 8 * (sum(scounts) - scounts[self.rank])
+        return [recv[rdispl[q]:rdispl[q] + rcounts[q]].reshape(-1, k) for q in range(self.size)]
 
     def allgatherv(self, arr: np.ndarray) -> tuple[np.ndarray, list[int]]:
         """Concatenate every rank's ``arr`` (same dtype and trailing shape) in rank order;

@@ -296,6 +296,57 @@ def test_tessellation_is_the_serial_one(mpi, tmp_path, nranks):
     assert r.returncode == 0 and "bitwise" in r.stdout, (r.stdout + r.stderr)[-2000:]
 
 
+HALO = """
+import sys
+import numpy as np
+from dtfehydro.geometry.tessellation import periodic_delaunay as serial
+from dtfehydro.parallel import decomposition as dec, world
+from dtfehydro.parallel.halo import Halo, migrate
+from dtfehydro.parallel.halo_tess import local_tessellation
+comm = world()
+rng = np.random.default_rng(5)
+box = np.ones(3)
+pos = np.mod(np.concatenate([rng.random((1500, 3)),
+                             0.4 + 0.03 * rng.standard_normal((3000, 3))]), 1.0)
+n = pos.shape[0]
+ids = rng.permutation(n) * 3 + 7
+ref = serial(pos, box, ids=ids, threads=1)
+domains = dec.rcb(pos, box, comm.size)
+owner = dec.owners(pos, domains, box)
+mine = np.nonzero(owner == comm.rank)[0]
+bad = []
+h = Halo(comm, box, domains, 0.1, mine, pos[mine])
+u, = h.local(ids[mine].astype(np.float64))
+if not np.array_equal(u, ids[h.gidx]):
+    bad.append("refresh")
+part = local_tessellation(comm, box, domains, mine, pos[mine], ids[mine], n)
+want = np.any(owner[ref.tets] == comm.rank, axis=1)
+if not (np.array_equal(part.halo.gidx[part.tets], ref.tets[want])
+        and np.array_equal(part.shifts, ref.shifts[want])):
+    bad.append("local tetrahedra")
+pos2 = np.mod(pos + 0.05 * rng.standard_normal(pos.shape), 1.0)
+owner2 = dec.owners(pos2, domains, box)
+g, (p2,) = migrate(comm, mine, [pos2[mine]], owner2[mine])
+if not (np.array_equal(g, np.nonzero(owner2 == comm.rank)[0]) and np.array_equal(p2, pos2[g])):
+    bad.append("migration")
+bad = sorted(set(sum(comm.allgather(bad), [])))
+if comm.rank == 0:
+    print("DIFFERENT: " + ", ".join(bad) if bad else "bitwise")
+sys.exit(1 if bad else 0)
+"""
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_halo_layout_and_local_tetrahedra(mpi, tmp_path, nranks):
+    """The halo form's pieces under mpiexec (MPIComm.alltoallv): the halo exchange, every
+    rank's local tetrahedra from its owned particles and ghosts only (the serial rows with an
+    owned vertex, in the serial order), and the migration of the owned rows after a drift."""
+    script = tmp_path / "halo.py"
+    script.write_text(HALO)
+    r = mpi(nranks, [], python_args=(str(script),))
+    assert r.returncode == 0 and "bitwise" in r.stdout, (r.stdout + r.stderr)[-2000:]
+
+
 REPAIR = """
 import sys
 import numpy as np

@@ -62,6 +62,11 @@ class ThreadComm:
             out = np.maximum(out, p) if op == "max" else out + p
         return out
 
+    def alltoallv(self, blocks):
+        sent = self._all([np.array(b, dtype=np.float64) for b in blocks])
+        self.bytes_sent += 8 * sum(b.size for q, b in enumerate(blocks) if q != self.rank)
+        return [sent[q][self.rank] for q in range(self.size)]
+
     def allgatherv(self, arr):
         parts = self._all(np.ascontiguousarray(arr))
         self.bytes_sent += arr.nbytes * (self.size - 1)

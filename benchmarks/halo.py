@@ -1,0 +1,128 @@
+"""The halo form's layout and tessellation (parallel/halo.py, parallel/halo_tess.py) against the
+replicated form's all-gather and distributed rebuild, on the bench's particles
+(driver/bench.make_state: a displaced BCC lattice), on P MPI ranks:
+
+    mpiexec -n 2 python benchmarks/halo.py --n 64000 [--reps 5] [--cols 45]
+
+Per rank (medians over ``reps``; the table is the slowest rank's):
+
+- layout: the Halo of ghost width g = the tessellation margin (3 mean spacings): one Alltoallv
+  of the ghosts' indices and positions;
+- refresh: the halo exchange of ``cols`` float64 per particle (45: the owned rows the DTFE
+  default all-gathers per step, docs/parallel.md), against the all-gather of the same rows
+  (parallel/owned.Owners.exchange's Allgatherv);
+- own buckets: the tetrahedra of the rank's buckets from its owned particles and ghosts
+  (halo_tess.own_buckets); local tetrahedra: those and the neighbours' with an owned vertex
+  (halo_tess.local_tessellation: the own buckets and one more Alltoallv); against the replicated form's distributed rebuild
+  (parallel/tessellate._distributed: every rank holds all the particles, tessellates its
+  domain and gathers every tetrahedron), and, with P = 1, the serial tessellation;
+- bytes sent per rank by each; the ghost fraction.
+
+Every rank makes the whole set (seeded) only to take its owned rows from it: in the halo
+form the initial state would be scattered.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from dtfehydro.parallel import world  # noqa: E402
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=64000)
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--cols", type=int, default=45)
+    args = ap.parse_args(argv)
+    from dtfehydro.driver.bench import make_state
+    from dtfehydro.geometry.tessellation import MARGIN, mean_spacing, periodic_delaunay
+    from dtfehydro.parallel import decomposition as dec
+    from dtfehydro.parallel import tessellate as ptess
+    from dtfehydro.parallel.halo import Halo
+    from dtfehydro.parallel.halo_tess import local_tessellation, own_buckets
+    from dtfehydro.parallel.owned import Owners
+
+    comm = world()
+    st = make_state(args.n)
+    pos, box, ids, n = st.pos, st.box, st.ids, st.n
+    domains = dec.rcb(pos, box, comm.size)
+    owner = dec.owners(pos, domains, box)
+    mine = np.nonzero(owner == comm.rank)[0]
+    width = MARGIN * mean_spacing(n, box)
+    rows = np.random.default_rng(1).random((n, args.cols))
+    own = Owners(owner, comm.rank, comm.size, comm)
+    t = {k: [] for k in ("layout", "refresh", "allgather", "own_buckets", "local_tets",
+                         "rebuild")}
+    b = {}
+    for _ in range(args.reps):
+        comm.barrier()
+        t0 = time.perf_counter()
+        h = Halo(comm, box, domains, width, mine, pos[mine])
+        t["layout"].append(time.perf_counter() - t0)
+        b["layout"] = h.bytes_sent
+        loc = np.zeros((h.n_local, args.cols))
+        loc[h.owned_at] = rows[mine]
+        comm.barrier()
+        s0 = h.bytes_sent
+        t0 = time.perf_counter()
+        h.refresh(loc)
+        t["refresh"].append(time.perf_counter() - t0)
+        b["refresh"] = h.bytes_sent - s0
+        assert np.array_equal(loc, rows[h.gidx])
+        comm.barrier()
+        s0 = getattr(comm, "bytes_sent", 0)
+        t0 = time.perf_counter()
+        if comm.size > 1:
+            own.exchange(rows)
+        t["allgather"].append(time.perf_counter() - t0)
+        b["allgather"] = getattr(comm, "bytes_sent", 0) - s0
+        comm.barrier()
+        t0 = time.perf_counter()
+        ob = own_buckets(comm, box, domains, mine, pos[mine], ids[mine], n)
+        t["own_buckets"].append(time.perf_counter() - t0)
+        b["own_buckets"] = ob.halo.bytes_sent
+        comm.barrier()
+        s0 = getattr(comm, "bytes_sent", 0)
+        t0 = time.perf_counter()
+        part = local_tessellation(comm, box, domains, mine, pos[mine], ids[mine], n)
+        t["local_tets"].append(time.perf_counter() - t0)
+        b["local_tets"] = getattr(comm, "bytes_sent", 0) - s0
+        comm.barrier()
+        s0 = getattr(comm, "bytes_sent", 0)
+        t0 = time.perf_counter()
+        if comm.size > 1:
+            ptess.reset()
+            ptess._distributed(pos, box, ids, MARGIN, comm)
+        else:
+            periodic_delaunay(pos, box, ids=ids, backend="numba", threads=1)
+        t["rebuild"].append(time.perf_counter() - t0)
+        b["rebuild"] = getattr(comm, "bytes_sent", 0) - s0
+    med = {k: statistics.median(v) for k, v in t.items()}
+    allm = comm.allgather((med, b, h.ghost_fraction, h.n_owned, part.n_local_tets))
+    if comm.rank == 0:
+        slow = {k: max(r[0][k] for r in allm) for k in med}
+        mb = {k: max(r[1].get(k, 0) for r in allm) / 2**20 for k in med}
+        print(f"N = {n}, P = {comm.size}, ghost width {width:.4g} (3 mean spacings), "
+              f"{args.cols} float64 per particle; ghost fraction per rank "
+              + ", ".join(f"{r[2]:.3f}" for r in allm) + "; local tetrahedra per rank "
+              + ", ".join(str(r[4]) for r in allm))
+        print(f"{'part':28s} {'s (median, slowest rank)':>26s} {'MiB sent per rank':>18s}")
+        names = {"layout": "halo layout", "refresh": f"halo refresh ({args.cols} cols)",
+                 "allgather": f"all-gather ({args.cols} cols)",
+                 "own_buckets": "own buckets from the halo",
+                 "local_tets": "local tetrahedra (halo)",
+                 "rebuild": "replicated rebuild" if comm.size > 1 else "serial tessellation"}
+        for k in med:
+            print(f"{names[k]:28s} {slow[k]:26.4f} {mb[k]:18.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,207 @@
+"""The periodic Delaunay tessellation from the halo layout (docs/parallel.md, "The halo
+form", step 2): every rank builds the tetrahedra of its own buckets from its owned particles
+and the ghosts the halo exchange brings (parallel/halo.py), without the whole particle
+state.  A building block, tested bitwise against the serial tessellation; the schemes still
+use parallel/tessellate.py (the replicated state).
+
+The same steps as parallel/tessellate.py's distributed rebuild, on local arrays:
+
+1. the layout (:class:`~dtfehydro.parallel.halo.Halo`) of the owned particles and of every
+   particle with a periodic copy within the ghost width g of the domain; the local periodic
+   images within the margin d of the box (geometry/tessellation.periodic_images of the local
+   set: every image inside [lo - g, hi + g] is an image of a local particle);
+2. tessellate the local images inside [lo - g, hi + g], keep the tetrahedra whose
+   smallest-id vertex is an owned primary point, check their circumspheres
+   (parallel/tessellate._local, unchanged: it works on whatever point set it is given, with
+   the jitter of the particles' ids and the spacing of the *global* particle number);
+3. inconclusive circumspheres grow that rank's g by 1.5 (every rank then redoes the layout:
+   the exchange is collective, and a sender uses each receiver's own width); a circumsphere
+   past the padded box grows d on every rank, as in the serial code;
+4. the canonical order of the own buckets (tessellate._order_own_buckets with the ranks of
+   the *local* ids: the order of ids is all it needs) and the rows in the serial form
+   (kernels/periodic.place_rows), the local particle indices replaced by global ones;
+5. the volume check: the signed volumes of all ranks' own buckets, a reproducible sum
+   (core/reprosum.py), must be the box's; where not, the ghost widths double, as in
+   tessellate.py.
+
+The result is the serial tessellation's rows of this rank's buckets, in the serial order, bit
+for bit (tests/unit/test_halo.py).
+
+:func:`local_tessellation` then adds the other *local* tetrahedra, those with an owned vertex
+in another rank's bucket: every rank sends each of its bucket rows to the ranks that own one
+of its other vertices (one Alltoallv), and the received rows join its own in the serial order
+(buckets in the order of their smallest id: a stable sort, since a bucket's rows arrive whole
+and ordered from its one owner).  A received row with a vertex outside the receiver's halo
+(its ghost layer too thin for that tetrahedron) makes every rank redo it all with ghost
+layers 1.5 times as wide.  :class:`HaloPart` gives the local tetrahedra the interface of
+parallel/owned.Ownership (``tets``, ``shifts``, ``star_sum``, ``tet_volumes``, ``exchange``
+as the halo exchange), so the owned kernels run on local arrays: the DTFE star volumes,
+densities, pressure forces and du/dt of the owned particles from the local data alone,
+bitwise the serial ones (tests/unit/test_halo.py).  Not done: the per-tetrahedron rows'
+positions in the serial order (the checkpoint's per-tetrahedron arrays need them), the flip
+remap, the consistent mass and the viscosity on local arrays (docs/parallel.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from dtfehydro.core import reprosum
+from dtfehydro.geometry import tessellation as _serial
+from dtfehydro.geometry.tessellation import (_DUP_MSG, JITTER, MAX_TRIES, TessellationError,
+                                             jitter, mean_spacing, periodic_images)
+from dtfehydro.kernels.geometry import star_sum as _star_sum
+from dtfehydro.kernels.periodic import place_rows
+from dtfehydro.parallel.halo import Halo
+from dtfehydro.parallel.tessellate import GHOST_GROWTH, _local, _order_own_buckets
+
+
+class OwnBuckets:
+    """This rank's buckets of the periodic tessellation: ``tets`` (K,4) global particle
+    indices and ``shifts`` (K,4,3) int8, in the serial canonical order; the margin ``margin``
+    and retry count ``retries`` (the serial run's), the ghost width ``width`` that sufficed,
+    and the halo layout ``halo`` of that width."""
+
+    def __init__(self, tets, shifts, margin, retries, width, halo):
+        self.tets, self.shifts = tets, shifts
+        self.margin, self.retries, self.width, self.halo = margin, retries, width, halo
+
+
+def own_buckets(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_global: int,
+                margin: float = _serial.MARGIN, ghost_factor: float = 1.0) -> OwnBuckets:
+    """The tetrahedra of this rank's buckets (module docstring) from its owned particles:
+    ``gidx_owned`` ascending global indices, ``pos_owned`` their positions in [0, L)^3,
+    ``ids_owned`` their particle ids; ``n_global`` the particle count of all ranks; ``domains``
+    the decomposition (P, 2, 3) that owns them; the ghost width starts at ``ghost_factor``
+    times the margin (as tessellate.py's remembered factor).  Collective."""
+    box = np.asarray(box, dtype=np.float64)
+    s = mean_spacing(int(n_global), box)
+    js = JITTER * s
+    d = margin * s
+    dom = np.asarray(domains, dtype=np.float64)[comm.rank]
+    vbox = float(np.prod(box))
+    for attempt in range(MAX_TRIES):
+        g = d * ghost_factor
+        while True:
+            widths = np.array(comm.allgather(g))
+            halo = Halo(comm, box, domains, widths, gidx_owned, pos_owned)
+            ids_loc, = halo.local(np.asarray(ids_owned, dtype=np.int64))
+            n = halo.n_local
+            pts, orig, shf = periodic_images(halo.pos, box, d)
+            pts_j = pts + (jitter(ids_loc) * js)[orig]
+            lo_g, hi_g = np.full(3, -d + js), box + d - js
+            res = _local(pts, pts_j, orig, shf, ids_loc, n, dom, box, g, lo_g, hi_g, js)
+            status = comm.allgather((res[1] > 0, res[2], res[3]))
+            if any(x[2] for x in status):
+                raise TessellationError(_DUP_MSG)
+            if any(x[0] for x in status):
+                if res[1] > 0:
+                    g *= GHOST_GROWTH
+                continue
+            nbad = sum(x[1] for x in status)
+            if nbad:
+                break                            # the serial margin check fails: grow d
+            kept = res[0]
+            rank_of = np.empty(n, dtype=np.int64)
+            rank_of[np.argsort(ids_loc, kind="stable")] = np.arange(n)
+            mine = np.sort(rank_of[halo.owned_at])
+            sv, neg, _ = _order_own_buckets(*kept, orig, shf, rank_of, n, mine)
+            vid = np.empty((sv.shape[0], 4), dtype=np.int64)
+            vsh = np.empty((sv.shape[0], 4, 3), dtype=np.int8)
+            place_rows(np.ascontiguousarray(sv), np.ascontiguousarray(neg),
+                       np.arange(sv.shape[0]), orig, shf, vid, vsh)
+            vol = _signed_volumes(halo.pos, box, vid, vsh)
+            total = reprosum.total(vol, comm=comm)
+            if abs(total - vbox) > 1e-8 * vbox:
+                covers = np.all(dom[0] - g <= -d) and np.all(dom[1] + g >= box + d)
+                if not all(comm.allgather(bool(covers))):
+                    g *= 2.0
+                    continue
+                nbad = -1
+                break
+            return OwnBuckets(halo.gidx[vid], vsh, d, attempt, g, halo)
+        d *= 1.5
+    raise TessellationError(f"the tessellation margin or volume check failed {MAX_TRIES} times "
+                            f"(last margin {d / s:.3g} spacings)")
+
+
+def _signed_volumes(pos, box, tets, shifts) -> np.ndarray:
+    from dtfehydro.kernels.geometry import tet_geometry
+    vol = np.empty(tets.shape[0])
+    grad = np.empty((tets.shape[0], 4, 3))
+    tet_geometry(np.ascontiguousarray(pos), box, np.ascontiguousarray(tets),
+                 np.ascontiguousarray(shifts), vol, grad)
+    return vol
+
+
+class HaloPart:
+    """The local tetrahedra of one rank on its halo layout, with the interface the owned
+    kernels use (parallel/owned.Ownership's): ``tets`` (K,4) *local* particle indices and
+    ``shifts`` in the serial order, ``n`` the local particle count, ``own`` / ``idx`` the owned
+    rows, :meth:`exchange` the halo exchange (every ghost row from its owner)."""
+
+    def __init__(self, halo, tets_local, shifts, box):
+        self.halo, self.comm = halo, halo.comm
+        self.rank, self.size = halo.comm.rank, halo.comm.size
+        self.n = halo.n_local
+        self.own = halo.own
+        self.idx = halo.owned_at
+        self.box = np.asarray(box, dtype=np.float64)
+        self.tets = np.ascontiguousarray(tets_local, dtype=np.int64)
+        self.shifts = np.ascontiguousarray(shifts)
+        self.lt = None
+
+    @property
+    def n_local_tets(self) -> int:
+        return int(self.tets.shape[0])
+
+    def tet_volumes(self, pos):
+        from dtfehydro.kernels.geometry import tet_geometry
+        m = self.n_local_tets
+        vol, grad = np.empty(m), np.empty((m, 4, 3))
+        tet_geometry(np.ascontiguousarray(pos), self.box, self.tets, self.shifts, vol, grad)
+        return vol, grad
+
+    def star_sum(self, per_tet) -> np.ndarray:
+        out = np.empty(self.n)
+        _star_sum(self.tets, per_tet, out)
+        return out
+
+    def exchange(self, *arrays) -> list:
+        """Copies of ``arrays`` (each (n_local, ...)) with every ghost row replaced by its
+        owner's (the owned rows are this rank's)."""
+        return self.halo.refresh(*[np.array(a, copy=True) for a in arrays])
+
+
+def local_tessellation(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_global: int,
+                       margin: float = _serial.MARGIN, ghost_factor: float = 1.0) -> HaloPart:
+    """Every tetrahedron with a vertex this rank owns, in the serial order, from the halo
+    layout only (module docstring): the :class:`HaloPart` of this rank.  Collective."""
+    for _ in range(MAX_TRIES):
+        ob = own_buckets(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_global,
+                         margin, ghost_factor)
+        h = ob.halo
+        loc = np.searchsorted(h.gidx, ob.tets)            # every vertex is local here
+        own_owner = h.owner[loc]                          # (K,4) the owner of every vertex
+        rows = [np.nonzero(np.any(own_owner == q, axis=1))[0] if q != comm.rank
+                else np.zeros(0, dtype=np.int64) for q in range(comm.size)]
+        blocks = []
+        for r in rows:
+            blocks.append(np.concatenate([ob.tets[r].astype(np.float64),
+                                          ob.shifts[r].reshape(r.size, 12).astype(np.float64)],
+                                         axis=1))
+        got = np.concatenate(comm.alltoallv(blocks))
+        g_tets = got[:, :4].astype(np.int64)
+        g_shf = got[:, 4:].reshape(-1, 4, 3).astype(np.int8)
+        at = np.searchsorted(h.gidx, g_tets)
+        at_c = np.minimum(at, h.n_local - 1)
+        missing = bool(np.any(h.gidx[at_c] != g_tets))
+        if any(comm.allgather(missing)):
+            ghost_factor = max(ob.width / ob.margin, ghost_factor) * 1.5
+            continue
+        ids_loc, = h.local(np.asarray(ids_owned, dtype=np.int64))
+        tets = np.concatenate([loc, at_c])
+        shifts = np.concatenate([ob.shifts, g_shf])
+        order = np.argsort(ids_loc[tets[:, 0]], kind="stable")   # buckets by smallest id
+        return HaloPart(h, tets[order], shifts[order], box)
+    raise TessellationError("the local tetrahedra: the ghost layers stayed too thin "
+                            f"after {MAX_TRIES} widenings")

@@ -1,0 +1,230 @@
+"""The halo form's layout (parallel/halo.py) on 2-4 thread ranks: the local particles are the
+owned ones and every particle with a periodic copy within the width of the domain, in
+ascending global index; the halo exchange and the migration copy rows bitwise; and a
+per-particle sum over neighbours computed on the local arrays is bitwise the serial one for
+the owned particles (the layout's promise: local index order = global index order)."""
+import numpy as np
+import pytest
+
+from dtfehydro.parallel import decomposition as dec
+from dtfehydro.parallel.halo import Halo, ghost_targets, migrate
+from tests.unit.test_owned import _on_ranks
+
+BOX = np.array([1.0, 1.0, 0.5])
+
+
+def _points(kind, n=4000, seed=1):
+    rng = np.random.default_rng(seed)
+    if kind == "uniform":
+        return rng.random((n, 3)) * BOX
+    # clumps (a two-phase medium's cold clouds) and a uniform background
+    c = rng.random((6, 3)) * BOX
+    k = rng.integers(0, 6, n)
+    pos = c[k] + 0.03 * rng.normal(size=(n, 3))
+    nb = n // 4
+    pos[:nb] = rng.random((nb, 3)) * BOX
+    return np.mod(pos, BOX)
+
+
+def _periodic_near(pos, dom, width):
+    """Brute force: |x - the box of dom| <= width along every axis for some periodic copy."""
+    ok = np.ones(pos.shape[0], dtype=bool)
+    for a in range(3):
+        lo, hi = dom[0, a] - width, dom[1, a] + width
+        ok &= np.any([(pos[:, a] + s * BOX[a] >= lo) & (pos[:, a] + s * BOX[a] <= hi)
+                      for s in (-1, 0, 1)], axis=0)
+    return ok
+
+
+def _neighbour_sum(pos, mass, radius):
+    """sum_j m_j (1 - r_ij / R)^2 over the j within R (minimum image), in index order, and
+    the count: a stand-in for the schemes' pair sums."""
+    n = pos.shape[0]
+    out = np.zeros(n)
+    cnt = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        dx = pos - pos[i]
+        dx -= BOX * np.round(dx / BOX)
+        r = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+        sel = np.nonzero((r < radius) & (np.arange(n) != i))[0]
+        for j in sel:                      # index order, one addition at a time
+            out[i] += mass[j] * (1.0 - r[j] / radius) ** 2
+        cnt[i] = sel.size
+    return out, cnt
+
+
+@pytest.mark.parametrize("kind", ["uniform", "clumpy"])
+@pytest.mark.parametrize("nranks", [2, 3, 4])
+def test_layout_refresh_and_migration(kind, nranks):
+    pos = _points(kind)
+    n = pos.shape[0]
+    rng = np.random.default_rng(nranks)
+    vel = rng.normal(size=(n, 3))
+    ids = rng.permutation(n).astype(np.int64)
+    domains = dec.rcb(pos, BOX, nranks)
+    owner = dec.owners(pos, domains, BOX)
+    width = 0.08
+    pos2 = np.mod(pos + 0.05 * rng.normal(size=(n, 3)), BOX)    # after a drift
+    owner2 = dec.owners(pos2, domains, BOX)
+
+    def work(comm):
+        mine = np.nonzero(owner == comm.rank)[0]
+        h = Halo(comm, BOX, domains, width, mine, pos[mine])
+        # the local particles: owned + every particle near the domain, ascending
+        want = np.nonzero((owner == comm.rank) | _periodic_near(pos, domains[comm.rank], width))[0]
+        assert np.array_equal(h.gidx, want)
+        assert np.array_equal(h.pos, pos[want])
+        assert np.array_equal(h.gidx[h.own], mine) and np.array_equal(h.gidx[h.owned_at], mine)
+        # the halo exchange of rows of several types
+        v_loc, id_loc = h.local(vel[mine], ids[mine])
+        assert np.array_equal(v_loc, vel[want]) and np.array_equal(id_loc, ids[want])
+        assert id_loc.dtype == np.int64
+        v_loc[h.own] *= 2.0                          # the owners change their rows
+        h.refresh(v_loc)
+        assert np.array_equal(v_loc, 2.0 * vel[want])
+        # the migration after the drift: each rank's owned rows afterwards
+        g, (p_new, v_new, i_new) = migrate(comm, mine, [pos2[mine], vel[mine], ids[mine]],
+                                           owner2[mine])
+        now = np.nonzero(owner2 == comm.rank)[0]
+        assert np.array_equal(g, now)
+        assert np.array_equal(p_new, pos2[now]) and np.array_equal(v_new, vel[now])
+        assert np.array_equal(i_new, ids[now])
+        return h.n_owned, h.n_local - h.n_owned, h.bytes_sent
+
+    res = _on_ranks(nranks, work)
+    assert sum(r[0] for r in res) == n
+    # only the ghosts' rows travelled: far less than every owned row to every rank
+    ghosts = sum(r[1] for r in res)
+    assert ghosts < (nranks - 1) * n
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_pair_sums_on_the_local_arrays_are_the_serial_ones(nranks):
+    pos = _points("clumpy", n=1500, seed=5)
+    n = pos.shape[0]
+    mass = 1.0 + np.random.default_rng(2).random(n)
+    radius = 0.07
+    ref, cnt = _neighbour_sum(pos, mass, radius)
+    assert cnt.mean() > 10
+    domains = dec.rcb(pos, BOX, nranks)
+    owner = dec.owners(pos, domains, BOX)
+
+    def work(comm):
+        mine = np.nonzero(owner == comm.rank)[0]
+        h = Halo(comm, BOX, domains, radius, mine, pos[mine])
+        m_loc, = h.local(mass[mine])
+        got, c = _neighbour_sum(h.pos, m_loc, radius)
+        assert np.array_equal(got[h.owned_at], ref[mine])
+        assert np.array_equal(c[h.owned_at], cnt[mine])
+        return h.ghost_fraction
+
+    fr = _on_ranks(nranks, work)
+    assert all(0 < f < nranks for f in fr)
+
+
+def test_ghost_targets_wrap_and_skip():
+    dom = np.array([[[0.0, 0.0, 0.0], [0.5, 1.0, 0.5]], [[0.5, 0.0, 0.0], [1.0, 1.0, 0.5]]])
+    pos = np.array([[0.99, 0.5, 0.25], [0.51, 0.5, 0.25], [0.75, 0.5, 0.25]])
+    t = ghost_targets(pos, dom, BOX, 0.05, skip=1)
+    assert t[1].size == 0
+    assert np.array_equal(t[0], [0, 1])        # 0.99 wraps to -0.01; 0.51 is 0.01 past 0.5
+    with pytest.raises(ValueError, match="ascending"):
+        from tests.unit.test_owned import ThreadComm, _Shared
+        Halo(ThreadComm(0, 1, _Shared(1)), BOX, dom[:1], 0.1, np.array([2, 1]), pos[:2])
+
+
+@pytest.mark.parametrize("kind", ["uniform", "clumpy", "thin-ghosts", "lattice"])
+@pytest.mark.parametrize("nranks", [2, 3, 4])
+def test_own_buckets_from_the_halo_are_the_serial_tessellation(kind, nranks):
+    """Every rank's buckets built from its owned particles and the halo's ghosts only
+    (parallel/halo_tess.own_buckets) are the serial tessellation's rows of those buckets in
+    the serial order, bitwise (ids permuted; a perturbed lattice with near-ties; clumps; a
+    ghost layer started at 0.3 of the margin, which inconclusive circumspheres make grow)."""
+    from dtfehydro.geometry.tessellation import periodic_delaunay
+    from dtfehydro.parallel.halo_tess import own_buckets
+    if kind == "lattice":
+        g = (np.arange(12) + 0.5) / 12
+        pos = np.stack(np.meshgrid(g, g, g[:6], indexing="ij"), -1).reshape(-1, 3)
+        pos = np.mod(pos + 1e-9 * np.random.default_rng(3).normal(size=pos.shape), BOX)
+    else:
+        pos = _points("clumpy" if kind == "thin-ghosts" else kind, n=3000, seed=7)
+    n = pos.shape[0]
+    ids = np.random.default_rng(nranks).permutation(n).astype(np.int64) + 5
+    tess = periodic_delaunay(pos, BOX, ids=ids, backend="numba", threads=1)
+    domains = dec.rcb(pos, BOX, nranks)
+    owner = dec.owners(pos, domains, BOX)
+    bucket_owner = owner[tess.tets[:, 0]]            # vertex 0: the smallest id
+
+    def work(comm):
+        mine = np.nonzero(owner == comm.rank)[0]
+        ob = own_buckets(comm, BOX, domains, mine, pos[mine], ids[mine], n,
+                         ghost_factor=0.3 if kind == "thin-ghosts" else 1.0)
+        sel = bucket_owner == comm.rank
+        assert np.array_equal(ob.tets, tess.tets[sel]), f"rank {comm.rank}: rows"
+        assert np.array_equal(ob.shifts, tess.shifts[sel]), f"rank {comm.rank}: shifts"
+        assert ob.margin == tess.margin and ob.retries == tess.retries
+        return ob.tets.shape[0], ob.width / ob.margin
+
+    res = _on_ranks(nranks, work)
+    assert sum(r[0] for r in res) == tess.n_tets
+    if kind == "thin-ghosts":
+        assert max(r[1] for r in res) > 0.3 * 1.4     # a ghost layer had to grow
+
+
+@pytest.mark.parametrize("nranks", [2, 3, 4])
+def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
+    """The DTFE equations of motion in the halo form: from its owned particles and the
+    halo's ghosts only, every rank builds its local tetrahedra (halo_tess.local_tessellation)
+    and runs the owned kernels on local arrays (parallel/owned.owned_star_geometry, the
+    pressure force and du/dt of hydro/dtfe/scheme.py): the star volumes, counts, densities,
+    pressures, accelerations and du/dt of its owned particles are the serial scheme's
+    (lumped mass, no viscosity, no flip remap), bitwise."""
+    from dtfehydro.driver.bench import make_state
+    from dtfehydro.hydro import eos
+    from dtfehydro.hydro.base import make_scheme
+    from dtfehydro.kernels.geometry import dtfe_forces, tet_pressure_sum
+    from dtfehydro.parallel.halo_tess import local_tessellation
+    from dtfehydro.parallel.owned import owned_star_geometry
+    from tests.unit.test_owned import _cfg
+    cfg = _cfg(["viscosity.model=none", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+    st = make_state(3000, seed=4)
+    rng = np.random.default_rng(5)
+    st.u = st.u * (1.0 + 0.5 * rng.random(st.n))
+    st.vel = 0.3 * rng.normal(size=(st.n, 3))
+    st.ids = rng.permutation(st.n).astype(np.int64)
+    scheme = make_scheme(cfg)
+    ref = scheme.evaluate(st.copy())
+    gamma = scheme.gamma
+    domains = dec.rcb(st.pos, st.box, nranks)
+    owner = dec.owners(st.pos, domains, st.box)
+
+    def work(comm):
+        mine = np.nonzero(owner == comm.rank)[0]
+        part = local_tessellation(comm, st.box, domains, mine, st.pos[mine], st.ids[mine], st.n)
+        h = part.halo
+        # only the tetrahedra with an owned vertex, each once
+        assert np.all(np.any(h.own[part.tets], axis=1))
+        want = np.any(owner[ref.tess.tets] == comm.rank, axis=1)
+        assert part.n_local_tets == int(want.sum())
+        assert np.array_equal(h.gidx[part.tets], ref.tess.tets[want])
+        pos, vel, mass, u = h.local(st.pos[mine], st.vel[mine], st.mass[mine], st.u[mine])
+        mesh = owned_star_geometry(part, None, pos, vel)
+        rho = 4.0 * mass / mesh.vstar
+        P = eos.pressure(rho, u, gamma)
+        coef = np.empty(part.n_local_tets)
+        tet_pressure_sum(part.tets, P, coef)
+        coef *= 0.25
+        force = np.empty((h.n_local, 3))
+        dtfe_forces(part.tets, mesh.grad_local, coef, force)
+        acc = force / mass[:, None]
+        dudt = -(P / 4.0) * mesh.dvstar / mass
+        o = h.owned_at
+        for name, got, want_ in (("vstar", mesh.vstar, ref.mesh.vstar),
+                                 ("nstar", mesh.nstar, ref.mesh.nstar),
+                                 ("rho", rho, ref.rho), ("P", P, ref.P),
+                                 ("acc", acc, ref.acc), ("dudt", dudt, ref.dudt)):
+            assert np.array_equal(got[o], want_[mine]), f"rank {comm.rank}: {name}"
+        return h.ghost_fraction
+
+    fr = _on_ranks(nranks, work)
+    assert all(f > 0 for f in fr)
