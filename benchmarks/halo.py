@@ -20,6 +20,13 @@ Per rank (medians over ``reps``; the table is the slowest rank's):
 
 Every rank makes the whole set (seeded) only to take its owned rows from it: in the halo
 form the initial state would be scattered.
+
+``--run STEPS --form halo|replicated``: instead, STEPS steps of the halo-form run
+(parallel/halo_run.HaloRun) or of the replicated form (the scheme's owned evaluation and
+driver/integrator.kdk_step on the whole state), with the options the halo form runs (lumped
+mass, no viscosity, no flip remap) and a bulk flow that moves particles between domains:
+the median step time, the final energy (bitwise the same in both forms) and every rank's
+peak resident memory (``ru_maxrss``).
 """
 from __future__ import annotations
 
@@ -41,7 +48,11 @@ def main(argv=None) -> None:
     ap.add_argument("--n", type=int, default=64000)
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--cols", type=int, default=45)
+    ap.add_argument("--run", type=int, default=0, help="steps of a run (below)")
+    ap.add_argument("--form", choices=("halo", "replicated"), default="halo")
     args = ap.parse_args(argv)
+    if args.run:
+        return _run(args)
     from dtfehydro.driver.bench import make_state
     from dtfehydro.geometry.tessellation import MARGIN, mean_spacing, periodic_delaunay
     from dtfehydro.parallel import decomposition as dec
@@ -122,6 +133,58 @@ def main(argv=None) -> None:
                  "rebuild": "replicated rebuild" if comm.size > 1 else "serial tessellation"}
         for k in med:
             print(f"{names[k]:28s} {slow[k]:26.4f} {mb[k]:18.2f}")
+
+
+def _run(args) -> None:
+    import resource
+
+    from dtfehydro.config import config_from_dict
+    from dtfehydro.driver.bench import make_state
+    from dtfehydro.driver.integrator import kdk_step, timestep
+    from dtfehydro.hydro.base import make_scheme
+    from dtfehydro.parallel import decomposition as dec
+    from dtfehydro.parallel.halo_run import HaloRun
+    comm = world()
+    cfg = config_from_dict({"run": {"t_end": 1.0, "name": "b"}, "problem": {"type": "noise"}},
+                           source="<halo bench>",
+                           overrides=["viscosity.model=none", "hydro.flip_remap=none",
+                                      "hydro.consistent_mass=0"])
+    st = make_state(args.n)
+    rng = np.random.default_rng(7)
+    st.vel = 0.2 * rng.normal(size=(st.n, 3))
+    st.vel[:, :2] += (3.0, 1.0)
+    scheme = make_scheme(cfg)
+    cfl = cfg.run.cfl
+    times = []
+    if args.form == "halo":
+        domains = dec.rcb(st.pos, st.box, comm.size)
+        mine = np.nonzero(dec.owners(st.pos, domains, st.box) == comm.rank)[0]
+        hr = HaloRun(comm, cfg, st.box, domains, st.n, mine, st.pos[mine], st.vel[mine],
+                     st.u[mine], st.mass[mine], st.ids[mine], scheme.gamma)
+        n = st.n
+        del st                                   # the rank keeps its own rows only
+        for _ in range(args.run):
+            t0 = time.perf_counter()
+            dt, _ = hr.timestep(cfl)
+            hr.step(dt)
+            times.append(time.perf_counter() - t0)
+        s = hr.sums()
+        e = s["e_kin"] + s["e_th"]
+    else:
+        n = st.n
+        d = scheme.evaluate(st)
+        for _ in range(args.run):
+            t0 = time.perf_counter()
+            dt, _ = timestep(st, d, scheme, cfl)
+            d = kdk_step(st, d, scheme, dt)
+            times.append(time.perf_counter() - t0)
+        e = st.kinetic_energy() + st.thermal_energy()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20     # kB -> GiB
+    allr = comm.allgather((statistics.median(times[1:] or times), rss))
+    if comm.rank == 0:
+        print(f"{args.form} form, N = {n}, P = {comm.size}, {args.run} steps: step "
+              f"{max(r[0] for r in allr):.3f} s (median, slowest rank); E = {e!r}; peak "
+              "resident memory per rank " + ", ".join(f"{r[1]:.2f}" for r in allr) + " GiB")
 
 
 if __name__ == "__main__":

@@ -228,3 +228,69 @@ def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
 
     fr = _on_ranks(nranks, work)
     assert all(f > 0 for f in fr)
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_halo_run_is_the_serial_run(nranks):
+    """A DTFE run in the halo form (parallel/halo_run.HaloRun: owned rows only, migrated every
+    step, each rank's tetrahedra rebuilt from its particles and the ghosts): 6 steps of a
+    perturbed lattice with a velocity field that moves particles between domains give the
+    serial run's time steps and criteria, and every owned particle's position, velocity and
+    u, and the conserved sums, bitwise."""
+    from dtfehydro.driver.bench import make_state
+    from dtfehydro.driver.integrator import kdk_step, timestep
+    from dtfehydro.hydro.base import make_scheme
+    from dtfehydro.parallel.halo_run import HaloRun
+    from tests.unit.test_owned import _cfg
+    cfg = _cfg(["viscosity.model=none", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+    st = make_state(3000, seed=6)
+    rng = np.random.default_rng(7)
+    st.u = st.u * (1.0 + rng.random(st.n))
+    st.vel = 0.5 * rng.normal(size=(st.n, 3))
+    st.vel[:, :2] += (3.0, 1.0)          # a bulk flow: particles cross the domain faces
+    st.ids = rng.permutation(st.n).astype(np.int64)
+    ic = st.copy()
+    scheme = make_scheme(cfg)
+    cfl = cfg.run.cfl
+    d = scheme.evaluate(st)
+    steps = []
+    for _ in range(6):
+        dt, name = timestep(st, d, scheme, cfl)
+        steps.append((dt, name))
+        d = kdk_step(st, d, scheme, dt)
+    domains = dec.rcb(ic.pos, ic.box, nranks)
+    owner0 = dec.owners(ic.pos, domains, ic.box)
+    owner_end = dec.owners(st.pos, domains, st.box)
+    assert np.count_nonzero(owner0 != owner_end) > 40      # particles changed rank
+
+    def work(comm):
+        mine = np.nonzero(owner0 == comm.rank)[0]
+        hr = HaloRun(comm, cfg, ic.box, domains, ic.n, mine, ic.pos[mine], ic.vel[mine],
+                     ic.u[mine], ic.mass[mine], ic.ids[mine], scheme.gamma)
+        got = []
+        for _ in range(6):
+            dt, name = hr.timestep(cfl)
+            got.append((dt, name))
+            hr.step(dt)
+        assert got == steps, f"rank {comm.rank}: time steps"
+        g = hr.gidx
+        assert np.array_equal(g, np.nonzero(owner_end == comm.rank)[0])
+        for k, a, b in (("pos", hr.pos, st.pos[g]), ("vel", hr.vel, st.vel[g]),
+                        ("u", hr.u, st.u[g]), ("acc", hr.d["acc"], d.acc[g]),
+                        ("rho", hr.d["rho"], d.rho[g])):
+            assert np.array_equal(a, b), f"rank {comm.rank}: {k}"
+        s = hr.sums()
+        assert s["e_kin"] == st.kinetic_energy() and s["e_th"] == st.thermal_energy()
+        assert np.array_equal(s["momentum"], st.momentum())
+        return hr.n_global
+
+    _on_ranks(nranks, work)
+
+
+def test_halo_run_names_what_it_does_not_run():
+    from dtfehydro.parallel.halo_run import check_supported
+    from tests.unit.test_owned import _cfg
+    with pytest.raises(NotImplementedError, match="viscosity.model"):
+        check_supported(_cfg(["hydro.flip_remap=none", "hydro.consistent_mass=0"]))
+    with pytest.raises(NotImplementedError, match="hydro.consistent_mass"):
+        check_supported(_cfg([]))

@@ -1,0 +1,162 @@
+"""A DTFE run in the halo form, for the scheme's core only (docs/parallel.md, "The halo form",
+stages (b) and (c)): every rank holds the rows of the particles it owns and nothing of the
+others but the ghosts each step's halo brings.  A prototype that shows the whole cycle with
+O(N/P) state per rank, bitwise the serial run (tests/unit/test_halo.py); the driver
+(``dtfehydro run``) does not use it yet.
+
+Supported: the DTFE scheme with the lumped mass (``hydro.consistent_mass = 0``), no
+artificial viscosity (``viscosity.model = "none"``) and no flip remap
+(``hydro.flip_remap = "none"``), adiabatic; no regularisation, no conduction.  Other options
+raise ``NotImplementedError`` naming the key.  One step is driver/integrator.kdk_step on the
+owned rows:
+
+1. the half kick and the drift of the owned rows, the wrap into the box, the predicted
+   velocity v + a dt / 2;
+2. the *migration* (parallel/halo.migrate): the rows of the particles that left the domain
+   move to their new owner, every rank's owned rows stay in ascending global index;
+3. the tessellation of the rank's tetrahedra (parallel/halo_tess.local_tessellation: its
+   buckets from its owned particles and the ghosts' positions, the neighbours' rows with an
+   owned vertex), rebuilt every step;
+4. the star geometry, densities, pressures, forces and du/dt of the owned particles over the
+   local tetrahedra (the owned kernels on local arrays; the ghosts' star volumes and counts
+   from their owners by the halo exchange);
+5. the second half kick; the time step's criteria as minima over the owned particles and
+   local tetrahedra, min-reduced; the conserved sums by reproducible sums (core/reprosum.py)
+   over the owned rows, reduced.
+
+The decomposition is fixed at the start (the serial run's RCB cut of the initial positions,
+computed on every rank from the initial state: the initial conditions and a parallel RCB are
+what the halo form still needs, with the I/O, docs/parallel.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from dtfehydro.core import reprosum
+from dtfehydro.hydro import eos
+from dtfehydro.kernels.geometry import dtfe_forces, tet_pressure_sum, tet_signal_timestep
+from dtfehydro.parallel import decomposition as dec
+from dtfehydro.parallel.halo import migrate
+from dtfehydro.parallel.halo_tess import local_tessellation
+from dtfehydro.parallel.owned import owned_star_geometry
+
+DIM_FACTOR = 4.0
+
+
+def check_supported(cfg) -> None:
+    """Raise NotImplementedError naming the first option the halo form does not run yet."""
+    h, v = cfg.hydro, cfg.viscosity
+    for key, got, want in (("hydro.method", h.method, "dtfe"),
+                           ("hydro.consistent_mass", h.consistent_mass, 0),
+                           ("hydro.flip_remap", h.flip_remap, "none"),
+                           ("viscosity.model", v.model, "none"),
+                           ("hydro.regularise", h.regularise, 0),
+                           ("hydro.conduction", h.conduction, 0)):
+        if got != want:
+            raise NotImplementedError(f"the halo form runs {key} = {want!r} only (got {got!r})")
+
+
+class HaloRun:
+    """The owned rows of one rank and the steps of the module docstring.  ``gidx`` the owned
+    particles' global indices (ascending); ``pos``, ``vel``, ``u``, ``mass``, ``ids`` their
+    rows; ``n_global`` the particle count of all ranks; ``domains`` the decomposition."""
+
+    def __init__(self, comm, cfg, box, domains, n_global: int, gidx, pos, vel, u, mass, ids,
+                 gamma: float):
+        check_supported(cfg)
+        self.comm, self.box = comm, np.asarray(box, dtype=np.float64)
+        self.domains, self.n_global = np.asarray(domains, dtype=np.float64), int(n_global)
+        self.gamma = float(gamma)
+        self.margin = cfg.tessellation.margin
+        self.gidx = np.asarray(gidx, dtype=np.int64)
+        self.pos, self.vel = np.array(pos, dtype=np.float64), np.array(vel, dtype=np.float64)
+        self.u, self.mass = np.array(u, dtype=np.float64), np.array(mass, dtype=np.float64)
+        self.ids = np.asarray(ids, dtype=np.int64)
+        self.t, self.step_count = 0.0, 0
+        self.d = self.evaluate(self.vel)
+
+    # -- one evaluation -----------------------------------------------------------------
+    def evaluate(self, vel) -> dict:
+        """Steps 3-4: the derivatives of the owned particles (rows in ``gidx`` order), and
+        what the time step needs."""
+        part = local_tessellation(self.comm, self.box, self.domains, self.gidx, self.pos,
+                                  self.ids, self.n_global, self.margin)
+        h = part.halo
+        pos, v, mass, u = h.local(self.pos, vel, self.mass, self.u)
+        mesh = owned_star_geometry(part, None, pos, v)
+        rho = DIM_FACTOR * mass / mesh.vstar
+        P = eos.pressure(rho, u, self.gamma)
+        cs = eos.sound_speed(u, self.gamma)
+        spacing = (mesh.vstar / DIM_FACTOR) ** (1.0 / 3.0)
+        coef = np.empty(part.n_local_tets)
+        tet_pressure_sum(part.tets, P, coef)
+        coef *= 0.25
+        force = np.empty((h.n_local, 3))
+        dtfe_forces(part.tets, mesh.grad_local, coef, force)
+        o = h.owned_at
+        acc = (force / mass[:, None])[o]
+        dudt = (-(P / DIM_FACTOR) * mesh.dvstar / mass)[o]
+        return {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
+                "P": P[o], "acc": acc, "dudt": dudt, "vstar": mesh.vstar[o]}
+
+    # -- the time step ------------------------------------------------------------------
+    def timestep(self, cfl: float, dt_max: float = np.inf):
+        """driver/integrator.timestep over the owned rows and local tetrahedra, min-reduced
+        (a minimum is exact in any order): the serial (dt, criterion)."""
+        d = self.d
+        part, mesh = d["part"], d["mesh"]
+        alpha = np.zeros(part.n)
+        cand = {}
+        with np.errstate(divide="ignore"):
+            c = cfl * float(tet_signal_timestep(part.tets, d["spacing"], d["cs"], mesh.dvdt_local,
+                                                mesh.vstar, mesh.nstar.astype(np.float64),
+                                                alpha, 0.0))
+            cand["courant"] = min(c, cfl * np.inf)
+            amag = np.sqrt(np.einsum("ij,ij->i", d["acc"], d["acc"]))
+            l = d["spacing"][part.halo.owned_at]
+            cand["accel"] = float(np.min(cfl * np.sqrt(l / amag))) if l.size else np.inf
+            cool = d["dudt"] < 0
+            cand["energy"] = (float(np.min(0.5 * self.u[cool] / -d["dudt"][cool]))
+                              if np.any(cool) else np.inf)
+        cand = {k: float(self.comm.allreduce_min(x)) for k, x in cand.items()}
+        cand["dt_max"] = float(dt_max)
+        name = min(cand, key=cand.get)
+        dt = cand[name]
+        if not np.isfinite(dt) or dt <= 0:
+            raise FloatingPointError(f"time step is {dt!r} (criterion {name})")
+        return dt, name
+
+    # -- one step -----------------------------------------------------------------------
+    def step(self, dt: float) -> None:
+        """driver/integrator.kdk_step on the owned rows, with the migration (steps 1-5)."""
+        h = 0.5 * dt
+        self.vel += h * self.d["acc"]
+        self.u += h * self.d["dudt"]
+        self.pos += dt * self.vel
+        self.pos = np.mod(self.pos, self.box)
+        self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
+        vpred = self.vel + h * self.d["acc"]
+        owner = dec.owners(self.pos, self.domains, self.box)
+        self.gidx, (self.pos, self.vel, self.u, self.mass, self.ids, vpred) = migrate(
+            self.comm, self.gidx, [self.pos, self.vel, self.u, self.mass, self.ids, vpred],
+            owner)
+        self.d = self.evaluate(vpred)
+        self.vel += h * self.d["acc"]
+        self.u += h * self.d["dudt"]
+        self.t += dt
+        self.step_count += 1
+        if np.any(~np.isfinite(self.u) | (self.u <= 0)):
+            i = int(np.nonzero(~np.isfinite(self.u) | (self.u <= 0))[0][0])
+            raise FloatingPointError(f"particle id {int(self.ids[i])} has internal energy "
+                                     f"u = {self.u[i]!r} at step {self.step_count}")
+
+    # -- the conserved sums -------------------------------------------------------------
+    def sums(self) -> dict:
+        """mass, momentum, kinetic and thermal energy: reproducible sums of the owned rows
+        over all ranks (the serial ParticleState's values, bitwise)."""
+        m = self.mass
+        x = np.column_stack([m, m[:, None] * self.vel,
+                             m * np.einsum("ij,ij->i", self.vel, self.vel), m * self.u])
+        s = reprosum.total(x, n_terms=self.n_global, comm=self.comm)
+        return {"mass": float(s[0]), "momentum": s[1:4], "e_kin": 0.5 * float(s[4]),
+                "e_th": float(s[5])}
