@@ -24,7 +24,8 @@ form the initial state would be scattered.
 ``--run STEPS --form halo|replicated``: instead, STEPS steps of the halo-form run
 (parallel/halo_run.HaloRun) or of the replicated form (the scheme's owned evaluation and
 driver/integrator.kdk_step on the whole state), with the options the halo form runs (lumped
-mass, no viscosity, no flip remap) and a bulk flow that moves particles between domains:
+mass, no flip remap; ``--viscosity`` edge_limited, the default, or none) and a bulk flow
+that moves particles between domains:
 the median step time, the final energy (bitwise the same in both forms) and every rank's
 peak resident memory (``ru_maxrss``).
 """
@@ -50,6 +51,7 @@ def main(argv=None) -> None:
     ap.add_argument("--cols", type=int, default=45)
     ap.add_argument("--run", type=int, default=0, help="steps of a run (below)")
     ap.add_argument("--form", choices=("halo", "replicated"), default="halo")
+    ap.add_argument("--viscosity", choices=("none", "edge_limited"), default="edge_limited")
     args = ap.parse_args(argv)
     if args.run:
         return _run(args)
@@ -147,8 +149,8 @@ def _run(args) -> None:
     comm = world()
     cfg = config_from_dict({"run": {"t_end": 1.0, "name": "b"}, "problem": {"type": "noise"}},
                            source="<halo bench>",
-                           overrides=["viscosity.model=none", "hydro.flip_remap=none",
-                                      "hydro.consistent_mass=0"])
+                           overrides=[f"viscosity.model={args.viscosity}",
+                                      "hydro.flip_remap=none", "hydro.consistent_mass=0"])
     st = make_state(args.n)
     rng = np.random.default_rng(7)
     st.vel = 0.2 * rng.normal(size=(st.n, 3))
@@ -160,7 +162,7 @@ def _run(args) -> None:
         domains = dec.rcb(st.pos, st.box, comm.size)
         mine = np.nonzero(dec.owners(st.pos, domains, st.box) == comm.rank)[0]
         hr = HaloRun(comm, cfg, st.box, domains, st.n, mine, st.pos[mine], st.vel[mine],
-                     st.u[mine], st.mass[mine], st.ids[mine], scheme.gamma)
+                     st.u[mine], st.mass[mine], st.ids[mine], scheme.gamma, scheme.viscosity)
         n = st.n
         del st                                   # the rank keeps its own rows only
         for _ in range(args.run):
@@ -182,7 +184,8 @@ def _run(args) -> None:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20     # kB -> GiB
     allr = comm.allgather((statistics.median(times[1:] or times), rss))
     if comm.rank == 0:
-        print(f"{args.form} form, N = {n}, P = {comm.size}, {args.run} steps: step "
+        print(f"{args.form} form, {args.viscosity} viscosity, N = {n}, P = {comm.size}, "
+              f"{args.run} steps: step "
               f"{max(r[0] for r in allr):.3f} s (median, slowest rank); E = {e!r}; peak "
               "resident memory per rank " + ", ".join(f"{r[1]:.2f}" for r in allr) + " GiB")
 

@@ -5,7 +5,8 @@ O(N/P) state per rank, bitwise the serial run (tests/unit/test_halo.py); the dri
 (``dtfehydro run``) does not use it yet.
 
 Supported: the DTFE scheme with the lumped mass (``hydro.consistent_mass = 0``), no
-artificial viscosity (``viscosity.model = "none"``) and no flip remap
+artificial viscosity or the default one (``viscosity.model = "none"`` or ``"edge_limited"``
+with its default constant alpha, ``limiter_switch = "none"``) and no flip remap
 (``hydro.flip_remap = "none"``), adiabatic; no regularisation, no conduction.  Other options
 raise ``NotImplementedError`` naming the key.  One step is driver/integrator.kdk_step on the
 owned rows:
@@ -19,7 +20,8 @@ owned rows:
    owned vertex), rebuilt every step;
 4. the star geometry, densities, pressures, forces and du/dt of the owned particles over the
    local tetrahedra (the owned kernels on local arrays; the ghosts' star volumes and counts
-   from their owners by the halo exchange);
+   from their owners by the halo exchange), and the edge_limited viscosity over the Delaunay
+   edges with an owned end (its star velocity gradients exchanged the same way);
 5. the second half kick; the time step's criteria as minima over the owned particles and
    local tetrahedra, min-reduced; the conserved sums by reproducible sums (core/reprosum.py)
    over the owned rows, reduced.
@@ -32,9 +34,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from types import SimpleNamespace
+
 from dtfehydro.core import reprosum
+from dtfehydro.hydro.base import ViscosityContext
 from dtfehydro.hydro import eos
 from dtfehydro.kernels.geometry import dtfe_forces, tet_pressure_sum, tet_signal_timestep
+from dtfehydro.kernels.viscosity import edge_signal_timestep
 from dtfehydro.parallel import decomposition as dec
 from dtfehydro.parallel.halo import migrate
 from dtfehydro.parallel.halo_tess import local_tessellation
@@ -46,14 +52,16 @@ DIM_FACTOR = 4.0
 def check_supported(cfg) -> None:
     """Raise NotImplementedError naming the first option the halo form does not run yet."""
     h, v = cfg.hydro, cfg.viscosity
-    for key, got, want in (("hydro.method", h.method, "dtfe"),
-                           ("hydro.consistent_mass", h.consistent_mass, 0),
-                           ("hydro.flip_remap", h.flip_remap, "none"),
-                           ("viscosity.model", v.model, "none"),
-                           ("hydro.regularise", h.regularise, 0),
-                           ("hydro.conduction", h.conduction, 0)):
-        if got != want:
-            raise NotImplementedError(f"the halo form runs {key} = {want!r} only (got {got!r})")
+    for key, got, want in (("hydro.method", h.method, ("dtfe",)),
+                           ("hydro.consistent_mass", h.consistent_mass, (0,)),
+                           ("hydro.flip_remap", h.flip_remap, ("none",)),
+                           ("viscosity.model", v.model, ("none", "edge_limited")),
+                           ("viscosity.limiter_switch", v.limiter_switch, ("none",)),
+                           ("hydro.regularise", h.regularise, (0,)),
+                           ("hydro.conduction", h.conduction, (0,))):
+        if got not in want:
+            raise NotImplementedError(f"the halo form runs {key} = "
+                                      f"{' or '.join(map(repr, want))} only (got {got!r})")
 
 
 class HaloRun:
@@ -62,8 +70,11 @@ class HaloRun:
     rows; ``n_global`` the particle count of all ranks; ``domains`` the decomposition."""
 
     def __init__(self, comm, cfg, box, domains, n_global: int, gidx, pos, vel, u, mass, ids,
-                 gamma: float):
+                 gamma: float, viscosity=None):
         check_supported(cfg)
+        self.viscosity = viscosity if cfg.viscosity.model != "none" else None
+        if cfg.viscosity.model != "none" and viscosity is None:
+            raise ValueError("HaloRun: pass the scheme's viscosity model")
         self.comm, self.box = comm, np.asarray(box, dtype=np.float64)
         self.domains, self.n_global = np.asarray(domains, dtype=np.float64), int(n_global)
         self.gamma = float(gamma)
@@ -93,11 +104,18 @@ class HaloRun:
         coef *= 0.25
         force = np.empty((h.n_local, 3))
         dtfe_forces(part.tets, mesh.grad_local, coef, force)
+        acc = force / mass[:, None]
+        dudt = -(P / DIM_FACTOR) * mesh.dvstar / mass
+        if self.viscosity is not None:
+            # the model's owned work over the edges with an owned end (as on the replicated
+            # ranks, parallel/owned.py), on local arrays
+            local = SimpleNamespace(n=h.n_local, mass=mass, pos=pos, extra={})
+            ctx = ViscosityContext(local, pos, v, rho, cs, acc, dudt, mesh, out={})
+            self.viscosity.apply_owned(ctx, part, folded=False)
         o = h.owned_at
-        acc = (force / mass[:, None])[o]
-        dudt = (-(P / DIM_FACTOR) * mesh.dvstar / mass)[o]
         return {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
-                "P": P[o], "acc": acc, "dudt": dudt, "vstar": mesh.vstar[o]}
+                "P": P[o], "acc": acc[o], "dudt": dudt[o], "vstar": mesh.vstar[o],
+                "pos": pos}
 
     # -- the time step ------------------------------------------------------------------
     def timestep(self, cfl: float, dt_max: float = np.inf):
@@ -111,7 +129,17 @@ class HaloRun:
             c = cfl * float(tet_signal_timestep(part.tets, d["spacing"], d["cs"], mesh.dvdt_local,
                                                 mesh.vstar, mesh.nstar.astype(np.float64),
                                                 alpha, 0.0))
-            cand["courant"] = min(c, cfl * np.inf)
+            dv = np.inf
+            if self.viscosity is not None:
+                # the edge viscosity's criterion at the state's velocities (the ghosts' from
+                # their owners) and the model's constant alpha
+                pi, pj, sh, _ = part.edges(mesh.vol_local)
+                vel, = part.halo.local(self.vel)
+                dv = float(edge_signal_timestep(d["pos"], self.box, pi, pj, sh, vel,
+                                                d["spacing"], d["cs"],
+                                                np.full(part.n, self.viscosity.alpha),
+                                                self.viscosity.boa))
+            cand["courant"] = min(c, cfl * dv)
             amag = np.sqrt(np.einsum("ij,ij->i", d["acc"], d["acc"]))
             l = d["spacing"][part.halo.owned_at]
             cand["accel"] = float(np.min(cfl * np.sqrt(l / amag))) if l.size else np.inf

@@ -171,6 +171,26 @@ class HaloPart:
         owner's (the owned rows are this rank's)."""
         return self.halo.refresh(*[np.array(a, copy=True) for a in arrays])
 
+    def edges(self, vol_local):
+        """The Delaunay edges with an owned end in the serial edge order (local indices) and
+        their summed tetrahedron volumes (pi, pj, shift, svol), as Ownership.edges: the edges
+        of the local tetrahedra from scratch (geometry/tessellation.edges_of sorts them by
+        (pi, pj, shift), and the local order is the global one), those with an owned end."""
+        if getattr(self, "_edges", None) is None:
+            from dtfehydro.geometry.tessellation import edges_of
+            from dtfehydro.kernels.viscosity import edge_volume_sum
+            ed = edges_of(self.tets, self.shifts, self.n)
+            svol = np.empty(ed.pi.shape[0])
+            edge_volume_sum(ed.tet_edge, vol_local, svol)
+            keep = self.own[ed.pi] | self.own[ed.pj]
+            self._edges = tuple(np.ascontiguousarray(a[keep])
+                                for a in (ed.pi, ed.pj, ed.shift, svol))
+        return self._edges
+
+    def gather_edges(self, pi, values):
+        """The per-edge rows for a checkpoint: not gathered in the halo form (None)."""
+        return None
+
 
 def local_tessellation(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_global: int,
                        margin: float = _serial.MARGIN, ghost_factor: float = 1.0) -> HaloPart:

@@ -329,7 +329,7 @@ owner2 = dec.owners(pos2, domains, box)
 g, (p2,) = migrate(comm, mine, [pos2[mine]], owner2[mine])
 if not (np.array_equal(g, np.nonzero(owner2 == comm.rank)[0]) and np.array_equal(p2, pos2[g])):
     bad.append("migration")
-# the halo-form run against the serial run, 4 steps with a bulk flow
+# the halo-form run against the serial run, 4 steps with a bulk flow (edge_limited viscosity)
 from dtfehydro.config import config_from_dict
 from dtfehydro.driver.bench import make_state
 from dtfehydro.driver.integrator import kdk_step, timestep
@@ -337,7 +337,7 @@ from dtfehydro.hydro.base import make_scheme
 from dtfehydro.parallel.comm import serial_section
 from dtfehydro.parallel.halo_run import HaloRun
 cfg = config_from_dict({"run": {"t_end": 1.0, "name": "t"}, "problem": {"type": "noise"}},
-                       source="<t>", overrides=["viscosity.model=none", "hydro.flip_remap=none",
+                       source="<t>", overrides=["hydro.flip_remap=none",
                                                 "hydro.consistent_mass=0"])
 st = make_state(3000, seed=6)
 st.vel = 0.5 * rng.standard_normal((st.n, 3))
@@ -354,7 +354,7 @@ with serial_section():
 domains = dec.rcb(ic.pos, ic.box, comm.size)
 mine = np.nonzero(dec.owners(ic.pos, domains, ic.box) == comm.rank)[0]
 hr = HaloRun(comm, cfg, ic.box, domains, ic.n, mine, ic.pos[mine], ic.vel[mine], ic.u[mine],
-             ic.mass[mine], ic.ids[mine], scheme.gamma)
+             ic.mass[mine], ic.ids[mine], scheme.gamma, scheme.viscosity)
 got = []
 for _ in range(4):
     dt, _ = hr.timestep(0.3)
@@ -376,8 +376,8 @@ def test_halo_layout_and_local_tetrahedra(mpi, tmp_path, nranks):
     """The halo form's pieces under mpiexec (MPIComm.alltoallv): the halo exchange, every
     rank's local tetrahedra from its owned particles and ghosts only (the serial rows with an
     owned vertex, in the serial order), the migration of the owned rows after a drift, and 4
-    steps of the halo-form run (parallel/halo_run.py) against the serial run (one process's
-    scheme in a serial section), bitwise."""
+    steps of the halo-form run (parallel/halo_run.py, with the edge_limited viscosity) against
+    the serial run (one process's scheme in a serial section), bitwise."""
     script = tmp_path / "halo.py"
     script.write_text(HALO)
     r = mpi(nranks, [], python_args=(str(script),))

@@ -230,8 +230,9 @@ def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
     assert all(f > 0 for f in fr)
 
 
+@pytest.mark.parametrize("visc", ["none", "edge_limited"])
 @pytest.mark.parametrize("nranks", [2, 3])
-def test_halo_run_is_the_serial_run(nranks):
+def test_halo_run_is_the_serial_run(nranks, visc):
     """A DTFE run in the halo form (parallel/halo_run.HaloRun: owned rows only, migrated every
     step, each rank's tetrahedra rebuilt from its particles and the ghosts): 6 steps of a
     perturbed lattice with a velocity field that moves particles between domains give the
@@ -242,7 +243,7 @@ def test_halo_run_is_the_serial_run(nranks):
     from dtfehydro.hydro.base import make_scheme
     from dtfehydro.parallel.halo_run import HaloRun
     from tests.unit.test_owned import _cfg
-    cfg = _cfg(["viscosity.model=none", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+    cfg = _cfg([f"viscosity.model={visc}", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
     st = make_state(3000, seed=6)
     rng = np.random.default_rng(7)
     st.u = st.u * (1.0 + rng.random(st.n))
@@ -262,11 +263,14 @@ def test_halo_run_is_the_serial_run(nranks):
     owner0 = dec.owners(ic.pos, domains, ic.box)
     owner_end = dec.owners(st.pos, domains, st.box)
     assert np.count_nonzero(owner0 != owner_end) > 40      # particles changed rank
+    if visc != "none":
+        assert any(nm == "courant" for _, nm in steps)
+        assert scheme.viscosity.courant(st, d.mesh, d.cs, d.spacing) < np.inf
 
     def work(comm):
         mine = np.nonzero(owner0 == comm.rank)[0]
         hr = HaloRun(comm, cfg, ic.box, domains, ic.n, mine, ic.pos[mine], ic.vel[mine],
-                     ic.u[mine], ic.mass[mine], ic.ids[mine], scheme.gamma)
+                     ic.u[mine], ic.mass[mine], ic.ids[mine], scheme.gamma, scheme.viscosity)
         got = []
         for _ in range(6):
             dt, name = hr.timestep(cfl)
@@ -291,6 +295,8 @@ def test_halo_run_names_what_it_does_not_run():
     from dtfehydro.parallel.halo_run import check_supported
     from tests.unit.test_owned import _cfg
     with pytest.raises(NotImplementedError, match="viscosity.model"):
-        check_supported(_cfg(["hydro.flip_remap=none", "hydro.consistent_mass=0"]))
+        check_supported(_cfg(["hydro.flip_remap=none", "hydro.consistent_mass=0",
+                              "viscosity.model=tess"]))
+    check_supported(_cfg(["hydro.flip_remap=none", "hydro.consistent_mass=0"]))
     with pytest.raises(NotImplementedError, match="hydro.consistent_mass"):
         check_supported(_cfg([]))
