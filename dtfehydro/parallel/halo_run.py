@@ -7,7 +7,8 @@ O(N/P) state per rank, bitwise the serial run (tests/unit/test_halo.py); the dri
 Supported: the DTFE scheme with the lumped mass (``hydro.consistent_mass = 0``), no
 artificial viscosity or the default one (``viscosity.model = "none"`` or ``"edge_limited"``
 with its default constant alpha, ``limiter_switch = "none"``) and no flip remap
-(``hydro.flip_remap = "none"``), adiabatic; no regularisation, no conduction.  Other options
+(``hydro.flip_remap = "none"``), adiabatic or with the [thermo] cooling and heating (per
+particle: the owned rows' update is the serial one); no regularisation, no conduction.  Other options
 raise ``NotImplementedError`` naming the key.  One step is driver/integrator.kdk_step on the
 owned rows:
 
@@ -70,8 +71,13 @@ class HaloRun:
     rows; ``n_global`` the particle count of all ranks; ``domains`` the decomposition."""
 
     def __init__(self, comm, cfg, box, domains, n_global: int, gidx, pos, vel, u, mass, ids,
-                 gamma: float, viscosity=None):
+                 gamma: float, viscosity=None, radiate=None, e_rad=None):
         check_supported(cfg)
+        # radiative cooling and heating (driver/integrator.kick_energy's ``radiate``: per
+        # particle, so the owned rows alone give the serial values); e_rad per owned particle
+        self.radiate = radiate
+        self.e_rad = (np.zeros(len(gidx)) if e_rad is None
+                      else np.array(e_rad, dtype=np.float64)) if radiate is not None else None
         self.viscosity = viscosity if cfg.viscosity.model != "none" else None
         if cfg.viscosity.model != "none" and viscosity is None:
             raise ValueError("HaloRun: pass the scheme's viscosity model")
@@ -159,24 +165,37 @@ class HaloRun:
         """driver/integrator.kdk_step on the owned rows, with the migration (steps 1-5)."""
         h = 0.5 * dt
         self.vel += h * self.d["acc"]
-        self.u += h * self.d["dudt"]
+        self._kick_u(self.d, h)
         self.pos += dt * self.vel
         self.pos = np.mod(self.pos, self.box)
         self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
         vpred = self.vel + h * self.d["acc"]
         owner = dec.owners(self.pos, self.domains, self.box)
-        self.gidx, (self.pos, self.vel, self.u, self.mass, self.ids, vpred) = migrate(
-            self.comm, self.gidx, [self.pos, self.vel, self.u, self.mass, self.ids, vpred],
-            owner)
+        rows = [self.pos, self.vel, self.u, self.mass, self.ids, vpred]
+        if self.e_rad is not None:
+            rows.append(self.e_rad)
+        self.gidx, rows = migrate(self.comm, self.gidx, rows, owner)
+        self.pos, self.vel, self.u, self.mass, self.ids, vpred = rows[:6]
+        if self.e_rad is not None:
+            self.e_rad = rows[6]
         self.d = self.evaluate(vpred)
         self.vel += h * self.d["acc"]
-        self.u += h * self.d["dudt"]
+        self._kick_u(self.d, h)
         self.t += dt
         self.step_count += 1
         if np.any(~np.isfinite(self.u) | (self.u <= 0)):
             i = int(np.nonzero(~np.isfinite(self.u) | (self.u <= 0))[0][0])
             raise FloatingPointError(f"particle id {int(self.ids[i])} has internal energy "
                                      f"u = {self.u[i]!r} at step {self.step_count}")
+
+    def _kick_u(self, d, h: float) -> None:
+        """driver/integrator.kick_energy on the owned rows."""
+        if self.radiate is None:
+            self.u += h * d["dudt"]
+            return
+        u_new, rad = self.radiate(self.u, d["rho"], d["dudt"], h)
+        self.u[:] = u_new
+        self.e_rad += self.mass * rad
 
     # -- the conserved sums -------------------------------------------------------------
     def sums(self) -> dict:
@@ -185,6 +204,8 @@ class HaloRun:
         m = self.mass
         x = np.column_stack([m, m[:, None] * self.vel,
                              m * np.einsum("ij,ij->i", self.vel, self.vel), m * self.u])
+        if self.e_rad is not None:
+            x = np.column_stack([x, self.e_rad])
         s = reprosum.total(x, n_terms=self.n_global, comm=self.comm)
         return {"mass": float(s[0]), "momentum": s[1:4], "e_kin": 0.5 * float(s[4]),
-                "e_th": float(s[5])}
+                "e_th": float(s[5]), "e_rad": float(s[6]) if self.e_rad is not None else 0.0}
