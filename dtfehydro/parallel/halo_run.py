@@ -7,13 +7,17 @@ O(N/P) state per rank, bitwise the serial run (tests/unit/test_halo.py); the dri
 Supported: the DTFE scheme with the lumped mass (``hydro.consistent_mass = 0``), no
 artificial viscosity or the default one (``viscosity.model = "none"`` or ``"edge_limited"``
 with its default constant alpha, ``limiter_switch = "none"``) and no flip remap
-(``hydro.flip_remap = "none"``), adiabatic or with the [thermo] cooling and heating (per
-particle: the owned rows' update is the serial one); no regularisation, no conduction.  Other options
+or the pressure flip remap (``hydro.flip_remap = "none"`` or ``"pressure"``: its two sums
+over all ranks' flipped particles are reproducible sums), the regularisation
+(``hydro.regularise``), adiabatic or with the [thermo] cooling and heating (per particle: the
+owned rows' update is the serial one); no conduction.  Other options
 raise ``NotImplementedError`` naming the key.  One step is driver/integrator.kdk_step on the
 owned rows:
 
-1. the half kick and the drift of the owned rows, the wrap into the box, the predicted
-   velocity v + a dt / 2;
+1. the half kick and the drift of the owned rows; the flip remap's reference volumes and the
+   regularisation over the last step's tetrahedra (DTFEScheme.after_drift: the ghosts' new
+   positions by the last halo's exchange); the wrap into the box, the predicted velocity
+   v + a dt / 2;
 2. the *migration* (parallel/halo.migrate): the rows of the particles that left the domain
    move to their new owner, every rank's owned rows stay in ascending global index;
 3. the tessellation of the rank's tetrahedra (parallel/halo_tess.local_tessellation: its
@@ -40,7 +44,9 @@ from types import SimpleNamespace
 from dtfehydro.core import reprosum
 from dtfehydro.hydro.base import ViscosityContext
 from dtfehydro.hydro import eos
-from dtfehydro.kernels.geometry import dtfe_forces, tet_pressure_sum, tet_signal_timestep
+from dtfehydro.hydro.dtfe.scheme import flip_remap
+from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_pressure_sum,
+                                        tet_signal_timestep)
 from dtfehydro.kernels.viscosity import edge_signal_timestep
 from dtfehydro.parallel import decomposition as dec
 from dtfehydro.parallel.halo import migrate
@@ -55,10 +61,9 @@ def check_supported(cfg) -> None:
     h, v = cfg.hydro, cfg.viscosity
     for key, got, want in (("hydro.method", h.method, ("dtfe",)),
                            ("hydro.consistent_mass", h.consistent_mass, (0,)),
-                           ("hydro.flip_remap", h.flip_remap, ("none",)),
+                           ("hydro.flip_remap", h.flip_remap, ("none", "pressure")),
                            ("viscosity.model", v.model, ("none", "edge_limited")),
                            ("viscosity.limiter_switch", v.limiter_switch, ("none",)),
-                           ("hydro.regularise", h.regularise, (0,)),
                            ("hydro.conduction", h.conduction, (0,))):
         if got not in want:
             raise NotImplementedError(f"the halo form runs {key} = "
@@ -85,6 +90,9 @@ class HaloRun:
         self.domains, self.n_global = np.asarray(domains, dtype=np.float64), int(n_global)
         self.gamma = float(gamma)
         self.margin = cfg.tessellation.margin
+        self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
+        self.regularise = cfg.hydro.regularise
+        self.n_remapped = 0
         self.gidx = np.asarray(gidx, dtype=np.int64)
         self.pos, self.vel = np.array(pos, dtype=np.float64), np.array(vel, dtype=np.float64)
         self.u, self.mass = np.array(u, dtype=np.float64), np.array(mass, dtype=np.float64)
@@ -93,14 +101,23 @@ class HaloRun:
         self.d = self.evaluate(self.vel)
 
     # -- one evaluation -----------------------------------------------------------------
-    def evaluate(self, vel) -> dict:
+    def evaluate(self, vel, vstar_old=None) -> dict:
         """Steps 3-4: the derivatives of the owned particles (rows in ``gidx`` order), and
-        what the time step needs."""
+        what the time step needs; ``vstar_old`` (owned rows): the old connectivity's star
+        volumes at the new positions, for the pressure flip remap."""
         part = local_tessellation(self.comm, self.box, self.domains, self.gidx, self.pos,
                                   self.ids, self.n_global, self.margin)
         h = part.halo
-        pos, v, mass, u = h.local(self.pos, vel, self.mass, self.u)
+        pos, v, mass = h.local(self.pos, vel, self.mass)
         mesh = owned_star_geometry(part, None, pos, v)
+        self.n_remapped = 0
+        if vstar_old is not None:
+            # the pressure flip remap of the owned particles, its two sums over all ranks
+            # (hydro/dtfe/scheme.flip_remap's reproducible sums)
+            self.n_remapped = flip_remap(SimpleNamespace(mass=self.mass, u=self.u), vstar_old,
+                                         mesh.vstar[h.owned_at], self.flip_mode,
+                                         self.remap_fraction, comm=self.comm)
+        u, = h.local(self.u)
         rho = DIM_FACTOR * mass / mesh.vstar
         P = eos.pressure(rho, u, self.gamma)
         cs = eos.sound_speed(u, self.gamma)
@@ -120,6 +137,7 @@ class HaloRun:
             self.viscosity.apply_owned(ctx, part, folded=False)
         o = h.owned_at
         return {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
+                "vstar_local": mesh.vstar,
                 "P": P[o], "acc": acc[o], "dudt": dudt[o], "vstar": mesh.vstar[o],
                 "pos": pos}
 
@@ -167,18 +185,36 @@ class HaloRun:
         self.vel += h * self.d["acc"]
         self._kick_u(self.d, h)
         self.pos += dt * self.vel
+        # DTFEScheme.after_drift on the owned rows, over the last evaluation's tetrahedra
+        # (the ghosts' new positions from their owners, before anyone migrates)
+        old = self.d["part"]
+        o_old = old.halo.owned_at
+        vstar_old = None
+        if self.flip_mode == "pressure":
+            pl, = old.halo.local(self.pos)
+            vstar_old = old.star_sum(old.tet_volumes(pl)[0])[o_old]
+        if self.regularise > 0:
+            x0, = old.halo.local(self.pos - dt * self.vel)
+            off = np.empty((old.n, 3))
+            star_centroid_offset(x0, self.box, old.tets, old.shifts, self.d["mesh"].vol_local,
+                                 self.d["vstar_local"], off)
+            lam = np.minimum(1.0, self.regularise * self.d["cs"][o_old] * dt
+                             / self.d["spacing"][o_old])
+            self.pos += lam[:, None] * off[o_old]
         self.pos = np.mod(self.pos, self.box)
         self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
         vpred = self.vel + h * self.d["acc"]
         owner = dec.owners(self.pos, self.domains, self.box)
         rows = [self.pos, self.vel, self.u, self.mass, self.ids, vpred]
-        if self.e_rad is not None:
-            rows.append(self.e_rad)
-        self.gidx, rows = migrate(self.comm, self.gidx, rows, owner)
+        extra = [a for a in (self.e_rad, vstar_old) if a is not None]
+        self.gidx, rows = migrate(self.comm, self.gidx, rows + extra, owner)
         self.pos, self.vel, self.u, self.mass, self.ids, vpred = rows[:6]
+        k = 6
         if self.e_rad is not None:
-            self.e_rad = rows[6]
-        self.d = self.evaluate(vpred)
+            self.e_rad, k = rows[k], k + 1
+        if vstar_old is not None:
+            vstar_old = rows[k]
+        self.d = self.evaluate(vpred, vstar_old)
         self.vel += h * self.d["acc"]
         self._kick_u(self.d, h)
         self.t += dt

@@ -302,31 +302,39 @@ def test_halo_run_names_what_it_does_not_run():
         check_supported(_cfg([]))
 
 
+@pytest.mark.parametrize("flips", ["none", "deck"])
 @pytest.mark.parametrize("nranks", [2, 3])
-def test_halo_run_with_cooling_is_the_serial_run(nranks):
+def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
     """The halo-form run with the ISM deck's cooling and heating (Fi's tables, photoelectric
-    heating; problems/ism_small.toml at 1000 particles, lumped mass, no flip remap, the deck's
-    edge_limited viscosity): 5 steps of the serial Simulation against HaloRun with the same
-    radiative update on the owned rows: time steps, u, the radiated energy per particle and
-    in all, bitwise."""
+    heating; problems/ism_small.toml at 1000 particles, lumped mass, the deck's edge_limited
+    viscosity), without a flip treatment or with the deck's (the pressure remap and the
+    regularisation), a random and a bulk velocity that flip the tessellation and move
+    particles between ranks: 5 steps of the serial Simulation against HaloRun with the same
+    radiative update on the owned rows: time steps, positions, u, the radiated energy per
+    particle and in all, bitwise."""
     from dtfehydro.driver.integrator import timestep
     from dtfehydro.driver.simulation import Simulation
     from dtfehydro.parallel.halo_run import HaloRun
     from pathlib import Path
     root = Path(__file__).resolve().parents[2]
+    extra = ["hydro.flip_remap=none", "hydro.regularise=0"] if flips == "none" else []
     sim = Simulation.from_deck(root / "problems" / "ism_small.toml",
                                ["problem.n=1000", "problem.glass_steps=2",
-                                "hydro.flip_remap=none", "hydro.consistent_mass=0",
-                                "hydro.regularise=0"])
+                                "hydro.consistent_mass=0"] + extra)
+    cs = np.sqrt(sim.scheme.gamma * (sim.scheme.gamma - 1.0) * sim.state.u.mean())
+    rng = np.random.default_rng(3)
+    sim.state.vel = cs * (0.5 * rng.normal(size=(sim.state.n, 3)) + [2.0, 1.0, 0.0])
     sim.initialise()
     ic = sim.state.copy()
     cfl, dt_max = sim.cfg.run.cfl, sim.cfg.run.dt_max
-    steps = []
+    steps, remapped = [], 0
     for _ in range(5):
         dt, name = timestep(sim.state, sim.deriv, sim.scheme, cfl, dt_max)
         steps.append((dt, name))
         sim.step(dt)
+        remapped += sim.deriv.n_remapped
     st = sim.state
+    assert (remapped > 0) == (flips == "deck")
     assert np.count_nonzero(st.extra["e_rad"]) == st.n        # every particle radiated
     domains = dec.rcb(ic.pos, ic.box, nranks)
     owner0 = dec.owners(ic.pos, domains, ic.box)
@@ -336,16 +344,17 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks):
         hr = HaloRun(comm, sim.cfg, ic.box, domains, ic.n, mine, ic.pos[mine], ic.vel[mine],
                      ic.u[mine], ic.mass[mine], ic.ids[mine], sim.scheme.gamma,
                      sim.scheme.viscosity, radiate=sim._radiate)
-        got = []
+        got, n_rem = [], 0
         for _ in range(5):
             dt, name = hr.timestep(cfl, dt_max)
             got.append((dt, name))
             hr.step(dt)
+            n_rem += hr.n_remapped
         assert got == steps, f"rank {comm.rank}"
         g = hr.gidx
         assert np.array_equal(hr.u, st.u[g]) and np.array_equal(hr.pos, st.pos[g])
         assert np.array_equal(hr.e_rad, st.extra["e_rad"][g])
         assert hr.sums()["e_rad"] == sim.radiated_energy()
-        return True
+        return n_rem
 
-    _on_ranks(nranks, work)
+    assert sum(_on_ranks(nranks, work)) == remapped

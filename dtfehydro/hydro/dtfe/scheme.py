@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dtfehydro.core import reprosum as _reprosum
+
 from dtfehydro.core.state import ParticleState
 from dtfehydro.core.timers import NO_TIMERS
 from dtfehydro.geometry.stars import StarGeometry, star_geometry
@@ -96,7 +98,7 @@ _ARRAYS = ("rho", "P", "cs", "spacing", "acc", "dudt", "div", "q", "q_edge", "cm
 
 
 def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarray,
-               mode: str, fraction: float = 1.0) -> int:
+               mode: str, fraction: float = 1.0, comm=None) -> int:
     """Make a re-tessellation keep the pressure of every particle continuous.
 
     When the Delaunay tessellation flips, the star volume V_i of the particles involved jumps
@@ -107,6 +109,9 @@ def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarra
     The thermal energy this moves, sum_i P_i dV_i / (4 (gamma - 1)), vanishes for uniform P
     (sum_i dV_i = 0); the residual is returned to the flipped particles in proportion to m_i u_i,
     so total energy is unchanged to round-off.  Returns the number of particles remapped.
+    The two sums are reproducible sums (core/reprosum.py): with ``comm`` (the halo form,
+    parallel/halo_run.py) ``state`` holds one rank's particles and the sums run over all
+    ranks' flipped particles, bitwise the serial ones.
     """
     if mode == "none":
         return 0
@@ -114,7 +119,10 @@ def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarra
         raise ValueError(f"unknown flip_remap {mode!r} (use 'pressure', 'mass' or 'none')")
     dv = vstar_new - vstar_old
     flipped = np.abs(dv) > 1e-12 * vstar_new
-    if not np.any(flipped):
+    any_flip = bool(np.any(flipped))
+    if comm is not None and comm.size > 1:
+        any_flip = comm.allreduce_min(0.0 if any_flip else 1.0) == 0.0
+    if not any_flip:
         return 0
     idx = np.nonzero(flipped)[0]
     m, u = state.mass[idx], state.u[idx]
@@ -122,8 +130,7 @@ def flip_remap(state: ParticleState, vstar_old: np.ndarray, vstar_new: np.ndarra
     if fraction != 1.0:
         ratio = ratio ** fraction
     u_new = u * ratio
-    de = np.sum(m * (u_new - u))
-    e_flip = np.sum(m * u_new)
+    de, e_flip = _reprosum.total(np.column_stack([m * (u_new - u), m * u_new]), comm=comm)
     u_new *= 1.0 - de / e_flip
     state.u[idx] = u_new
     return int(idx.size)
