@@ -98,6 +98,7 @@ class HaloRun:
         self.u, self.mass = np.array(u, dtype=np.float64), np.array(mass, dtype=np.float64)
         self.ids = np.asarray(ids, dtype=np.int64)
         self.t, self.step_count = 0.0, 0
+        self.changed_tets = 0
         self.d = self.evaluate(self.vel)
 
     # -- one evaluation -----------------------------------------------------------------
@@ -205,6 +206,13 @@ class HaloRun:
         self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
         vpred = self.vel + h * self.d["acc"]
         owner = dec.owners(self.pos, self.domains, self.box)
+        # the last tessellation's own-bucket rows travel to the new owner of their bucket's
+        # particle (vertex 0: the smallest id, owned here), where the flips are counted
+        bt = old.bucket_tets
+        dest = owner[np.searchsorted(self.gidx, bt[:, 0])]
+        self._old_keys = np.concatenate(self.comm.alltoallv(
+            [np.sort(bt[dest == q], axis=1).astype(np.float64)
+             for q in range(self.comm.size)])).astype(np.int64)
         rows = [self.pos, self.vel, self.u, self.mass, self.ids, vpred]
         extra = [a for a in (self.e_rad, vstar_old) if a is not None]
         self.gidx, rows = migrate(self.comm, self.gidx, rows + extra, owner)
@@ -215,6 +223,7 @@ class HaloRun:
         if vstar_old is not None:
             vstar_old = rows[k]
         self.d = self.evaluate(vpred, vstar_old)
+        self.changed_tets = self._count_changed()
         self.vel += h * self.d["acc"]
         self._kick_u(self.d, h)
         self.t += dt
@@ -223,6 +232,75 @@ class HaloRun:
             i = int(np.nonzero(~np.isfinite(self.u) | (self.u <= 0))[0][0])
             raise FloatingPointError(f"particle id {int(self.ids[i])} has internal energy "
                                      f"u = {self.u[i]!r} at step {self.step_count}")
+
+    def _count_changed(self) -> int:
+        """geometry/tessellation.FlipCounter's count (tetrahedra of the new tessellation the
+        old one lacks, as vertex sets): every tetrahedron's old and new rows meet on the owner
+        of its bucket's particle, which counts its unmatched new rows (kernels/periodic.
+        count_unmatched, a merge of the sorted rows); the counts are summed over the ranks."""
+        from dtfehydro.kernels.periodic import count_unmatched
+
+        def sorted_rows(rows):
+            rows = np.ascontiguousarray(np.sort(rows, axis=1), dtype=np.int64)
+            return np.ascontiguousarray(rows[np.lexsort(rows.T[::-1])])
+        new = sorted_rows(self.d["part"].bucket_tets)
+        old = sorted_rows(self._old_keys)
+        return int(self.comm.allreduce_sum(int(count_unmatched(old, new))))
+
+    def diagnostics(self, e0: float, dt: float = 0.0, criterion: str = "") -> dict:
+        """driver/diagnostics.diagnostics_row from the owned rows: the same reproducible sums
+        (their columns in the same order), the extrema max/min-reduced, the tetrahedron count
+        summed, the flip count (:meth:`_count_changed`) and the margin: the serial row, bitwise
+        (but ``wall_s``, not set here)."""
+        n, part = self.n_global, self.d["part"]
+        m, v = self.mass, self.vel
+        mv2 = m * np.einsum("ij,ij->i", v, v)
+        cols = [m, m[:, None] * v, mv2, m * self.u, mv2, self.d["rho"]]
+        if self.e_rad is not None:
+            cols.append(self.e_rad)
+        tot = reprosum.total(np.column_stack(cols), n_terms=n, comm=self.comm)
+        mtot, p, ek, eth, rho_sum = tot[0], tot[1:4], 0.5 * tot[4], tot[5], tot[7]
+        erad = float(tot[-1]) if self.e_rad is not None else 0.0
+        rho_mean = rho_sum / n
+        rho_var = reprosum.total((self.d["rho"] - rho_mean) ** 2, n_terms=n, comm=self.comm) / n
+        et = ek + eth
+        rho_bar = mtot / np.prod(self.box)
+        rmax = -self.comm.allreduce_min(-float(np.max(self.d["rho"], initial=-np.inf)))
+        rmin = self.comm.allreduce_min(float(np.min(self.d["rho"], initial=np.inf)))
+        return {"step": self.step_count, "t": self.t, "dt": dt, "dt_criterion": criterion,
+                "mass": float(mtot), "px": float(p[0]), "py": float(p[1]), "pz": float(p[2]),
+                "e_kin": float(ek), "e_th": float(eth), "e_tot": float(et), "e_rad": erad,
+                "rel_e_err": float((et + erad - e0) / abs(e0)) if e0 else 0.0,
+                "v_rms": float(np.sqrt(tot[6] / mtot)),
+                "rho_scatter": float(np.sqrt(rho_var) / rho_mean),
+                "rho_max": float(rmax / rho_bar), "rho_min": float(rmin / rho_bar),
+                "n_tets": int(self.comm.allreduce_sum(int(part.bucket_tets.shape[0]))),
+                "changed_tets": int(self.changed_tets), "alpha_mean": 0.0, "alpha_max": 0.0,
+                "margin": float(part.margin)}
+
+    def gather(self, root: int = 0) -> dict | None:
+        """The whole state on ``root`` in global index order (pos, vel, u, mass, ids, e_rad,
+        rho, acc, dudt), for snapshots: every rank's owned rows by one Gatherv; None on the
+        other ranks."""
+        cols = [self.gidx, self.pos, self.vel, self.u, self.mass, self.ids, self.d["rho"],
+                self.d["acc"], self.d["dudt"]] + ([self.e_rad] if self.e_rad is not None else [])
+        block = np.column_stack([np.asarray(c, dtype=np.float64).reshape(len(self.gidx), -1)
+                                 for c in cols])
+        k = block.shape[1]
+        got, _ = self.comm.gatherv(np.ascontiguousarray(block).ravel(), root=root)
+        if got is None:
+            return None
+        got = got.reshape(-1, k)
+        got = got[np.argsort(got[:, 0], kind="stable")]
+        out, c = {}, 1
+        for name, w in (("pos", 3), ("vel", 3), ("u", 1), ("mass", 1), ("ids", 1), ("rho", 1),
+                        ("acc", 3), ("dudt", 1)) + ((("e_rad", 1),) if self.e_rad is not None
+                                                    else ()):
+            a = got[:, c:c + w]
+            out[name] = a[:, 0] if w == 1 else np.ascontiguousarray(a)
+            c += w
+        out["ids"] = out["ids"].astype(np.int64)
+        return out
 
     def _kick_u(self, d, h: float) -> None:
         """driver/integrator.kick_energy on the owned rows."""

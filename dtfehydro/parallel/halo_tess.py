@@ -222,6 +222,8 @@ def local_tessellation(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_g
         tets = np.concatenate([loc, at_c])
         shifts = np.concatenate([ob.shifts, g_shf])
         order = np.argsort(ids_loc[tets[:, 0]], kind="stable")   # buckets by smallest id
-        return HaloPart(h, tets[order], shifts[order], box)
+        part = HaloPart(h, tets[order], shifts[order], box)
+        part.bucket_tets, part.margin = ob.tets, ob.margin      # global rows of own buckets
+        return part
     raise TessellationError("the local tetrahedra: the ghost layers stayed too thin "
                             f"after {MAX_TRIES} widenings")

@@ -344,22 +344,33 @@ st.vel = 0.5 * rng.standard_normal((st.n, 3))
 st.vel[:, 0] += 3.0
 ic = st.copy()
 scheme = make_scheme(cfg)
+from dtfehydro.driver.diagnostics import diagnostics_row, total_energy
 with serial_section():
     d = scheme.evaluate(st)
+    e0 = total_energy(st)
     steps = []
     for _ in range(4):
         dt, name = timestep(st, d, scheme, 0.3)
         steps.append(dt)
         d = kdk_step(st, d, scheme, dt)
+        scheme.observe(d)
+    row = diagnostics_row(st, d, scheme, e0, 0.0, dt, name)
 domains = dec.rcb(ic.pos, ic.box, comm.size)
 mine = np.nonzero(dec.owners(ic.pos, domains, ic.box) == comm.rank)[0]
 hr = HaloRun(comm, cfg, ic.box, domains, ic.n, mine, ic.pos[mine], ic.vel[mine], ic.u[mine],
              ic.mass[mine], ic.ids[mine], scheme.gamma, scheme.viscosity)
 got = []
 for _ in range(4):
-    dt, _ = hr.timestep(0.3)
+    dt, name = hr.timestep(0.3)
     got.append(dt)
     hr.step(dt)
+row.pop("wall_s")
+if hr.diagnostics(e0, dt, name) != row:
+    bad.append("diagnostics row")
+full = hr.gather()
+if comm.rank == 0 and not (np.array_equal(full["pos"], st.pos)
+                           and np.array_equal(full["u"], st.u)):
+    bad.append("gathered state")
 if not (got == steps and np.array_equal(hr.pos, st.pos[hr.gidx])
         and np.array_equal(hr.vel, st.vel[hr.gidx]) and np.array_equal(hr.u, st.u[hr.gidx])
         and hr.sums()["e_kin"] == st.kinetic_energy()):
@@ -377,7 +388,8 @@ def test_halo_layout_and_local_tetrahedra(mpi, tmp_path, nranks):
     rank's local tetrahedra from its owned particles and ghosts only (the serial rows with an
     owned vertex, in the serial order), the migration of the owned rows after a drift, and 4
     steps of the halo-form run (parallel/halo_run.py, with the edge_limited viscosity) against
-    the serial run (one process's scheme in a serial section), bitwise."""
+    the serial run (one process's scheme in a serial section): the state, the last
+    diagnostics row (the flip count included) and the state gathered to rank 0, bitwise."""
     script = tmp_path / "halo.py"
     script.write_text(HALO)
     r = mpi(nranks, [], python_args=(str(script),))

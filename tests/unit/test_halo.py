@@ -311,7 +311,8 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
     regularisation), a random and a bulk velocity that flip the tessellation and move
     particles between ranks: 5 steps of the serial Simulation against HaloRun with the same
     radiative update on the owned rows: time steps, positions, u, the radiated energy per
-    particle and in all, bitwise."""
+    particle and in all, every diagnostics row (the flip count included) and the state
+    gathered to rank 0, bitwise."""
     from dtfehydro.driver.integrator import timestep
     from dtfehydro.driver.simulation import Simulation
     from dtfehydro.parallel.halo_run import HaloRun
@@ -328,12 +329,15 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
     ic = sim.state.copy()
     cfl, dt_max = sim.cfg.run.cfl, sim.cfg.run.dt_max
     steps, remapped = [], 0
+    rows = [sim.diagnostics()]
     for _ in range(5):
         dt, name = timestep(sim.state, sim.deriv, sim.scheme, cfl, dt_max)
         steps.append((dt, name))
         sim.step(dt)
+        rows.append(sim.diagnostics(dt, name))
         remapped += sim.deriv.n_remapped
     st = sim.state
+    assert sum(r["changed_tets"] for r in rows) > 0
     assert (remapped > 0) == (flips == "deck")
     assert np.count_nonzero(st.extra["e_rad"]) == st.n        # every particle radiated
     domains = dec.rcb(ic.pos, ic.box, nranks)
@@ -345,12 +349,29 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
                      ic.u[mine], ic.mass[mine], ic.ids[mine], sim.scheme.gamma,
                      sim.scheme.viscosity, radiate=sim._radiate)
         got, n_rem = [], 0
+        s0 = hr.sums()
+        e0 = s0["e_kin"] + s0["e_th"] + s0["e_rad"]
+        assert e0 == sim.e0
+        diag = [hr.diagnostics(e0)]
         for _ in range(5):
             dt, name = hr.timestep(cfl, dt_max)
             got.append((dt, name))
             hr.step(dt)
+            diag.append(hr.diagnostics(e0, dt, name))
             n_rem += hr.n_remapped
         assert got == steps, f"rank {comm.rank}"
+        # every diagnostics row (the flip count included) is the serial row, but wall_s
+        for a, b in zip(rows, diag):
+            assert {k: v for k, v in a.items() if k != "wall_s"} == b, (a, b)
+        full = hr.gather()
+        if comm.rank == 0:
+            for k in ("pos", "vel", "u", "mass", "ids"):
+                assert np.array_equal(full[k], getattr(st, k)), k
+            assert np.array_equal(full["e_rad"], st.extra["e_rad"])
+            assert np.array_equal(full["rho"], sim.deriv.rho)
+            assert np.array_equal(full["acc"], sim.deriv.acc)
+        else:
+            assert full is None
         g = hr.gidx
         assert np.array_equal(hr.u, st.u[g]) and np.array_equal(hr.pos, st.pos[g])
         assert np.array_equal(hr.e_rad, st.extra["e_rad"][g])
