@@ -65,6 +65,12 @@ class Simulation:
             self._radiate = lambda u, rho, dudt, dt: model.update_u_code(u, rho, dudt, dt, units)
         self.deriv = None
         self.e0 = None
+        # the halo form (DTFEHYDRO_HALO=1 on P > 1 ranks; parallel/halo_run.py, experimental):
+        # each rank keeps its own particles only
+        from dtfehydro.parallel.halo_run import halo_requested
+        self._halo_wanted = halo_requested(self.comm)
+        self.halo = None
+        self.n_global = state.n
         self.history: list[dict] = []
         self.on_step = None
         self.stop_reason = None
@@ -139,6 +145,9 @@ class Simulation:
         source = cfg.ic.file or f"{cfg.source}: [problem] type = {cfg.problem.type!r}"
         for w in validate_state(self.state, source):
             log.warning(w)
+        if self._halo_wanted:
+            self._initialise_halo(source)
+            return
         try:
             self.deriv = self.scheme.evaluate(self.state)
         except TessellationError as exc:
@@ -151,13 +160,59 @@ class Simulation:
         self.scheme.observe(self.deriv, first=True)
         self.e0 = self.total_energy()
 
+    def _initialise_halo(self, source: str) -> None:
+        """The halo form's start: every rank keeps the rows of the particles the initial RCB
+        cut gives it and drops the rest (parallel/halo_run.HaloRun)."""
+        from dtfehydro.config import ConfigError
+        from dtfehydro.parallel import decomposition as dec
+        from dtfehydro.parallel.halo_run import HaloRun, check_run_config
+        try:
+            check_run_config(self.cfg)
+        except NotImplementedError as exc:
+            raise ConfigError(f"{self.cfg.source}: DTFEHYDRO_HALO=1: {exc}") from None
+        st = self.state
+        if self.radiative is not None and "e_rad" not in st.extra:
+            st.extra["e_rad"] = np.zeros(st.n)
+        domains = dec.rcb(st.pos, st.box, self.comm.size)
+        mine = np.nonzero(dec.owners(st.pos, domains, st.box) == self.comm.rank)[0]
+        e_rad = st.extra.get("e_rad")
+        try:
+            self.halo = HaloRun(self.comm, self.cfg, st.box, domains, st.n, mine, st.pos[mine],
+                                st.vel[mine], st.u[mine], st.mass[mine], st.ids[mine],
+                                self.scheme.gamma, self.scheme.viscosity, self._radiate,
+                                None if e_rad is None else e_rad[mine])
+        except TessellationError as exc:
+            raise StateError(f"{source}: {st.n} particles cannot be tessellated ({exc})") \
+                from None
+        s0 = self.halo.sums()
+        self.e0 = s0["e_kin"] + s0["e_th"] + s0["e_rad"]
+        # this rank's rows only from here on (t and step are the run's)
+        own = ParticleState(st.pos[mine], st.vel[mine], st.mass[mine], st.u[mine],
+                            st.ids[mine], st.box)
+        own.t, own.step = st.t, st.step
+        self.state = own
+        log.info("halo form (DTFEHYDRO_HALO=1): rank %d holds %d of %d particles",
+                 self.comm.rank, mine.size, self.n_global)
+
     def radiated_energy(self) -> float:
+        if self.halo is not None:
+            return self.halo.sums()["e_rad"]
         return radiated_energy(self.state)
 
     def total_energy(self) -> float:
+        if self.halo is not None:
+            s = self.halo.sums()
+            return s["e_kin"] + s["e_th"] + s["e_rad"]
         return total_energy(self.state)
 
     def step(self, dt: float) -> None:
+        if self.halo is not None:
+            with self.timers("step"):
+                self.halo.step(dt)
+                self.state.t += dt
+                self.state.step += 1
+            self.timers.end_step()
+            return
         with self.timers("step"):
             self.deriv = kdk_step(self.state, self.deriv, self.scheme, dt, self._radiate,
                                   self.timers)
@@ -165,6 +220,11 @@ class Simulation:
         self.timers.end_step()
 
     def diagnostics(self, dt: float = 0.0, criterion: str = "") -> dict:
+        if self.halo is not None:
+            row = self.halo.diagnostics(self.e0, dt, criterion)
+            row["step"], row["t"] = self.state.step, self.state.t
+            row["wall_s"] = time.perf_counter() - self._wall0
+            return {k: row[k] for k in DIAG_COLUMNS if k in row}
         return diagnostics_row(self.state, self.deriv, self.scheme, self.e0,
                                time.perf_counter() - self._wall0, dt, criterion)
 
@@ -179,9 +239,44 @@ class Simulation:
             f["RadiatedEnergy"] = self.state.extra["e_rad"]
         return f
 
+    def _halo_snapshot(self):
+        """The halo form: the whole state gathered to rank 0 (collective), and its snapshot
+        fields; (None, None) on the other ranks."""
+        from types import SimpleNamespace
+        full = self.halo.gather()
+        if full is None:
+            return None, None
+        st = ParticleState(full["pos"], full["vel"], full["mass"], full["u"], full["ids"],
+                           self.state.box)
+        st.t, st.step = self.state.t, self.state.step
+        if "e_rad" in full:
+            st.extra["e_rad"] = full["e_rad"]
+        d = SimpleNamespace(rho=full["rho"], vstar=full["vstar"], P=full["P"], div=full["div"])
+        f = self.scheme.snapshot_fields(st, d)
+        if self.radiative is not None:
+            fu = self.cfg.units.cgs_factor("specific energy")
+            f["Temperature"] = self.radiative.temperature(st.u * fu)
+            f["RadiatedEnergy"] = st.extra["e_rad"]
+        return st, f
+
     def write_snapshot(self, path=None) -> Path | None:
         """The next snapshot of the run directory, or (``path``) a snapshot file of the current
         state anywhere (e.g. from a notebook)."""
+        if self.halo is not None:
+            st, fields = self._halo_snapshot()
+            target = Path(path) if path is not None else (
+                self.outdir / snapshot_name(self._snap_index) if self.outdir is not None
+                else None)
+            if path is None:
+                self._snap_index += 1
+                self._last_snapshot_t = self.state.t
+            if st is None or target is None:
+                return None
+            with self.timers("io"):
+                write_snapshot(target, st, fields, self.cfg.to_dict(), units_cgs(self.cfg))
+            log.info("snapshot %s at t = %.6g%s (step %d)", target.name, st.t,
+                     self._time_unit(), st.step)
+            return target
         if path is not None:
             write_snapshot(path, self.state, self.snapshot_fields(), self.cfg.to_dict(),
                            units_cgs(self.cfg))
@@ -227,8 +322,12 @@ class Simulation:
                 self._files = RunFiles(self.outdir, config_to_toml(cfg),
                                        resume_step=self.state.step if restart else None)
             self.control.install()
+            if restart and self._halo_wanted:
+                from dtfehydro.config import ConfigError
+                raise ConfigError("DTFEHYDRO_HALO=1: the halo form does not restart from a "
+                                  "checkpoint yet (unset it to restart)")
             log.info("dtfehydro %s: %d particles, box %s, method %s, viscosity %s%s",
-                     __version__, self.state.n, self._box_text(), cfg.hydro.method,
+                     __version__, self.n_global, self._box_text(), cfg.hydro.method,
                      cfg.viscosity.model,
                      f" ({self.comm.size} MPI ranks)" if self.comm.size > 1 else "")
             t_end = cfg.run.t_end
@@ -309,6 +408,15 @@ class Simulation:
     # -- failures --------------------------------------------------------------------------
     def _timestep(self):
         cfg = self.cfg
+        if self.halo is not None:
+            try:
+                dt, crit = self.halo.timestep(cfg.run.cfl, cfg.run.dt_max)
+            except FloatingPointError as exc:
+                raise SimulationError(f"rank {self.comm.rank}: {exc}") from None
+            if dt < DT_COLLAPSE * cfg.run.t_end:
+                raise SimulationError(f"the time step collapsed to {dt:.3g} (< {DT_COLLAPSE:g} "
+                                      f"t_end; criterion {crit})")
+            return dt, crit
         try:
             dt, crit = timestep(self.state, self.deriv, self.scheme, cfg.run.cfl, cfg.run.dt_max)
         except FloatingPointError as exc:
@@ -327,6 +435,13 @@ class Simulation:
         return dt, crit
 
     def _advance(self, dt: float) -> None:
+        if self.halo is not None:
+            try:
+                self.step(dt)
+            except (FloatingPointError, ArithmeticError, TessellationError, ValueError) as exc:
+                raise SimulationError(f"rank {self.comm.rank}, step {self.state.step + 1}: "
+                                      f"{type(exc).__name__}: {exc}") from None
+            return
         try:
             self.step(dt)
         except (FloatingPointError, ArithmeticError, TessellationError, ValueError) as exc:
@@ -361,6 +476,9 @@ class Simulation:
 
     def write_checkpoint(self, reason: str = "") -> Path | None:
         """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
+        if self.halo is not None:     # refused at the start (check_run_config): a stop
+            log.warning("no checkpoint written: the halo form writes none yet")
+            return None
         if self.outdir is None or self.checkpoints.last_step == self.state.step:
             return None
         with self.timers("io"):     # lineage-aware, atomic; pruned by validity and lineage

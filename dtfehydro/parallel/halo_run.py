@@ -138,7 +138,7 @@ class HaloRun:
             self.viscosity.apply_owned(ctx, part, folded=False)
         o = h.owned_at
         return {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
-                "vstar_local": mesh.vstar,
+                "vstar_local": mesh.vstar, "div": mesh.div[o],
                 "P": P[o], "acc": acc[o], "dudt": dudt[o], "vstar": mesh.vstar[o],
                 "pos": pos}
 
@@ -280,10 +280,11 @@ class HaloRun:
 
     def gather(self, root: int = 0) -> dict | None:
         """The whole state on ``root`` in global index order (pos, vel, u, mass, ids, e_rad,
-        rho, acc, dudt), for snapshots: every rank's owned rows by one Gatherv; None on the
+        rho, acc, dudt, P, vstar, div), for snapshots: every rank's owned rows by one Gatherv; None on the
         other ranks."""
         cols = [self.gidx, self.pos, self.vel, self.u, self.mass, self.ids, self.d["rho"],
-                self.d["acc"], self.d["dudt"]] + ([self.e_rad] if self.e_rad is not None else [])
+                self.d["acc"], self.d["dudt"], self.d["P"], self.d["vstar"], self.d["div"]] \
+            + ([self.e_rad] if self.e_rad is not None else [])
         block = np.column_stack([np.asarray(c, dtype=np.float64).reshape(len(self.gidx), -1)
                                  for c in cols])
         k = block.shape[1]
@@ -294,8 +295,8 @@ class HaloRun:
         got = got[np.argsort(got[:, 0], kind="stable")]
         out, c = {}, 1
         for name, w in (("pos", 3), ("vel", 3), ("u", 1), ("mass", 1), ("ids", 1), ("rho", 1),
-                        ("acc", 3), ("dudt", 1)) + ((("e_rad", 1),) if self.e_rad is not None
-                                                    else ()):
+                        ("acc", 3), ("dudt", 1), ("P", 1), ("vstar", 1), ("div", 1)) \
+                + ((("e_rad", 1),) if self.e_rad is not None else ()):
             a = got[:, c:c + w]
             out[name] = a[:, 0] if w == 1 else np.ascontiguousarray(a)
             c += w
@@ -323,3 +324,29 @@ class HaloRun:
         s = reprosum.total(x, n_terms=self.n_global, comm=self.comm)
         return {"mass": float(s[0]), "momentum": s[1:4], "e_kin": 0.5 * float(s[4]),
                 "e_th": float(s[5]), "e_rad": float(s[6]) if self.e_rad is not None else 0.0}
+
+
+# -- the driver's halo form (DTFEHYDRO_HALO=1, experimental) ---------------------------------
+
+def halo_requested(comm) -> bool:
+    """``DTFEHYDRO_HALO=1`` on P > 1 ranks: driver/simulation.py runs the halo form."""
+    import os
+    return os.environ.get("DTFEHYDRO_HALO") == "1" and comm.size > 1
+
+
+def check_run_config(cfg) -> None:
+    """What ``dtfehydro run`` needs for the halo form beyond :func:`check_supported`: no
+    checkpoints yet (their per-tetrahedron arrays are not assembled from the ranks).  Raises
+    NotImplementedError naming the keys."""
+    check_supported(cfg)
+    c = cfg.checkpoint
+    on = [k for k, v in (("checkpoint.at_end", c.at_end), ("checkpoint.every_steps",
+                                                           c.every_steps),
+                         ("checkpoint.every_time", c.every_time),
+                         ("checkpoint.every_wall", c.every_wall)) if v]
+    if on:
+        raise NotImplementedError(
+            "the halo form writes no checkpoints yet: set " + ", ".join(f"{k}=0" if k !=
+                                                                        "checkpoint.at_end"
+                                                                        else f"{k}=false"
+                                                                        for k in on))

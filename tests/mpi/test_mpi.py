@@ -22,6 +22,7 @@ STEPS = 8
 SOD = ["problem.n_x=32", "problem.n_yz=4"]                      # 4,608 particles, box 2 x 0.25^2
 ISM = ["problem.n=1000", "problem.glass_steps=30", "thermo.cooling=gi97",
        "thermo.heating=pe_const", "thermo.G0=1.7", "output.snapshot_dt=0"]
+HALO_SETS = ["hydro.consistent_mass=0", "checkpoint.at_end=false", "checkpoint.every_wall=0"]
 CASES = {
     "sod-dtfe": ("sod", SOD),
     # the DTFE options with owned work on P ranks (parallel/owned.py), and a viscosity model
@@ -41,6 +42,12 @@ CASES = {
     "sod-sph-tessvisc": ("sod", SOD + ["hydro.method=sph", "viscosity.model=tess"]),
     "ism-dtfe-cooling": ("ism_small", ISM),
     "ism-sph-cooling": ("ism_small", ISM + ["hydro.method=sph", "viscosity.model=sph"]),
+    # the halo form's options (parallel/halo_run.py; run with DTFEHYDRO_HALO=1): the lumped
+    # mass, the pressure remap with the regularisation (the ISM deck's own), no checkpoints
+    "sod-dtfe-halo": ("sod", SOD + HALO_SETS + ["hydro.flip_remap=pressure",
+                                                "hydro.regularise=0.5"]),
+    "ism-dtfe-halo": ("ism_small", ["problem.n=1000", "problem.glass_steps=30",
+                                    "output.snapshot_dt=0.2 Myr"] + HALO_SETS),
 }
 
 
@@ -111,6 +118,38 @@ def _check(mpi, serial, case, nranks, tmp_path):
                                          ("ism-sph-cooling", 3)])
 def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     _check(mpi, serial, case, nranks, tmp_path)
+
+
+@pytest.mark.parametrize("case,nranks", [("sod-dtfe-halo", 2), ("ism-dtfe-halo", 2),
+                                         ("ism-dtfe-halo", 3)])
+def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
+    """``DTFEHYDRO_HALO=1 mpiexec -n P dtfehydro run``: every rank holds its own particles
+    only (parallel/halo_run.py, driven by driver/simulation.py); every snapshot (gathered to
+    rank 0) and every diagnostics row is the serial run's, bitwise (the ISM deck with Fi's
+    cooling, the pressure remap and the regularisation; output times that cut the steps)."""
+    out = tmp_path / f"p{nranks}"
+    r = mpi(nranks, run_args(case, out), env_extra={"DTFEHYDRO_HALO": "1"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert_bitwise(serial(case), read_run(out), f"{case} in the halo form on {nranks} ranks")
+    assert "halo form (DTFEHYDRO_HALO=1)" in (out / "run.log").read_text()
+
+
+def test_halo_form_refuses_what_it_cannot_do(mpi, tmp_path):
+    """The halo form names the keys it does not run (checkpoints; the consistent mass) and
+    exits 2 without a traceback."""
+    deck, sets = CASES["sod-dtfe"]
+    base = ["-q", "run", str(DECKS / f"{deck}.toml"), "--set", "run.max_steps=2"]
+    for extra, key in ((["hydro.consistent_mass=0", "hydro.flip_remap=pressure"],
+                        "checkpoint.at_end=false"),
+                       (["checkpoint.at_end=false", "checkpoint.every_wall=0"],
+                        "hydro.consistent_mass")):
+        args = base + ["--output", str(tmp_path / key)]
+        for x in sets + extra:
+            args += ["--set", x]
+        r = mpi(2, args, env_extra={"DTFEHYDRO_HALO": "1"})
+        assert r.returncode == 2, r.stderr[-2000:]
+        assert "DTFEHYDRO_HALO=1" in r.stderr and key in r.stderr
+        assert "Traceback" not in r.stderr
 
 
 def test_step1_path_is_bitwise_too(mpi, serial, tmp_path):
