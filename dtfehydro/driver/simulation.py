@@ -160,9 +160,10 @@ class Simulation:
         self.scheme.observe(self.deriv, first=True)
         self.e0 = self.total_energy()
 
-    def _initialise_halo(self, source: str) -> None:
+    def _initialise_halo(self, source: str, restore: dict | None = None) -> None:
         """The halo form's start: every rank keeps the rows of the particles the initial RCB
-        cut gives it and drops the rest (parallel/halo_run.HaloRun)."""
+        cut gives it and drops the rest (parallel/halo_run.HaloRun); ``restore``: a
+        checkpoint's derivative arrays (a restart)."""
         from dtfehydro.config import ConfigError
         from dtfehydro.parallel import decomposition as dec
         from dtfehydro.parallel.halo_run import HaloRun, check_run_config
@@ -180,12 +181,13 @@ class Simulation:
             self.halo = HaloRun(self.comm, self.cfg, st.box, domains, st.n, mine, st.pos[mine],
                                 st.vel[mine], st.u[mine], st.mass[mine], st.ids[mine],
                                 self.scheme.gamma, self.scheme.viscosity, self._radiate,
-                                None if e_rad is None else e_rad[mine])
+                                None if e_rad is None else e_rad[mine], restore)
         except TessellationError as exc:
             raise StateError(f"{source}: {st.n} particles cannot be tessellated ({exc})") \
                 from None
-        s0 = self.halo.sums()
-        self.e0 = s0["e_kin"] + s0["e_th"] + s0["e_rad"]
+        if restore is None:
+            s0 = self.halo.sums()
+            self.e0 = s0["e_kin"] + s0["e_th"] + s0["e_rad"]
         # this rank's rows only from here on (t and step are the run's)
         own = ParticleState(st.pos[mine], st.vel[mine], st.mass[mine], st.u[mine],
                             st.ids[mine], st.box)
@@ -322,10 +324,6 @@ class Simulation:
                 self._files = RunFiles(self.outdir, config_to_toml(cfg),
                                        resume_step=self.state.step if restart else None)
             self.control.install()
-            if restart and self._halo_wanted:
-                from dtfehydro.config import ConfigError
-                raise ConfigError("DTFEHYDRO_HALO=1: the halo form does not restart from a "
-                                  "checkpoint yet (unset it to restart)")
             log.info("dtfehydro %s: %d particles, box %s, method %s, viscosity %s%s",
                      __version__, self.n_global, self._box_text(), cfg.hydro.method,
                      cfg.viscosity.model,
@@ -463,23 +461,52 @@ class Simulation:
 
     def checkpoint_state(self) -> Checkpoint:
         """Everything the next step consumes: the state (with ``extra``), the derivatives the
-        scheme says it needs (scheme.checkpoint_arrays), and the run's bookkeeping."""
-        arrays, scalars = self.scheme.checkpoint_arrays(self.deriv)
+        scheme says it needs (scheme.checkpoint_arrays), and the run's bookkeeping.  In the
+        halo form collective, and None on the ranks but 0 (the state and the arrays gathered
+        there in the serial layout: a checkpoint any form restarts)."""
+        if self.halo is not None:
+            full = self.halo.gather()
+            arrays, scalars = self.halo.checkpoint_arrays()
+            if full is None:
+                return None
+            state = ParticleState(full["pos"], full["vel"], full["mass"], full["u"],
+                                  full["ids"], self.state.box)
+            state.t, state.step = self.state.t, self.state.step
+            if "e_rad" in full:
+                state.extra["e_rad"] = full["e_rad"]
+            changed = int(self.halo.changed_tets)
+        else:
+            arrays, scalars = self.scheme.checkpoint_arrays(self.deriv)
+            state = self.state
+            changed = int(self.scheme.memory().get("changed_tets", 0))
         run = {"e0": float(self.e0), "snap_index": int(self._snap_index),
                "last_snapshot_t": self._last_snapshot_t,
-               "changed_tets": int(self.scheme.memory().get("changed_tets", 0)),
+               "changed_tets": changed,
                "wall_elapsed": time.perf_counter() - self._wall0,
                "next_checkpoint_t": float(self.checkpoints.next_t),
                "schedule": schedule_key(self.cfg), "method": self.cfg.hydro.method}
-        return Checkpoint(self.state, config_to_toml(self.cfg), arrays, scalars, run,
+        return Checkpoint(state, config_to_toml(self.cfg), arrays, scalars, run,
                           np.asarray(self.outputs.times, dtype=np.float64), __version__)
 
     def write_checkpoint(self, reason: str = "") -> Path | None:
         """Write checkpoints/checkpoint_<step>.h5 (atomically) and keep the newest K."""
-        if self.halo is not None:     # refused at the start (check_run_config): a stop
-            log.warning("no checkpoint written: the halo form writes none yet")
+        if self.checkpoints.last_step == self.state.step:
             return None
-        if self.outdir is None or self.checkpoints.last_step == self.state.step:
+        if self.halo is not None:
+            # collective: every rank gathers to rank 0, which writes
+            if not self.comm.bcast(self.outdir is not None):     # rank 0's run directory
+                return None
+            with self.timers("io"):
+                ckpt = self.checkpoint_state()
+                self.checkpoints.written(self.state.step)
+                if ckpt is None or self.outdir is None:
+                    return None
+                path = self.rundir.write_checkpoint(ckpt, self.cfg.checkpoint.keep,
+                                                    self._restored, self._overrides)
+            log.info("checkpoint %s at t = %.6g%s, step %d (%s)", path.name, self.state.t,
+                     self._time_unit(), self.state.step, reason)
+            return path
+        if self.outdir is None:
             return None
         with self.timers("io"):     # lineage-aware, atomic; pruned by validity and lineage
             path = self.rundir.write_checkpoint(self.checkpoint_state(),
@@ -511,12 +538,16 @@ class Simulation:
         return sim
 
     def _restore(self, ckpt, schedule_changed: bool = False) -> None:
-        d = self.scheme.restore(self.state, ckpt.deriv, ckpt.deriv_scalars)
-        self.deriv = d
-        self.scheme.viscosity.begin(self.state, d)    # a viscosity switched on at restart
-        self.scheme.observe(d, first=True)
         r = ckpt.run
-        self.scheme.recall({"changed_tets": int(r.get("changed_tets", 0))})
+        if self._halo_wanted:
+            self._initialise_halo(str(ckpt.path or "<checkpoint>"), restore=ckpt.deriv)
+            self.halo.changed_tets = int(r.get("changed_tets", 0))
+        else:
+            d = self.scheme.restore(self.state, ckpt.deriv, ckpt.deriv_scalars)
+            self.deriv = d
+            self.scheme.viscosity.begin(self.state, d)    # a viscosity switched on at restart
+            self.scheme.observe(d, first=True)
+            self.scheme.recall({"changed_tets": int(r.get("changed_tets", 0))})
         self.e0 = float(r["e0"])
         self._snap_index = int(r["snap_index"])
         self._last_snapshot_t = r["last_snapshot_t"]

@@ -76,7 +76,7 @@ class HaloRun:
     rows; ``n_global`` the particle count of all ranks; ``domains`` the decomposition."""
 
     def __init__(self, comm, cfg, box, domains, n_global: int, gidx, pos, vel, u, mass, ids,
-                 gamma: float, viscosity=None, radiate=None, e_rad=None):
+                 gamma: float, viscosity=None, radiate=None, e_rad=None, restore=None):
         check_supported(cfg)
         # radiative cooling and heating (driver/integrator.kick_energy's ``radiate``: per
         # particle, so the owned rows alone give the serial values); e_rad per owned particle
@@ -99,7 +99,7 @@ class HaloRun:
         self.ids = np.asarray(ids, dtype=np.int64)
         self.t, self.step_count = 0.0, 0
         self.changed_tets = 0
-        self.d = self.evaluate(self.vel)
+        self.d = self.evaluate(self.vel) if restore is None else self._restored(restore)
 
     # -- one evaluation -----------------------------------------------------------------
     def evaluate(self, vel, vstar_old=None) -> dict:
@@ -141,6 +141,68 @@ class HaloRun:
                 "vstar_local": mesh.vstar, "div": mesh.div[o],
                 "P": P[o], "acc": acc[o], "dudt": dudt[o], "vstar": mesh.vstar[o],
                 "pos": pos}
+
+    def _restored(self, arrays: dict) -> dict:
+        """The derivatives of a checkpoint (``arrays``: the serial layout of
+        DTFEScheme.checkpoint_arrays, whole arrays) as :meth:`evaluate` returns them, as
+        DTFEScheme.restore does: the tessellation and geometry at the state's positions, the
+        checkpointed per-particle and per-tetrahedron arrays at their rows (the local
+        tetrahedra's serial rows: halo_tess.serial_rows)."""
+        from dtfehydro.parallel.halo_tess import serial_rows
+        part = local_tessellation(self.comm, self.box, self.domains, self.gidx, self.pos,
+                                  self.ids, self.n_global, self.margin)
+        h = part.halo
+        pos, v = h.local(self.pos, self.vel)
+        mesh = owned_star_geometry(part, None, pos, v)
+        g, o = h.gidx, self.gidx
+        if not np.array_equal(mesh.vstar, arrays["vstar"][g]):
+            import logging
+            logging.getLogger("dtfehydro").warning(
+                "restart: the re-tessellation differs from the checkpointed one; the "
+                "continuation will not be bitwise identical")
+        mesh.vstar = np.ascontiguousarray(arrays["vstar"][g])
+        mesh.nstar = np.ascontiguousarray(arrays["nstar"][g])
+        mesh.dvdt_local = np.ascontiguousarray(arrays["dvdt_tet"][serial_rows(part)])
+        return {"part": part, "mesh": mesh, "cs": arrays["cs"][g], "spacing": arrays["spacing"][g],
+                "rho": arrays["rho"][o], "vstar_local": mesh.vstar, "div": arrays["div"][o],
+                "P": arrays["P"][o], "acc": arrays["acc"][o], "dudt": arrays["dudt"][o],
+                "vstar": mesh.vstar[h.owned_at], "pos": pos}
+
+    def checkpoint_arrays(self, root: int = 0):
+        """(arrays, scalars) of DTFEScheme.checkpoint_arrays, whole and in the serial layout,
+        on ``root`` (per particle by global index; the tetrahedron rates in the serial
+        tetrahedron order and the edge viscosity's pressures in the serial edge order:
+        halo_tess.serial_tet_values, serial_edge_values); (None, None) on the other ranks.
+        Collective."""
+        from dtfehydro.parallel.halo_tess import serial_edge_values, serial_tet_values
+        d, part = self.d, self.d["part"]
+        o = part.halo.owned_at
+        mesh = d["mesh"]
+        cols = {"rho": d["rho"], "P": d["P"], "cs": d["cs"][o], "spacing": d["spacing"][o],
+                "acc": d["acc"], "dudt": d["dudt"], "div": d["div"], "vstar": d["vstar"],
+                "nstar": mesh.nstar[o]}
+        block = np.column_stack([self.gidx] + [np.asarray(c, dtype=np.float64).reshape(
+            len(self.gidx), -1) for c in cols.values()])
+        got, _ = self.comm.gatherv(np.ascontiguousarray(block).ravel(), root=root)
+        dvdt = serial_tet_values(part, mesh.dvdt_local, root)
+        q_edge = serial_edge_values(part, root) if self.viscosity is not None else None
+        n_remapped = int(self.comm.allreduce_sum(int(self.n_remapped)))
+        if got is None:
+            return None, None
+        got = got.reshape(-1, block.shape[1])
+        got = got[np.argsort(got[:, 0], kind="stable")]
+        arrays, c = {}, 1
+        for k, a in cols.items():
+            w = 1 if np.ndim(a) == 1 else a.shape[1]
+            x = got[:, c:c + w]
+            arrays[k] = x[:, 0] if w == 1 else np.ascontiguousarray(x)
+            c += w
+        arrays["nstar"] = arrays["nstar"].astype(np.int64)
+        arrays["dvdt_tet"] = dvdt
+        arrays["q"] = np.zeros(dvdt.shape[0])
+        if q_edge is not None:
+            arrays["q_edge"] = q_edge
+        return arrays, {"n_remapped": n_remapped}
 
     # -- the time step ------------------------------------------------------------------
     def timestep(self, cfl: float, dt_max: float = np.inf):
@@ -335,18 +397,6 @@ def halo_requested(comm) -> bool:
 
 
 def check_run_config(cfg) -> None:
-    """What ``dtfehydro run`` needs for the halo form beyond :func:`check_supported`: no
-    checkpoints yet (their per-tetrahedron arrays are not assembled from the ranks).  Raises
-    NotImplementedError naming the keys."""
+    """What ``dtfehydro run`` and ``restart`` need for the halo form: :func:`check_supported`
+    (raises NotImplementedError naming the key)."""
     check_supported(cfg)
-    c = cfg.checkpoint
-    on = [k for k, v in (("checkpoint.at_end", c.at_end), ("checkpoint.every_steps",
-                                                           c.every_steps),
-                         ("checkpoint.every_time", c.every_time),
-                         ("checkpoint.every_wall", c.every_wall)) if v]
-    if on:
-        raise NotImplementedError(
-            "the halo form writes no checkpoints yet: set " + ", ".join(f"{k}=0" if k !=
-                                                                        "checkpoint.at_end"
-                                                                        else f"{k}=false"
-                                                                        for k in on))

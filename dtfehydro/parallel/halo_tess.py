@@ -188,8 +188,74 @@ class HaloPart:
         return self._edges
 
     def gather_edges(self, pi, values):
-        """The per-edge rows for a checkpoint: not gathered in the halo form (None)."""
+        """The per-edge values of the edges with an owned end (the edge viscosity's q): kept
+        here for :func:`serial_edge_values` (a checkpoint); returns None, as on the ranks
+        other than 0 of the replicated form."""
+        self.edge_values = (pi, values)
         return None
+
+
+def _sorted_by_key(comm, key, values, root: int = 0):
+    """Every rank's ``values`` (K, ...) float64 rows, on ``root``, stably sorted by ``key``
+    (K,) int64 over the concatenation in rank order (each key's rows come from one rank, in
+    order, so this is their serial order); None on the other ranks."""
+    values = np.asarray(values, dtype=np.float64).reshape(len(key), -1)
+    block = np.concatenate([np.asarray(key, dtype=np.float64)[:, None], values], axis=1)
+    got, _ = comm.gatherv(np.ascontiguousarray(block).ravel(), root=root)
+    if got is None:
+        return None
+    got = got.reshape(-1, block.shape[1])
+    return got[np.argsort(got[:, 0], kind="stable"), 1:]
+
+
+def serial_tet_values(part, per_tet, root: int = 0):
+    """A per-tetrahedron array of the local tetrahedra (``per_tet`` (K,) over part.tets) as the
+    serial (M,) array in the serial tetrahedron order, on ``root`` (a checkpoint): every rank
+    sends its own buckets' rows keyed by their bucket's id (the serial order sorts the buckets
+    by id, a bucket's rows in order).  Collective; None on the other ranks."""
+    got = _sorted_by_key(part.comm, part.bucket_ids, np.asarray(per_tet)[part.own_at], root)
+    return None if got is None else got[:, 0]
+
+
+def serial_edge_values(part, root: int = 0):
+    """The per-edge values kept by :meth:`HaloPart.gather_edges` as the serial (E,) edge array
+    on ``root``: the serial edges are sorted by their lower end's index, and all the edges of
+    a particle come from its owner, in order.  Collective; None on the other ranks (and
+    everywhere without kept values)."""
+    kept = getattr(part, "edge_values", None)
+    if kept is None:
+        return None
+    pi, values = kept
+    first = part.own[pi]
+    got = _sorted_by_key(part.comm, part.halo.gidx[pi[first]], np.asarray(values)[first], root)
+    return None if got is None else got[:, 0]
+
+
+def serial_rows(part) -> np.ndarray:
+    """The row of every local tetrahedron (part.tets) in the serial tessellation (a restart
+    takes the checkpoint's per-tetrahedron arrays at them).  Every bucket's first row from one
+    all-gather of the buckets' ids and counts; the owners send the rows of their buckets that
+    went to other ranks (the same routing as :func:`local_tessellation`).  Collective."""
+    comm = part.comm
+    ub, cnt = np.unique(part.bucket_ids, return_counts=True)
+    allb = comm.allgather((ub, cnt))
+    ids = np.concatenate([a for a, _ in allb])
+    counts = np.concatenate([c for _, c in allb])
+    o = np.argsort(ids, kind="stable")
+    start = np.empty(ids.size, dtype=np.int64)
+    start[o] = np.concatenate([[0], np.cumsum(counts[o])[:-1]])
+    first = start[sum(a.size for a, _ in allb[:comm.rank]):][:ub.size]
+    # own rows: the first row of their bucket plus their place in it (the rows are in order)
+    b_of = np.searchsorted(ub, part.bucket_ids)
+    within = np.arange(part.bucket_ids.size) - np.searchsorted(part.bucket_ids,
+                                                               part.bucket_ids, side="left")
+    own_rows = first[b_of] + within
+    out = np.empty(part.n_local_tets, dtype=np.int64)
+    out[part.own_at] = own_rows
+    got = comm.alltoallv([own_rows[r].astype(np.float64).reshape(-1, 1)
+                          for r in part.sent_rows])
+    out[part.recv_at] = np.concatenate(got)[:, 0].astype(np.int64)
+    return out
 
 
 def local_tessellation(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_global: int,
@@ -224,6 +290,13 @@ def local_tessellation(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_g
         order = np.argsort(ids_loc[tets[:, 0]], kind="stable")   # buckets by smallest id
         part = HaloPart(h, tets[order], shifts[order], box)
         part.bucket_tets, part.margin = ob.tets, ob.margin      # global rows of own buckets
+        inv = np.empty_like(order)
+        inv[order] = np.arange(order.size)
+        k = loc.shape[0]
+        part.own_at = inv[:k]            # where the own buckets' rows are in part.tets
+        part.recv_at = inv[k:]           # where the received rows are, in arrival order
+        part.sent_rows = rows            # which own rows went to which rank
+        part.bucket_ids = ids_loc[loc[:, 0]]     # the bucket (smallest id) of each own row
         return part
     raise TessellationError("the local tetrahedra: the ghost layers stayed too thin "
                             f"after {MAX_TRIES} widenings")

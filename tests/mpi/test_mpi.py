@@ -22,7 +22,7 @@ STEPS = 8
 SOD = ["problem.n_x=32", "problem.n_yz=4"]                      # 4,608 particles, box 2 x 0.25^2
 ISM = ["problem.n=1000", "problem.glass_steps=30", "thermo.cooling=gi97",
        "thermo.heating=pe_const", "thermo.G0=1.7", "output.snapshot_dt=0"]
-HALO_SETS = ["hydro.consistent_mass=0", "checkpoint.at_end=false", "checkpoint.every_wall=0"]
+HALO_SETS = ["hydro.consistent_mass=0"]
 CASES = {
     "sod-dtfe": ("sod", SOD),
     # the DTFE options with owned work on P ranks (parallel/owned.py), and a viscosity model
@@ -43,7 +43,7 @@ CASES = {
     "ism-dtfe-cooling": ("ism_small", ISM),
     "ism-sph-cooling": ("ism_small", ISM + ["hydro.method=sph", "viscosity.model=sph"]),
     # the halo form's options (parallel/halo_run.py; run with DTFEHYDRO_HALO=1): the lumped
-    # mass, the pressure remap with the regularisation (the ISM deck's own), no checkpoints
+    # mass, the pressure remap with the regularisation (the ISM deck's own)
     "sod-dtfe-halo": ("sod", SOD + HALO_SETS + ["hydro.flip_remap=pressure",
                                                 "hydro.regularise=0.5"]),
     "ism-dtfe-halo": ("ism_small", ["problem.n=1000", "problem.glass_steps=30",
@@ -134,15 +134,63 @@ def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     assert "halo form (DTFEHYDRO_HALO=1)" in (out / "run.log").read_text()
 
 
+def test_halo_form_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
+    """The checkpoint of a halo-form run (the state and the derivative arrays gathered to rank
+    0 in the serial layout: the tetrahedron rates in the serial tetrahedron order, the edge
+    pressures in the serial edge order) is the serial run's, array for array."""
+    from dtfehydro.io.checkpoint import read_checkpoint
+    extra = ["checkpoint.every_steps=4"]
+    a, b = tmp_path / "p1", tmp_path / "p2"
+    assert main(run_args("ism-dtfe-halo", a, steps=4, extra=extra)) == 0
+    r = mpi(2, run_args("ism-dtfe-halo", b, steps=4, extra=extra),
+            env_extra={"DTFEHYDRO_HALO": "1"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    ca, cb = (read_checkpoint(p / "checkpoints" / "checkpoint_000004.h5") for p in (a, b))
+    assert sorted(ca.deriv) == sorted(cb.deriv) and "q_edge" in ca.deriv
+    for k, v in ca.deriv.items():
+        assert np.array_equal(v, cb.deriv[k], equal_nan=True), k
+    assert ca.deriv_scalars == cb.deriv_scalars
+    for k in ("pos", "vel", "u", "mass", "ids"):
+        assert np.array_equal(getattr(ca.state, k), getattr(cb.state, k)), k
+    assert np.array_equal(ca.state.extra["e_rad"], cb.state.extra["e_rad"])
+    assert ca.run["changed_tets"] == cb.run["changed_tets"]
+
+
+def test_halo_form_restarts_across_forms_and_rank_counts(mpi, serial, tmp_path):
+    """Halo form on 2 ranks to step 4, restarted in the halo form on 3 ranks to step 6, then
+    serially to the end: bitwise the uninterrupted serial run; and a serial checkpoint
+    restarted in the halo form on 2 ranks: the same."""
+    halo = {"DTFEHYDRO_HALO": "1"}
+    ref = serial("ism-dtfe-halo")
+
+    def check(out, what):
+        got = read_run(out)
+        # the snapshots written (the provisional end-state ones are overwritten by a restart)
+        assert_bitwise({k: v for k, v in ref.items() if k in got}, got, what)
+        assert got.keys() == ref.keys()
+
+    out = tmp_path / "a"
+    r = mpi(2, run_args("ism-dtfe-halo", out, steps=4), env_extra=halo)
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = mpi(3, ["-q", "restart", out, "--set", "run.max_steps=6"], env_extra=halo)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert main(["-q", "restart", str(out), "--set", f"run.max_steps={STEPS}"]) == 0
+    check(out, "halo 2 -> halo 3 -> serial")
+    out = tmp_path / "b"
+    assert main(run_args("ism-dtfe-halo", out, steps=4)) == 0
+    r = mpi(2, ["-q", "restart", out, "--set", f"run.max_steps={STEPS}"], env_extra=halo)
+    assert r.returncode == 0, r.stderr[-2000:]
+    check(out, "serial -> halo 2")
+
+
 def test_halo_form_refuses_what_it_cannot_do(mpi, tmp_path):
-    """The halo form names the keys it does not run (checkpoints; the consistent mass) and
-    exits 2 without a traceback."""
+    """The halo form names the keys it does not run (the consistent mass, another viscosity)
+    and exits 2 without a traceback."""
     deck, sets = CASES["sod-dtfe"]
     base = ["-q", "run", str(DECKS / f"{deck}.toml"), "--set", "run.max_steps=2"]
-    for extra, key in ((["hydro.consistent_mass=0", "hydro.flip_remap=pressure"],
-                        "checkpoint.at_end=false"),
-                       (["checkpoint.at_end=false", "checkpoint.every_wall=0"],
-                        "hydro.consistent_mass")):
+    for extra, key in ((["hydro.consistent_mass=0", "hydro.flip_remap=pressure",
+                         "viscosity.model=tess"], "viscosity.model"),
+                       ([], "hydro.consistent_mass")):
         args = base + ["--output", str(tmp_path / key)]
         for x in sets + extra:
             args += ["--set", x]

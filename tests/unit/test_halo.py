@@ -218,6 +218,17 @@ def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
         dtfe_forces(part.tets, mesh.grad_local, coef, force)
         acc = force / mass[:, None]
         dudt = -(P / 4.0) * mesh.dvstar / mass
+        # the local tetrahedra's rows in the serial tessellation, and a per-tetrahedron
+        # array put back in the serial order on rank 0 (a checkpoint's)
+        from dtfehydro.parallel.halo_tess import serial_rows, serial_tet_values
+        rows = serial_rows(part)
+        assert np.array_equal(h.gidx[part.tets], ref.tess.tets[rows])
+        assert np.array_equal(part.shifts, ref.tess.shifts[rows])
+        full = serial_tet_values(part, mesh.dvdt_local)
+        if comm.rank == 0:
+            assert np.array_equal(full, ref.mesh.dvdt_tet)
+        else:
+            assert full is None
         o = h.owned_at
         for name, got, want_ in (("vstar", mesh.vstar, ref.mesh.vstar),
                                  ("nstar", mesh.nstar, ref.mesh.nstar),
@@ -283,6 +294,11 @@ def test_halo_run_is_the_serial_run(nranks, visc):
                         ("u", hr.u, st.u[g]), ("acc", hr.d["acc"], d.acc[g]),
                         ("rho", hr.d["rho"], d.rho[g])):
             assert np.array_equal(a, b), f"rank {comm.rank}: {k}"
+        if visc != "none":
+            from dtfehydro.parallel.halo_tess import serial_edge_values
+            q = serial_edge_values(hr.d["part"])
+            if comm.rank == 0:
+                assert np.array_equal(q, d.q_edge), "q_edge"
         s = hr.sums()
         assert s["e_kin"] == st.kinetic_energy() and s["e_th"] == st.thermal_energy()
         assert np.array_equal(s["momentum"], st.momentum())
