@@ -16,7 +16,7 @@
 # (.wheels/ and the .pylib/ it is installed into are in .gitignore.)
 # then run there `bash benchmarks/mpi_device.sh` ($OUT, when set, gets the JSON files and the
 # table; else runs/mpi_device).  NS and PS override the sizes and the rank counts
-# (NS="8000" PS="1 2" for a try on a laptop).  Not yet run on the device (2026-12-22: no
+# (NS="8000" PS="1 2" for a try on a laptop); HALO=1 adds the halo form (end of the script).  Not yet run on the device (2026-12-22: no
 # machine was lent); run here with NS=8000 PS="1 2", and with Python 3.11 wheels in .wheels
 # (the install into .pylib, its mpiexec and mpi4py used: 2 ranks ran).
 set -u
@@ -55,3 +55,17 @@ for n in $NS; do
     NUMBA_NUM_THREADS=$t timeout 300 $B --n "$n" --reps "$reps" --threads "$t" \
         --json "$OUT/dtfe_${n}_t${t}.json" 2>&1 | grep "^N =" | tee -a "$OUT/table.txt"
 done
+# HALO=1: also the halo form against the replicated form (benchmarks/halo.py --run: 3 steps,
+# the options the halo form runs, every rank's peak memory), at the largest NS, PS ranks
+# (~2-4 min more)
+if [ "${HALO:-0}" = 1 ]; then
+    n=${NS##* }
+    for p in $PS; do
+        [ "$p" = 1 ] && continue
+        for form in halo replicated; do
+            NUMBA_NUM_THREADS=1 timeout 300 mpiexec -bind-to core -n "$p" \
+                python3 benchmarks/halo.py --n "$n" --run 3 --form "$form" 2>&1 \
+                | grep "form," | tee -a "$OUT/table.txt"
+        done
+    done
+fi
