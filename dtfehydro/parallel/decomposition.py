@@ -159,3 +159,51 @@ def cost_weights(pos: np.ndarray, domains: np.ndarray, box: np.ndarray, times) -
     counts = np.bincount(own, minlength=domains.shape[0]).astype(np.float64)
     per = np.asarray(times, dtype=np.float64) / np.maximum(counts, 1.0)
     return per[own]
+
+
+def rcb_parallel(comm, pos: np.ndarray, box: np.ndarray, nparts: int,
+                 weights: np.ndarray | None = None, iters: int = 48) -> np.ndarray:
+    """:func:`rcb` when every rank holds only some of the particles (the halo form,
+    parallel/halo_run.py): the same recursion (longest side, n1 = n // 2 ranks to the left,
+    the cut clamped 1e-3 of the side away from the box's faces), the weighted quantile found
+    by bisection on the cut (``iters`` halvings of the side) with the weights below a trial cut
+    summed over all ranks.  The sums are reproducible sums (core/reprosum.py), so every rank
+    computes the same cuts whatever it holds.  Not the serial function's cuts (those are
+    particle coordinates; these are within 2^-iters of the side of them): the domains only
+    change the speed, never the result.  Collective."""
+    from dtfehydro.core import reprosum
+    pos = np.asarray(pos, dtype=np.float64)
+    w = np.ones(pos.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64)
+    n_terms = int(comm.allreduce_sum(int(pos.shape[0])))
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def split(p, wt, lo, hi, n):
+        if n == 1:
+            out.append((lo.copy(), hi.copy()))
+            return
+        ax = int(np.argmax(hi - lo))
+        n1 = n // 2
+        frac = n1 / n
+        x = p[:, ax]
+        span = hi[ax] - lo[ax]
+        cut = lo[ax] + frac * span
+        total = reprosum.total(wt, n_terms=n_terms, comm=comm)
+        if total > 0:
+            a, b = lo[ax], hi[ax]
+            for _ in range(iters):
+                m = 0.5 * (a + b)
+                if reprosum.total(wt[x < m], n_terms=n_terms, comm=comm) >= frac * total:
+                    b = m
+                else:
+                    a = m
+            cut = b
+        cut = min(max(cut, lo[ax] + 1e-3 * span), hi[ax] - 1e-3 * span)
+        left = x < cut
+        hi_l, lo_r = hi.copy(), lo.copy()
+        hi_l[ax] = cut
+        lo_r[ax] = cut
+        split(p[left], wt[left], lo, hi_l, n1)
+        split(p[~left], wt[~left], lo_r, hi, n - n1)
+
+    split(pos, w, np.zeros(3), np.asarray(box, dtype=np.float64).copy(), int(nparts))
+    return np.array([[lo, hi] for lo, hi in out])

@@ -31,14 +31,16 @@ owned rows:
    local tetrahedra, min-reduced; the conserved sums by reproducible sums (core/reprosum.py)
    over the owned rows, reduced.
 
-The decomposition is fixed at the start (the serial run's RCB cut of the initial positions,
-computed on every rank from the initial state: the initial conditions and a parallel RCB are
-what the halo form still needs, with the I/O, docs/parallel.md).
+The decomposition starts as the serial run's RCB cut of the initial positions (every rank
+still receives the whole initial state); it is cut again by a parallel RCB
+(decomposition.rcb_parallel) when the ranks' evaluation times pass decomposition.py's
+imbalance rule.  The result does not depend on the decomposition.
 """
 from __future__ import annotations
 
 import numpy as np
 
+import time
 from types import SimpleNamespace
 
 from dtfehydro.core import reprosum
@@ -99,6 +101,11 @@ class HaloRun:
         self.ids = np.asarray(ids, dtype=np.int64)
         self.t, self.step_count = 0.0, 0
         self.changed_tets = 0
+        # the rebalancing (decomposition.py's rule on the ranks' measured evaluation times, a
+        # new cut by decomposition.rcb_parallel; the particles move at the next migration)
+        self.since_rebalance, self.rebalances, self.imbalance = 0, 0, 1.0
+        self._t_eval = 0.0
+        self.rebalance_weights = None     # tests: a function (rank rows) -> weights, forced
         self.d = self.evaluate(self.vel) if restore is None else self._restored(restore)
 
     # -- one evaluation -----------------------------------------------------------------
@@ -284,16 +291,39 @@ class HaloRun:
             self.e_rad, k = rows[k], k + 1
         if vstar_old is not None:
             vstar_old = rows[k]
+        t0 = time.perf_counter()
         self.d = self.evaluate(vpred, vstar_old)
+        self._t_eval = time.perf_counter() - t0
         self.changed_tets = self._count_changed()
         self.vel += h * self.d["acc"]
         self._kick_u(self.d, h)
         self.t += dt
         self.step_count += 1
+        self._maybe_rebalance()
         if np.any(~np.isfinite(self.u) | (self.u <= 0)):
             i = int(np.nonzero(~np.isfinite(self.u) | (self.u <= 0))[0][0])
             raise FloatingPointError(f"particle id {int(self.ids[i])} has internal energy "
                                      f"u = {self.u[i]!r} at step {self.step_count}")
+
+    def _maybe_rebalance(self) -> None:
+        """decomposition.py's rule: when the slowest rank's evaluation took more than
+        THRESHOLD times the mean, and MIN_INTERVAL steps have passed, cut the box again with
+        every particle weighted by its rank's time per particle (a parallel RCB).  The ranks
+        decide together (one all-gather of the times)."""
+        self.since_rebalance += 1
+        times = self.comm.allgather(self._t_eval)
+        self.imbalance = dec.imbalance(times)
+        forced = self.rebalance_weights is not None
+        if not forced and (self.imbalance <= dec.THRESHOLD
+                           or self.since_rebalance < dec.MIN_INTERVAL):
+            return
+        if forced:
+            w = self.rebalance_weights(self)
+        else:
+            w = np.full(len(self.gidx), times[self.comm.rank] / max(len(self.gidx), 1))
+        self.domains = dec.rcb_parallel(self.comm, self.pos, self.box, self.comm.size, w)
+        self.since_rebalance = 0
+        self.rebalances += 1
 
     def _count_changed(self) -> int:
         """geometry/tessellation.FlipCounter's count (tetrahedra of the new tessellation the

@@ -241,7 +241,7 @@ def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
     assert all(f > 0 for f in fr)
 
 
-@pytest.mark.parametrize("visc", ["none", "edge_limited"])
+@pytest.mark.parametrize("visc", ["none", "edge_limited", "rebalanced"])
 @pytest.mark.parametrize("nranks", [2, 3])
 def test_halo_run_is_the_serial_run(nranks, visc):
     """A DTFE run in the halo form (parallel/halo_run.HaloRun: owned rows only, migrated every
@@ -254,7 +254,8 @@ def test_halo_run_is_the_serial_run(nranks, visc):
     from dtfehydro.hydro.base import make_scheme
     from dtfehydro.parallel.halo_run import HaloRun
     from tests.unit.test_owned import _cfg
-    cfg = _cfg([f"viscosity.model={visc}", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+    model = "edge_limited" if visc == "rebalanced" else visc
+    cfg = _cfg([f"viscosity.model={model}", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
     st = make_state(3000, seed=6)
     rng = np.random.default_rng(7)
     st.u = st.u * (1.0 + rng.random(st.n))
@@ -282,6 +283,11 @@ def test_halo_run_is_the_serial_run(nranks, visc):
         mine = np.nonzero(owner0 == comm.rank)[0]
         hr = HaloRun(comm, cfg, ic.box, domains, ic.n, mine, ic.pos[mine], ic.vel[mine],
                      ic.u[mine], ic.mass[mine], ic.ids[mine], scheme.gamma, scheme.viscosity)
+        if visc == "rebalanced":
+            # a new parallel RCB cut after every step, with random weights: the particles
+            # migrate to domains that have nothing to do with the serial run's
+            hr.rebalance_weights = lambda r: 0.5 + np.random.default_rng(
+                r.step_count * 10 + comm.rank).random(len(r.gidx))
         got = []
         for _ in range(6):
             dt, name = hr.timestep(cfl)
@@ -289,7 +295,12 @@ def test_halo_run_is_the_serial_run(nranks, visc):
             hr.step(dt)
         assert got == steps, f"rank {comm.rank}: time steps"
         g = hr.gidx
-        assert np.array_equal(g, np.nonzero(owner_end == comm.rank)[0])
+        if visc == "rebalanced":
+            # the particles moved to the cuts made after step 5 (the one after step 6 takes
+            # effect at the next migration)
+            assert hr.rebalances == 6 and not np.array_equal(hr.domains, domains)
+        else:
+            assert np.array_equal(g, np.nonzero(owner_end == comm.rank)[0])
         for k, a, b in (("pos", hr.pos, st.pos[g]), ("vel", hr.vel, st.vel[g]),
                         ("u", hr.u, st.u[g]), ("acc", hr.d["acc"], d.acc[g]),
                         ("rho", hr.d["rho"], d.rho[g])):
@@ -302,9 +313,10 @@ def test_halo_run_is_the_serial_run(nranks, visc):
         s = hr.sums()
         assert s["e_kin"] == st.kinetic_energy() and s["e_th"] == st.thermal_energy()
         assert np.array_equal(s["momentum"], st.momentum())
-        return hr.n_global
+        return g
 
-    _on_ranks(nranks, work)
+    owned = _on_ranks(nranks, work)
+    assert np.array_equal(np.sort(np.concatenate(owned)), np.arange(st.n))   # a partition
 
 
 def test_halo_run_names_what_it_does_not_run():
@@ -395,3 +407,27 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
         return n_rem
 
     assert sum(_on_ranks(nranks, work)) == remapped
+
+
+@pytest.mark.parametrize("nranks", [2, 3, 4])
+def test_parallel_rcb(nranks):
+    """decomposition.rcb_parallel from each rank's rows only: the same domains on every rank,
+    a valid bisection tree (decomposition.owners descends it), every rank's weight within 1%
+    of the serial cut's balance, whatever rows the ranks hold."""
+    pos = _points("clumpy", n=6000, seed=9)
+    w = 1.0 + np.random.default_rng(1).random(pos.shape[0])
+    held = np.random.default_rng(2).integers(0, nranks, pos.shape[0])   # any split
+
+    def work(comm):
+        mine = held == comm.rank
+        return dec.rcb_parallel(comm, pos[mine], BOX, nranks, w[mine])
+
+    doms = _on_ranks(nranks, work)
+    for d in doms[1:]:
+        assert np.array_equal(d, doms[0])
+    own = dec.owners(pos, doms[0], BOX)
+    assert np.array_equal(own, dec.owners_by_boxes(pos, doms[0], BOX))
+    share = np.bincount(own, weights=w, minlength=nranks) / w.sum()
+    ref = np.bincount(dec.owners(pos, dec.rcb(pos, BOX, nranks, w), BOX), weights=w,
+                      minlength=nranks) / w.sum()
+    assert np.allclose(share, ref, atol=0.01)
