@@ -45,42 +45,53 @@ def diagnostics_row(state, d, scheme, e0, wall_s: float, dt: float = 0.0,
     P > 1 ranks each rank sums the particles it owns and the sums are reduced (bitwise the
     serial row: tests/mpi), the extrema are exact in any order."""
     s = state
-    n = s.n
-    part = _sum_owners(scheme, n)
-    e_rad = s.extra.get("e_rad")
-    cols = [s.mass, s.mass[:, None] * s.vel, s.kinetic_terms(), s.mass * s.u,
-            s.mass * np.einsum("ij,ij->i", s.vel, s.vel), d.rho]
-    alpha = s.extra.get("alpha")
+    part = _sum_owners(scheme, s.n)
+    e_rad, alpha = s.extra.get("e_rad"), s.extra.get("alpha")
+    cols = [s.mass, s.vel, s.kinetic_terms(), s.u, d.rho, alpha, e_rad]
+    comm = None
+    if part is not None:
+        cols = [None if a is None else a[part.idx] for a in cols]
+        comm = part.comm
+    row = {"step": s.step, "t": s.t, "dt": dt, "dt_criterion": criterion}
+    row.update(particle_columns(*cols, s.n, s.box, e0, comm))
+    row.update(scheme.diagnostics(s, d))
+    row["wall_s"] = wall_s
+    return {k: row[k] for k in DIAG_COLUMNS if k in row}
+
+
+def particle_columns(mass, vel, kin, u, rho, alpha, e_rad, n: int, box, e0: float,
+                     comm=None) -> dict:
+    """The particle columns of a diagnostics row (mass ... alpha_max) from the rows given: all
+    the particles, or with ``comm`` a rank's own (the sums reduced, the extrema min/max-
+    reduced; the replicated ranks and the halo form, parallel/halo_run.py).  ``kin``: the
+    kinetic terms (ParticleState.kinetic_terms; None: m v.v); ``alpha``, ``e_rad`` may be
+    None.  ``n``: the particle count of all ranks."""
+    mv2 = mass * np.einsum("ij,ij->i", vel, vel)
+    cols = [mass, mass[:, None] * vel, mv2 if kin is None else kin, mass * u, mv2, rho]
     if alpha is not None:
         cols.append(alpha)
     if e_rad is not None:
         cols.append(e_rad)
-    x = np.column_stack(cols)
-    comm = None
-    if part is not None:
-        x, comm = x[part.idx], part.comm
-    tot = reprosum.total(x, n_terms=n, comm=comm)
-    mtot, p, ek, eth, mv2, rho_sum = tot[0], tot[1:4], 0.5 * tot[4], tot[5], tot[6], tot[7]
+    tot = reprosum.total(np.column_stack(cols), n_terms=n, comm=comm)
+    mtot, p, ek, eth, mv2s, rho_sum = tot[0], tot[1:4], 0.5 * tot[4], tot[5], tot[6], tot[7]
     alpha_sum = tot[8] if alpha is not None else 0.0
     erad = float(tot[-1]) if e_rad is not None else 0.0
     rho_mean = rho_sum / n
-    dev = (d.rho - rho_mean) ** 2
-    rho_var = reprosum.total(dev if part is None else dev[part.idx], n_terms=n, comm=comm) / n
+    rho_var = reprosum.total((rho - rho_mean) ** 2, n_terms=n, comm=comm) / n
+    ext = [float(np.max(rho, initial=-np.inf)), -float(np.min(rho, initial=np.inf)),
+           float(np.max(alpha, initial=-np.inf)) if alpha is not None else 0.0]
+    if comm is not None and comm.size > 1:
+        ext = [-comm.allreduce_min(-x) for x in ext]
     et = ek + eth
-    vrms = float(np.sqrt(mv2 / mtot))
-    rho_bar = mtot / np.prod(s.box)
-    row = {"step": s.step, "t": s.t, "dt": dt, "dt_criterion": criterion, "mass": float(mtot),
-           "px": float(p[0]), "py": float(p[1]), "pz": float(p[2]), "e_kin": float(ek),
-           "e_th": float(eth), "e_tot": float(et), "e_rad": erad,
-           "rel_e_err": float((et + erad - e0) / abs(e0)) if e0 else 0.0,
-           "v_rms": vrms, "rho_scatter": float(np.sqrt(rho_var) / rho_mean),
-           "rho_max": float(np.max(d.rho) / rho_bar),
-           "rho_min": float(np.min(d.rho) / rho_bar),
-           "alpha_mean": float(alpha_sum / n) if alpha is not None else 0.0,
-           "alpha_max": float(alpha.max()) if alpha is not None else 0.0}
-    row.update(scheme.diagnostics(s, d))
-    row["wall_s"] = wall_s
-    return {k: row[k] for k in DIAG_COLUMNS if k in row}
+    rho_bar = mtot / np.prod(box)
+    return {"mass": float(mtot), "px": float(p[0]), "py": float(p[1]), "pz": float(p[2]),
+            "e_kin": float(ek), "e_th": float(eth), "e_tot": float(et), "e_rad": erad,
+            "rel_e_err": float((et + erad - e0) / abs(e0)) if e0 else 0.0,
+            "v_rms": float(np.sqrt(mv2s / mtot)),
+            "rho_scatter": float(np.sqrt(rho_var) / rho_mean),
+            "rho_max": float(ext[0] / rho_bar), "rho_min": float(-ext[1] / rho_bar),
+            "alpha_mean": float(alpha_sum / n) if alpha is not None else 0.0,
+            "alpha_max": float(ext[2]) if alpha is not None else 0.0}
 
 
 class RunFiles:

@@ -27,14 +27,29 @@ def timestep(state: ParticleState, d, scheme, cfl: float, dt_max: float = np.inf
     energy:   0.5 * u_i / |du_i/dt| where u decreases
     dt_max:   the deck's limit
     """
-    l = d.spacing
-    cand = {}
     with np.errstate(divide="ignore"):
-        cand["courant"] = scheme.courant(state, d, cfl)
-        amag = np.sqrt(np.einsum("ij,ij->i", d.acc, d.acc))
-        cand["accel"] = float(np.min(cfl * np.sqrt(l / amag)))
-        cool = d.dudt < 0
-        cand["energy"] = float(np.min(0.5 * state.u[cool] / -d.dudt[cool])) if np.any(cool) else np.inf
+        cand = {"courant": scheme.courant(state, d, cfl)}
+    cand.update(particle_criteria(d.spacing, d.acc, state.u, d.dudt, cfl))
+    return choose_timestep(cand, dt_max)
+
+
+def particle_criteria(spacing, acc, u, dudt, cfl: float) -> dict:
+    """The ``accel`` and ``energy`` criteria of :func:`timestep`: minima over the particles
+    given (all of them, or a rank's own in the halo form, parallel/halo_run.py; inf over
+    none)."""
+    with np.errstate(divide="ignore"):
+        amag = np.sqrt(np.einsum("ij,ij->i", acc, acc))
+        accel = float(np.min(cfl * np.sqrt(spacing / amag), initial=np.inf))
+        cool = dudt < 0
+        energy = float(np.min(0.5 * u[cool] / -dudt[cool])) if np.any(cool) else np.inf
+    return {"accel": accel, "energy": energy}
+
+
+def choose_timestep(cand: dict, dt_max: float = np.inf):
+    """(dt, criterion): the smallest of the candidates ``cand`` (criterion -> time step, in
+    the order courant, accel, energy) and ``dt_max``; a time step that is not positive and
+    finite raises FloatingPointError."""
+    cand = dict(cand)
     cand["dt_max"] = float(dt_max)
     name = min(cand, key=cand.get)
     dt = cand[name]

@@ -50,15 +50,21 @@ def _split(pos, w, lo, hi, nparts, out) -> None:
             k = int(np.searchsorted(cw, frac * cw[-1]))
             k = min(max(k, 0), x.size - 1)
             cut = float(x[o[k]])
-    # keep both halves non-empty in space
+    cut, hi_l, lo_r = _halves(lo, hi, ax, cut)
+    left = x < cut
+    _split(pos[left], w[left], lo, hi_l, n1, out)
+    _split(pos[~left], w[~left], lo_r, hi, nparts - n1, out)
+
+
+def _halves(lo, hi, ax: int, cut: float):
+    """The cut kept 1e-3 of the side away from the faces (both halves non-empty in space),
+    and the upper corner of the left half and the lower corner of the right one."""
     span = hi[ax] - lo[ax]
     cut = min(max(cut, lo[ax] + 1e-3 * span), hi[ax] - 1e-3 * span)
-    left = x < cut
     hi_l, lo_r = hi.copy(), lo.copy()
     hi_l[ax] = cut
     lo_r[ax] = cut
-    _split(pos[left], w[left], lo, hi_l, n1, out)
-    _split(pos[~left], w[~left], lo_r, hi, nparts - n1, out)
+    return cut, hi_l, lo_r
 
 
 def owner_bounds(dom: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -197,11 +203,8 @@ def rcb_parallel(comm, pos: np.ndarray, box: np.ndarray, nparts: int,
                 else:
                     a = m
             cut = b
-        cut = min(max(cut, lo[ax] + 1e-3 * span), hi[ax] - 1e-3 * span)
+        cut, hi_l, lo_r = _halves(lo, hi, ax, cut)
         left = x < cut
-        hi_l, lo_r = hi.copy(), lo.copy()
-        hi_l[ax] = cut
-        lo_r[ax] = cut
         split(p[left], wt[left], lo, hi_l, n1)
         split(p[~left], wt[~left], lo_r, hi, n - n1)
 

@@ -44,6 +44,8 @@ import time
 from types import SimpleNamespace
 
 from dtfehydro.core import reprosum
+from dtfehydro.driver.diagnostics import particle_columns
+from dtfehydro.driver.integrator import choose_timestep, particle_criteria
 from dtfehydro.hydro.base import ViscosityContext
 from dtfehydro.hydro import eos
 from dtfehydro.hydro.dtfe.scheme import flip_remap
@@ -56,6 +58,23 @@ from dtfehydro.parallel.halo_tess import local_tessellation
 from dtfehydro.parallel.owned import owned_star_geometry
 
 DIM_FACTOR = 4.0
+
+
+def dtfe_core(part, mesh, mass, u, gamma: float):
+    """The DTFE density, EOS, spacing, pressure force and du/dt of hydro/dtfe/scheme.py on a
+    rank's local arrays (``part``: halo_tess.HaloPart, ``mesh`` its owned_star_geometry, the
+    ghosts' rows from their owners): (rho, P, cs, spacing, acc, dudt), correct (the serial
+    values) for the owned particles."""
+    rho = DIM_FACTOR * mass / mesh.vstar
+    P = eos.pressure(rho, u, gamma)
+    cs = eos.sound_speed(u, gamma)
+    spacing = (mesh.vstar / DIM_FACTOR) ** (1.0 / 3.0)
+    coef = np.empty(part.n_local_tets)
+    tet_pressure_sum(part.tets, P, coef)
+    coef *= 0.25
+    force = np.empty((part.n, 3))
+    dtfe_forces(part.tets, mesh.grad_local, coef, force)
+    return rho, P, cs, spacing, force / mass[:, None], -(P / DIM_FACTOR) * mesh.dvstar / mass
 
 
 def check_supported(cfg) -> None:
@@ -116,7 +135,8 @@ class HaloRun:
         part = local_tessellation(self.comm, self.box, self.domains, self.gidx, self.pos,
                                   self.ids, self.n_global, self.margin)
         h = part.halo
-        pos, v, mass = h.local(self.pos, vel, self.mass)
+        pos = h.pos                       # the layout brought the ghosts' positions already
+        v, mass = h.local(vel, self.mass)
         mesh = owned_star_geometry(part, None, pos, v)
         self.n_remapped = 0
         if vstar_old is not None:
@@ -126,17 +146,7 @@ class HaloRun:
                                          mesh.vstar[h.owned_at], self.flip_mode,
                                          self.remap_fraction, comm=self.comm)
         u, = h.local(self.u)
-        rho = DIM_FACTOR * mass / mesh.vstar
-        P = eos.pressure(rho, u, self.gamma)
-        cs = eos.sound_speed(u, self.gamma)
-        spacing = (mesh.vstar / DIM_FACTOR) ** (1.0 / 3.0)
-        coef = np.empty(part.n_local_tets)
-        tet_pressure_sum(part.tets, P, coef)
-        coef *= 0.25
-        force = np.empty((h.n_local, 3))
-        dtfe_forces(part.tets, mesh.grad_local, coef, force)
-        acc = force / mass[:, None]
-        dudt = -(P / DIM_FACTOR) * mesh.dvstar / mass
+        rho, P, cs, spacing, acc, dudt = dtfe_core(part, mesh, mass, u, self.gamma)
         if self.viscosity is not None:
             # the model's owned work over the edges with an owned end (as on the replicated
             # ranks, parallel/owned.py), on local arrays
@@ -159,7 +169,8 @@ class HaloRun:
         part = local_tessellation(self.comm, self.box, self.domains, self.gidx, self.pos,
                                   self.ids, self.n_global, self.margin)
         h = part.halo
-        pos, v = h.local(self.pos, self.vel)
+        pos = h.pos
+        v, = h.local(self.vel)
         mesh = owned_star_geometry(part, None, pos, v)
         g, o = h.gidx, self.gidx
         if not np.array_equal(mesh.vstar, arrays["vstar"][g]):
@@ -234,19 +245,10 @@ class HaloRun:
                                                 np.full(part.n, self.viscosity.alpha),
                                                 self.viscosity.boa))
             cand["courant"] = min(c, cfl * dv)
-            amag = np.sqrt(np.einsum("ij,ij->i", d["acc"], d["acc"]))
-            l = d["spacing"][part.halo.owned_at]
-            cand["accel"] = float(np.min(cfl * np.sqrt(l / amag))) if l.size else np.inf
-            cool = d["dudt"] < 0
-            cand["energy"] = (float(np.min(0.5 * self.u[cool] / -d["dudt"][cool]))
-                              if np.any(cool) else np.inf)
+        cand.update(particle_criteria(d["spacing"][part.halo.owned_at], d["acc"], self.u,
+                                      d["dudt"], cfl))
         cand = {k: float(self.comm.allreduce_min(x)) for k, x in cand.items()}
-        cand["dt_max"] = float(dt_max)
-        name = min(cand, key=cand.get)
-        dt = cand[name]
-        if not np.isfinite(dt) or dt <= 0:
-            raise FloatingPointError(f"time step is {dt!r} (criterion {name})")
-        return dt, name
+        return choose_timestep(cand, dt_max)
 
     # -- one step -----------------------------------------------------------------------
     def step(self, dt: float) -> None:
@@ -340,35 +342,17 @@ class HaloRun:
         return int(self.comm.allreduce_sum(int(count_unmatched(old, new))))
 
     def diagnostics(self, e0: float, dt: float = 0.0, criterion: str = "") -> dict:
-        """driver/diagnostics.diagnostics_row from the owned rows: the same reproducible sums
-        (their columns in the same order), the extrema max/min-reduced, the tetrahedron count
-        summed, the flip count (:meth:`_count_changed`) and the margin: the serial row, bitwise
-        (but ``wall_s``, not set here)."""
-        n, part = self.n_global, self.d["part"]
-        m, v = self.mass, self.vel
-        mv2 = m * np.einsum("ij,ij->i", v, v)
-        cols = [m, m[:, None] * v, mv2, m * self.u, mv2, self.d["rho"]]
-        if self.e_rad is not None:
-            cols.append(self.e_rad)
-        tot = reprosum.total(np.column_stack(cols), n_terms=n, comm=self.comm)
-        mtot, p, ek, eth, rho_sum = tot[0], tot[1:4], 0.5 * tot[4], tot[5], tot[7]
-        erad = float(tot[-1]) if self.e_rad is not None else 0.0
-        rho_mean = rho_sum / n
-        rho_var = reprosum.total((self.d["rho"] - rho_mean) ** 2, n_terms=n, comm=self.comm) / n
-        et = ek + eth
-        rho_bar = mtot / np.prod(self.box)
-        rmax = -self.comm.allreduce_min(-float(np.max(self.d["rho"], initial=-np.inf)))
-        rmin = self.comm.allreduce_min(float(np.min(self.d["rho"], initial=np.inf)))
-        return {"step": self.step_count, "t": self.t, "dt": dt, "dt_criterion": criterion,
-                "mass": float(mtot), "px": float(p[0]), "py": float(p[1]), "pz": float(p[2]),
-                "e_kin": float(ek), "e_th": float(eth), "e_tot": float(et), "e_rad": erad,
-                "rel_e_err": float((et + erad - e0) / abs(e0)) if e0 else 0.0,
-                "v_rms": float(np.sqrt(tot[6] / mtot)),
-                "rho_scatter": float(np.sqrt(rho_var) / rho_mean),
-                "rho_max": float(rmax / rho_bar), "rho_min": float(rmin / rho_bar),
-                "n_tets": int(self.comm.allreduce_sum(int(part.bucket_tets.shape[0]))),
-                "changed_tets": int(self.changed_tets), "alpha_mean": 0.0, "alpha_max": 0.0,
-                "margin": float(part.margin)}
+        """driver/diagnostics.diagnostics_row from the owned rows (its particle columns by
+        the same driver/diagnostics.particle_columns, reduced over the ranks), the
+        tetrahedron count summed, the flip count (:meth:`_count_changed`) and the margin: the
+        serial row, bitwise (but ``wall_s``, not set here)."""
+        part = self.d["part"]
+        row = {"step": self.step_count, "t": self.t, "dt": dt, "dt_criterion": criterion}
+        row.update(particle_columns(self.mass, self.vel, None, self.u, self.d["rho"], None,
+                                    self.e_rad, self.n_global, self.box, e0, self.comm))
+        row.update({"n_tets": int(self.comm.allreduce_sum(int(part.bucket_tets.shape[0]))),
+                    "changed_tets": int(self.changed_tets), "margin": float(part.margin)})
+        return row
 
     def gather(self, root: int = 0) -> dict | None:
         """The whole state on ``root`` in global index order (pos, vel, u, mass, ids, e_rad,
@@ -406,16 +390,12 @@ class HaloRun:
 
     # -- the conserved sums -------------------------------------------------------------
     def sums(self) -> dict:
-        """mass, momentum, kinetic and thermal energy: reproducible sums of the owned rows
-        over all ranks (the serial ParticleState's values, bitwise)."""
-        m = self.mass
-        x = np.column_stack([m, m[:, None] * self.vel,
-                             m * np.einsum("ij,ij->i", self.vel, self.vel), m * self.u])
-        if self.e_rad is not None:
-            x = np.column_stack([x, self.e_rad])
-        s = reprosum.total(x, n_terms=self.n_global, comm=self.comm)
-        return {"mass": float(s[0]), "momentum": s[1:4], "e_kin": 0.5 * float(s[4]),
-                "e_th": float(s[5]), "e_rad": float(s[6]) if self.e_rad is not None else 0.0}
+        """mass, momentum, kinetic, thermal and radiated energy: reproducible sums of the owned
+        rows over all ranks (the serial ParticleState's values, bitwise)."""
+        c = particle_columns(self.mass, self.vel, None, self.u, self.d["rho"], None,
+                             self.e_rad, self.n_global, self.box, 0.0, self.comm)
+        return {"mass": c["mass"], "momentum": np.array([c["px"], c["py"], c["pz"]]),
+                "e_kin": c["e_kin"], "e_th": c["e_th"], "e_rad": c["e_rad"]}
 
 
 # -- the driver's halo form (DTFEHYDRO_HALO=1, experimental) ---------------------------------

@@ -61,9 +61,10 @@ class OwnBuckets:
     and retry count ``retries`` (the serial run's), the ghost width ``width`` that sufficed,
     and the halo layout ``halo`` of that width."""
 
-    def __init__(self, tets, shifts, margin, retries, width, halo):
+    def __init__(self, tets, shifts, margin, retries, width, halo, ids_local):
         self.tets, self.shifts = tets, shifts
         self.margin, self.retries, self.width, self.halo = margin, retries, width, halo
+        self.ids_local = ids_local       # the ids of the halo's local particles
 
 
 def own_buckets(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_global: int,
@@ -118,7 +119,7 @@ def own_buckets(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_global: 
                     continue
                 nbad = -1
                 break
-            return OwnBuckets(halo.gidx[vid], vsh, d, attempt, g, halo)
+            return OwnBuckets(halo.gidx[vid], vsh, d, attempt, g, halo, ids_loc)
         d *= 1.5
     raise TessellationError(f"the tessellation margin or volume check failed {MAX_TRIES} times "
                             f"(last margin {d / s:.3g} spacings)")
@@ -284,7 +285,7 @@ def local_tessellation(comm, box, domains, gidx_owned, pos_owned, ids_owned, n_g
         if any(comm.allgather(missing)):
             ghost_factor = max(ob.width / ob.margin, ghost_factor) * 1.5
             continue
-        ids_loc, = h.local(np.asarray(ids_owned, dtype=np.int64))
+        ids_loc = ob.ids_local
         tets = np.concatenate([loc, at_c])
         shifts = np.concatenate([ob.shifts, g_shf])
         order = np.argsort(ids_loc[tets[:, 0]], kind="stable")   # buckets by smallest id

@@ -138,20 +138,14 @@ def test_halo_form_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
     """The checkpoint of a halo-form run (the state and the derivative arrays gathered to rank
     0 in the serial layout: the tetrahedron rates in the serial tetrahedron order, the edge
     pressures in the serial edge order) is the serial run's, array for array."""
-    from dtfehydro.io.checkpoint import read_checkpoint
     extra = ["checkpoint.every_steps=4"]
     a, b = tmp_path / "p1", tmp_path / "p2"
     assert main(run_args("ism-dtfe-halo", a, steps=4, extra=extra)) == 0
     r = mpi(2, run_args("ism-dtfe-halo", b, steps=4, extra=extra),
             env_extra={"DTFEHYDRO_HALO": "1"})
     assert r.returncode == 0, r.stderr[-2000:]
-    ca, cb = (read_checkpoint(p / "checkpoints" / "checkpoint_000004.h5") for p in (a, b))
-    assert sorted(ca.deriv) == sorted(cb.deriv) and "q_edge" in ca.deriv
-    for k, v in ca.deriv.items():
-        assert np.array_equal(v, cb.deriv[k], equal_nan=True), k
-    assert ca.deriv_scalars == cb.deriv_scalars
-    for k in ("pos", "vel", "u", "mass", "ids"):
-        assert np.array_equal(getattr(ca.state, k), getattr(cb.state, k)), k
+    ca, cb = assert_same_checkpoint(*(p / "checkpoints" / "checkpoint_000004.h5"
+                                      for p in (a, b)))
     assert np.array_equal(ca.state.extra["e_rad"], cb.state.extra["e_rad"])
     assert ca.run["changed_tets"] == cb.run["changed_tets"]
 
@@ -213,19 +207,26 @@ def test_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
     """The checkpoint rank 0 writes on 2 ranks holds the serial checkpoint's state and
     derivative arrays, bit for bit (the edge viscosity's per-edge pressures are gathered to
     rank 0 in the serial edge order, the tetrahedron rates computed there)."""
-    from dtfehydro.io.checkpoint import read_checkpoint
     extra = ["checkpoint.every_steps=4"]
     a, b = tmp_path / "p1", tmp_path / "p2"
     assert main(run_args("sod-dtfe", a, steps=4, extra=extra)) == 0
     r = mpi(2, run_args("sod-dtfe", b, steps=4, extra=extra))
     assert r.returncode == 0, r.stderr[-2000:]
-    ca, cb = (read_checkpoint(p / "checkpoints" / "checkpoint_000004.h5") for p in (a, b))
+    assert_same_checkpoint(*(p / "checkpoints" / "checkpoint_000004.h5" for p in (a, b)))
+
+
+def assert_same_checkpoint(path_a, path_b):
+    """Two checkpoints hold the same state and derivative arrays, bit for bit (the edge
+    pressures among them)."""
+    from dtfehydro.io.checkpoint import read_checkpoint
+    ca, cb = read_checkpoint(path_a), read_checkpoint(path_b)
     assert sorted(ca.deriv) == sorted(cb.deriv) and "q_edge" in ca.deriv
     for k, v in ca.deriv.items():
         assert np.array_equal(v, cb.deriv[k], equal_nan=True), k
     assert ca.deriv_scalars == cb.deriv_scalars
     for k in ("pos", "vel", "u", "mass", "ids"):
         assert np.array_equal(getattr(ca.state, k), getattr(cb.state, k)), k
+    return ca, cb
 
 
 def test_restart_on_other_rank_counts(mpi, serial, tmp_path):

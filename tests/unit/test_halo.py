@@ -175,14 +175,13 @@ def test_own_buckets_from_the_halo_are_the_serial_tessellation(kind, nranks):
 def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
     """The DTFE equations of motion in the halo form: from its owned particles and the
     halo's ghosts only, every rank builds its local tetrahedra (halo_tess.local_tessellation)
-    and runs the owned kernels on local arrays (parallel/owned.owned_star_geometry, the
-    pressure force and du/dt of hydro/dtfe/scheme.py): the star volumes, counts, densities,
+    and runs the owned kernels on local arrays (parallel/owned.owned_star_geometry;
+    halo_run.dtfe_core, the pressure force and du/dt): the star volumes, counts, densities,
     pressures, accelerations and du/dt of its owned particles are the serial scheme's
     (lumped mass, no viscosity, no flip remap), bitwise."""
     from dtfehydro.driver.bench import make_state
-    from dtfehydro.hydro import eos
     from dtfehydro.hydro.base import make_scheme
-    from dtfehydro.kernels.geometry import dtfe_forces, tet_pressure_sum
+    from dtfehydro.parallel.halo_run import dtfe_core
     from dtfehydro.parallel.halo_tess import local_tessellation
     from dtfehydro.parallel.owned import owned_star_geometry
     from tests.unit.test_owned import _cfg
@@ -208,16 +207,9 @@ def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
         assert part.n_local_tets == int(want.sum())
         assert np.array_equal(h.gidx[part.tets], ref.tess.tets[want])
         pos, vel, mass, u = h.local(st.pos[mine], st.vel[mine], st.mass[mine], st.u[mine])
+        assert np.array_equal(pos, h.pos)
         mesh = owned_star_geometry(part, None, pos, vel)
-        rho = 4.0 * mass / mesh.vstar
-        P = eos.pressure(rho, u, gamma)
-        coef = np.empty(part.n_local_tets)
-        tet_pressure_sum(part.tets, P, coef)
-        coef *= 0.25
-        force = np.empty((h.n_local, 3))
-        dtfe_forces(part.tets, mesh.grad_local, coef, force)
-        acc = force / mass[:, None]
-        dudt = -(P / 4.0) * mesh.dvstar / mass
+        rho, P, _, _, acc, dudt = dtfe_core(part, mesh, mass, u, gamma)
         # the local tetrahedra's rows in the serial tessellation, and a per-tetrahedron
         # array put back in the serial order on rank 0 (a checkpoint's)
         from dtfehydro.parallel.halo_tess import serial_rows, serial_tet_values
