@@ -177,11 +177,13 @@ class Simulation:
         domains = dec.rcb(st.pos, st.box, self.comm.size)
         mine = np.nonzero(dec.owners(st.pos, domains, st.box) == self.comm.rank)[0]
         e_rad = st.extra.get("e_rad")
+        w = st.extra.get("cm_w") if self.cfg.hydro.consistent_mass > 0 else None
         try:
             self.halo = HaloRun(self.comm, self.cfg, st.box, domains, st.n, mine, st.pos[mine],
                                 st.vel[mine], st.u[mine], st.mass[mine], st.ids[mine],
                                 self.scheme.gamma, self.scheme.viscosity, self._radiate,
-                                None if e_rad is None else e_rad[mine], restore)
+                                None if e_rad is None else e_rad[mine], restore,
+                                None if w is None else w[mine])
         except TessellationError as exc:
             raise StateError(f"{source}: {st.n} particles cannot be tessellated ({exc})") \
                 from None
@@ -251,8 +253,9 @@ class Simulation:
         st = ParticleState(full["pos"], full["vel"], full["mass"], full["u"], full["ids"],
                            self.state.box)
         st.t, st.step = self.state.t, self.state.step
-        if "e_rad" in full:
-            st.extra["e_rad"] = full["e_rad"]
+        for k in ("cm_w", "e_rad"):             # the serial run's extra arrays, its order
+            if k in full:
+                st.extra[k] = full[k]
         d = SimpleNamespace(rho=full["rho"], vstar=full["vstar"], P=full["P"], div=full["div"])
         f = self.scheme.snapshot_fields(st, d)
         if self.radiative is not None:
@@ -472,8 +475,9 @@ class Simulation:
             state = ParticleState(full["pos"], full["vel"], full["mass"], full["u"],
                                   full["ids"], self.state.box)
             state.t, state.step = self.state.t, self.state.step
-            if "e_rad" in full:
-                state.extra["e_rad"] = full["e_rad"]
+            for k in ("cm_w", "e_rad"):
+                if k in full:
+                    state.extra[k] = full[k]
             changed = int(self.halo.changed_tets)
         else:
             arrays, scalars = self.scheme.checkpoint_arrays(self.deriv)

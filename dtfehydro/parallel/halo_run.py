@@ -53,6 +53,7 @@ from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_p
                                         tet_signal_timestep)
 from dtfehydro.kernels.viscosity import edge_signal_timestep
 from dtfehydro.parallel import decomposition as dec
+from dtfehydro.parallel import halo_cm
 from dtfehydro.parallel.halo import migrate
 from dtfehydro.parallel.halo_tess import local_tessellation
 from dtfehydro.parallel.owned import owned_star_geometry
@@ -80,8 +81,11 @@ def dtfe_core(part, mesh, mass, u, gamma: float):
 def check_supported(cfg) -> None:
     """Raise NotImplementedError naming the first option the halo form does not run yet."""
     h, v = cfg.hydro, cfg.viscosity
+    if h.consistent_mass > 0 and h.consistent_mass_weights != "count":
+        raise NotImplementedError("the halo form runs the consistent mass with "
+                                  "hydro.consistent_mass_weights = 'count' only (got "
+                                  f"{h.consistent_mass_weights!r})")
     for key, got, want in (("hydro.method", h.method, ("dtfe",)),
-                           ("hydro.consistent_mass", h.consistent_mass, (0,)),
                            ("hydro.flip_remap", h.flip_remap, ("none", "pressure")),
                            ("viscosity.model", v.model, ("none", "edge_limited")),
                            ("viscosity.limiter_switch", v.limiter_switch, ("none",)),
@@ -97,8 +101,19 @@ class HaloRun:
     rows; ``n_global`` the particle count of all ranks; ``domains`` the decomposition."""
 
     def __init__(self, comm, cfg, box, domains, n_global: int, gidx, pos, vel, u, mass, ids,
-                 gamma: float, viscosity=None, radiate=None, e_rad=None, restore=None):
+                 gamma: float, viscosity=None, radiate=None, e_rad=None, restore=None,
+                 w=None):
         check_supported(cfg)
+        # the Hamiltonian consistent mass (parallel/halo_cm.py): w = p / m per owned particle
+        # (``w``: a restart's, or an initial guess of the start-up solve)
+        self.beta = cfg.hydro.consistent_mass
+        self.hamiltonian = self.beta > 0
+        self.cm_mach = cfg.hydro.consistent_mass_mach
+        self.cm_stats = None
+        if self.hamiltonian:
+            from dtfehydro.hydro.dtfe.inertia import RestoreStats
+            self.cm_stats = RestoreStats()
+        self.w = None if w is None else np.array(w, dtype=np.float64)
         # radiative cooling and heating (driver/integrator.kick_energy's ``radiate``: per
         # particle, so the owned rows alone give the serial values); e_rad per owned particle
         self.radiate = radiate
@@ -128,10 +143,13 @@ class HaloRun:
         self.d = self.evaluate(self.vel) if restore is None else self._restored(restore)
 
     # -- one evaluation -----------------------------------------------------------------
-    def evaluate(self, vel, vstar_old=None) -> dict:
+    def evaluate(self, vel, vstar_old=None, carry=None) -> dict:
         """Steps 3-4: the derivatives of the owned particles (rows in ``gidx`` order), and
         what the time step needs; ``vstar_old`` (owned rows): the old connectivity's star
-        volumes at the new positions, for the pressure flip remap."""
+        volumes at the new positions, for the pressure flip remap; ``carry`` (the
+        consistent mass, inside a step): the owned particles' energies before the flips
+        ``e_old``, the predicted canonical momentum ``w_pred`` (updated in place), the last
+        step's own-bucket rows ``old_rows`` and their factors ``old_f`` that came here."""
         part = local_tessellation(self.comm, self.box, self.domains, self.gidx, self.pos,
                                   self.ids, self.n_global, self.margin)
         h = part.halo
@@ -146,6 +164,10 @@ class HaloRun:
                                          mesh.vstar[h.owned_at], self.flip_mode,
                                          self.remap_fraction, comm=self.comm)
         u, = h.local(self.u)
+        cm = {}
+        if self.hamiltonian:
+            mesh, v, cm = self._canonical(part, mesh, pos, mass, u, carry)
+            u, = h.local(self.u)             # a cluster short of kinetic energy took from u
         rho, P, cs, spacing, acc, dudt = dtfe_core(part, mesh, mass, u, self.gamma)
         if self.viscosity is not None:
             # the model's owned work over the edges with an owned end (as on the replicated
@@ -154,10 +176,48 @@ class HaloRun:
             ctx = ViscosityContext(local, pos, v, rho, cs, acc, dudt, mesh, out={})
             self.viscosity.apply_owned(ctx, part, folded=False)
         o = h.owned_at
-        return {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
-                "vstar_local": mesh.vstar, "div": mesh.div[o],
-                "P": P[o], "acc": acc[o], "dudt": dudt[o], "vstar": mesh.vstar[o],
-                "pos": pos}
+        out = {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
+               "vstar_local": mesh.vstar, "div": mesh.div[o],
+               "P": P[o], "acc": acc[o], "dudt": dudt[o], "vstar": mesh.vstar[o],
+               "pos": pos, "mass_local": mass}
+        out.update(cm)
+        return out
+
+    def _canonical(self, part, mesh, pos, mass, u, carry):
+        """DTFEScheme._canonical on the local arrays (parallel/halo_cm.py): the weights beta
+        f_T c_T of the local tetrahedra, the restore of the jump through the flips (or, outside
+        a step, the start-up solve K w = v), v = K w and the predicted velocity K w_pred;
+        returns (mesh with the volume rates at the predicted velocity, its local velocity,
+        the weights' entries of the derivatives)."""
+        h = part.halo
+        o = h.owned_at
+        from dtfehydro.hydro.dtfe.inertia import count_weights, particle_energies
+        cnt = count_weights(part.tets, mass, mesh.nstar)
+        cs = eos.sound_speed(u, self.gamma)
+        vel, = h.local(self.vel)
+        if carry is not None:
+            f, f_own = halo_cm.factors(part, vel, cs, self.cm_mach, carry["old_rows"],
+                                       carry["old_f"])
+        else:
+            f, f_own = halo_cm.factors(part, vel, cs, self.cm_mach)
+        c = self.beta * f * cnt
+        if carry is None:
+            # not inside a step: the state's velocity is what it is, w follows from it
+            self.w = halo_cm.momentum_from_velocity(part, c, self.mass, self.vel,
+                                                    start=self.w)
+        else:
+            w_l, = h.local(self.w)
+            e_new = particle_energies(part.tets, c, mass, None, w_l, 1.0)[o]
+            w0 = self.w.copy()
+            m_global = int(self.comm.allreduce_sum(int(part.bucket_tets.shape[0])))
+            halo_cm.restore(part, carry["e_old"], e_new, c, mass, w_l, self.w, self.u,
+                            self.n_global, m_global, self.cm_stats)
+            carry["w_pred"] += self.w - w0
+        self.vel, _ = halo_cm.velocity(part, c, mass, self.w)
+        vp = self.vel if carry is None else halo_cm.velocity(part, c, mass, carry["w_pred"])[0]
+        v, = h.local(vp)
+        mesh = owned_star_geometry(part, None, pos, v, (mesh.vol_local, mesh.grad_local))
+        return mesh, v, {"cm_c_local": c, "cm_f_local": f, "cm_f_own": f_own}
 
     def _restored(self, arrays: dict) -> dict:
         """The derivatives of a checkpoint (``arrays``: the serial layout of
@@ -180,11 +240,21 @@ class HaloRun:
                 "continuation will not be bitwise identical")
         mesh.vstar = np.ascontiguousarray(arrays["vstar"][g])
         mesh.nstar = np.ascontiguousarray(arrays["nstar"][g])
-        mesh.dvdt_local = np.ascontiguousarray(arrays["dvdt_tet"][serial_rows(part)])
-        return {"part": part, "mesh": mesh, "cs": arrays["cs"][g], "spacing": arrays["spacing"][g],
-                "rho": arrays["rho"][o], "vstar_local": mesh.vstar, "div": arrays["div"][o],
-                "P": arrays["P"][o], "acc": arrays["acc"][o], "dudt": arrays["dudt"][o],
-                "vstar": mesh.vstar[h.owned_at], "pos": pos}
+        rows = serial_rows(part)
+        mesh.dvdt_local = np.ascontiguousarray(arrays["dvdt_tet"][rows])
+        out = {"part": part, "mesh": mesh, "cs": arrays["cs"][g],
+               "spacing": arrays["spacing"][g],
+               "rho": arrays["rho"][o], "vstar_local": mesh.vstar, "div": arrays["div"][o],
+               "P": arrays["P"][o], "acc": arrays["acc"][o], "dudt": arrays["dudt"][o],
+               "vstar": mesh.vstar[h.owned_at], "pos": pos, "mass_local": h.local(self.mass)[0]}
+        if self.hamiltonian:
+            if "cm_c" not in arrays or self.w is None:
+                raise ValueError("restart: the checkpoint has no consistent-mass weights or "
+                                 "canonical momenta (cm_c, cm_w) for hydro.consistent_mass > 0")
+            f = np.ascontiguousarray(arrays["cm_f"][rows])
+            out.update({"cm_c_local": np.ascontiguousarray(arrays["cm_c"][rows]),
+                        "cm_f_local": f, "cm_f_own": f[part.own_at]})
+        return out
 
     def checkpoint_arrays(self, root: int = 0):
         """(arrays, scalars) of DTFEScheme.checkpoint_arrays, whole and in the serial layout,
@@ -204,6 +274,8 @@ class HaloRun:
         got, _ = self.comm.gatherv(np.ascontiguousarray(block).ravel(), root=root)
         dvdt = serial_tet_values(part, mesh.dvdt_local, root)
         q_edge = serial_edge_values(part, root) if self.viscosity is not None else None
+        cm = {k: serial_tet_values(part, d[k + "_local"], root) for k in ("cm_c", "cm_f")} \
+            if self.hamiltonian else {}
         n_remapped = int(self.comm.allreduce_sum(int(self.n_remapped)))
         if got is None:
             return None, None
@@ -220,6 +292,7 @@ class HaloRun:
         arrays["q"] = np.zeros(dvdt.shape[0])
         if q_edge is not None:
             arrays["q_edge"] = q_edge
+        arrays.update(cm)
         return arrays, {"n_remapped": n_remapped}
 
     # -- the time step ------------------------------------------------------------------
@@ -254,13 +327,19 @@ class HaloRun:
     def step(self, dt: float) -> None:
         """driver/integrator.kdk_step on the owned rows, with the migration (steps 1-5)."""
         h = 0.5 * dt
-        self.vel += h * self.d["acc"]
+        old = self.d["part"]
+        o_old = old.halo.owned_at
+        if self.hamiltonian:
+            # DTFEScheme.kick: w += h F / m, v = K w over the last connectivity
+            self.w += h * self.d["acc"]
+            self.vel, w_l = halo_cm.velocity(old, self.d["cm_c_local"], self.d["mass_local"],
+                                             self.w)
+        else:
+            self.vel += h * self.d["acc"]
         self._kick_u(self.d, h)
         self.pos += dt * self.vel
         # DTFEScheme.after_drift on the owned rows, over the last evaluation's tetrahedra
         # (the ghosts' new positions from their owners, before anyone migrates)
-        old = self.d["part"]
-        o_old = old.halo.owned_at
         vstar_old = None
         if self.flip_mode == "pressure":
             pl, = old.halo.local(self.pos)
@@ -276,28 +355,49 @@ class HaloRun:
         self.pos = np.mod(self.pos, self.box)
         self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
         vpred = self.vel + h * self.d["acc"]
+        cm_rows = []
+        if self.hamiltonian:
+            # the particle energies before the flips (the old connectivity, weights and w) and
+            # the predicted canonical momentum travel with their particles
+            from dtfehydro.hydro.dtfe.inertia import particle_energies
+            e_old = particle_energies(old.tets, self.d["cm_c_local"], self.d["mass_local"],
+                                      None, w_l, 1.0)[o_old]
+            cm_rows = [self.w, self.w + h * self.d["acc"], e_old]
         owner = dec.owners(self.pos, self.domains, self.box)
         # the last tessellation's own-bucket rows travel to the new owner of their bucket's
-        # particle (vertex 0: the smallest id, owned here), where the flips are counted
+        # particle (vertex 0: the smallest id, owned here), where the flips are counted (and,
+        # with the consistent mass, the surviving tetrahedra keep their factors)
         bt = old.bucket_tets
         dest = owner[np.searchsorted(self.gidx, bt[:, 0])]
-        self._old_keys = np.concatenate(self.comm.alltoallv(
-            [np.sort(bt[dest == q], axis=1).astype(np.float64)
-             for q in range(self.comm.size)])).astype(np.int64)
+        f_old = self.d["cm_f_own"] if self.hamiltonian else np.zeros(bt.shape[0])
+        got = np.concatenate(self.comm.alltoallv(
+            [np.column_stack([bt[dest == q].astype(np.float64), f_old[dest == q]])
+             for q in range(self.comm.size)]))
+        self._old_keys = got[:, :4].astype(np.int64)
         rows = [self.pos, self.vel, self.u, self.mass, self.ids, vpred]
         extra = [a for a in (self.e_rad, vstar_old) if a is not None]
-        self.gidx, rows = migrate(self.comm, self.gidx, rows + extra, owner)
+        self.gidx, rows = migrate(self.comm, self.gidx, rows + extra + cm_rows, owner)
         self.pos, self.vel, self.u, self.mass, self.ids, vpred = rows[:6]
         k = 6
         if self.e_rad is not None:
             self.e_rad, k = rows[k], k + 1
         if vstar_old is not None:
-            vstar_old = rows[k]
+            vstar_old, k = rows[k], k + 1
+        carry = None
+        if self.hamiltonian:
+            self.w = rows[k]
+            carry = {"w_pred": rows[k + 1], "e_old": rows[k + 2],
+                     "old_rows": self._old_keys, "old_f": got[:, 4]}
         t0 = time.perf_counter()
-        self.d = self.evaluate(vpred, vstar_old)
+        self.d = self.evaluate(vpred, vstar_old, carry)
         self._t_eval = time.perf_counter() - t0
         self.changed_tets = self._count_changed()
-        self.vel += h * self.d["acc"]
+        if self.hamiltonian:
+            self.w += h * self.d["acc"]
+            self.vel, _ = halo_cm.velocity(self.d["part"], self.d["cm_c_local"],
+                                           self.d["mass_local"], self.w)
+        else:
+            self.vel += h * self.d["acc"]
         self._kick_u(self.d, h)
         self.t += dt
         self.step_count += 1
@@ -348,8 +448,8 @@ class HaloRun:
         serial row, bitwise (but ``wall_s``, not set here)."""
         part = self.d["part"]
         row = {"step": self.step_count, "t": self.t, "dt": dt, "dt_criterion": criterion}
-        row.update(particle_columns(self.mass, self.vel, None, self.u, self.d["rho"], None,
-                                    self.e_rad, self.n_global, self.box, e0, self.comm))
+        row.update(particle_columns(self.mass, self.vel, self._kin(), self.u, self.d["rho"],
+                                    None, self.e_rad, self.n_global, self.box, e0, self.comm))
         row.update({"n_tets": int(self.comm.allreduce_sum(int(part.bucket_tets.shape[0]))),
                     "changed_tets": int(self.changed_tets), "margin": float(part.margin)})
         return row
@@ -360,7 +460,8 @@ class HaloRun:
         other ranks."""
         cols = [self.gidx, self.pos, self.vel, self.u, self.mass, self.ids, self.d["rho"],
                 self.d["acc"], self.d["dudt"], self.d["P"], self.d["vstar"], self.d["div"]] \
-            + ([self.e_rad] if self.e_rad is not None else [])
+            + ([self.e_rad] if self.e_rad is not None else []) \
+            + ([self.w] if self.hamiltonian else [])
         block = np.column_stack([np.asarray(c, dtype=np.float64).reshape(len(self.gidx), -1)
                                  for c in cols])
         k = block.shape[1]
@@ -372,12 +473,20 @@ class HaloRun:
         out, c = {}, 1
         for name, w in (("pos", 3), ("vel", 3), ("u", 1), ("mass", 1), ("ids", 1), ("rho", 1),
                         ("acc", 3), ("dudt", 1), ("P", 1), ("vstar", 1), ("div", 1)) \
-                + ((("e_rad", 1),) if self.e_rad is not None else ()):
+                + ((("e_rad", 1),) if self.e_rad is not None else ()) \
+                + ((("cm_w", 3),) if self.hamiltonian else ()):
             a = got[:, c:c + w]
             out[name] = a[:, 0] if w == 1 else np.ascontiguousarray(a)
             c += w
         out["ids"] = out["ids"].astype(np.int64)
         return out
+
+    def _kin(self):
+        """ParticleState.kinetic_terms of the owned rows: m w . v with the consistent mass,
+        None (m v . v) without."""
+        if not self.hamiltonian:
+            return None
+        return self.mass * np.einsum("ij,ij->i", self.w, self.vel)
 
     def _kick_u(self, d, h: float) -> None:
         """driver/integrator.kick_energy on the owned rows."""
@@ -392,7 +501,7 @@ class HaloRun:
     def sums(self) -> dict:
         """mass, momentum, kinetic, thermal and radiated energy: reproducible sums of the owned
         rows over all ranks (the serial ParticleState's values, bitwise)."""
-        c = particle_columns(self.mass, self.vel, None, self.u, self.d["rho"], None,
+        c = particle_columns(self.mass, self.vel, self._kin(), self.u, self.d["rho"], None,
                              self.e_rad, self.n_global, self.box, 0.0, self.comm)
         return {"mass": c["mass"], "momentum": np.array([c["px"], c["py"], c["pz"]]),
                 "e_kin": c["e_kin"], "e_th": c["e_th"], "e_rad": c["e_rad"]}

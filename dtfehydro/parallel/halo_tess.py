@@ -172,6 +172,19 @@ class HaloPart:
         owner's (the owned rows are this rank's)."""
         return self.halo.refresh(*[np.array(a, copy=True) for a in arrays])
 
+    def tet_values(self, own_values) -> np.ndarray:
+        """A per-tetrahedron array over all the local tetrahedra (part.tets) from its values on
+        this rank's own buckets (``own_values`` (K,) in the order of ``bucket_tets``): every
+        other local row from the owner of its bucket, by the routing of
+        :func:`local_tessellation` (one Alltoallv; values copied: bitwise).  Collective."""
+        v = np.asarray(own_values, dtype=np.float64)
+        out = np.empty(self.n_local_tets)
+        out[self.own_at] = v
+        got = self.comm.alltoallv([v[r].reshape(-1, 1) for r in self.sent_rows])
+        if self.recv_at.size:
+            out[self.recv_at] = np.concatenate(got)[:, 0]
+        return out
+
     def edges(self, vol_local):
         """The Delaunay edges with an owned end in the serial edge order (local indices) and
         their summed tetrahedron volumes (pi, pj, shift, svol), as Ownership.edges: the edges

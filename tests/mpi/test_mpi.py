@@ -43,11 +43,14 @@ CASES = {
     "ism-dtfe-cooling": ("ism_small", ISM),
     "ism-sph-cooling": ("ism_small", ISM + ["hydro.method=sph", "viscosity.model=sph"]),
     # the halo form's options (parallel/halo_run.py; run with DTFEHYDRO_HALO=1): the lumped
-    # mass, the pressure remap with the regularisation (the ISM deck's own)
+    # mass, the pressure remap with the regularisation; the ISM deck's own options (the
+    # Hamiltonian consistent mass, the pressure remap, the regularisation, Fi's cooling)
     "sod-dtfe-halo": ("sod", SOD + HALO_SETS + ["hydro.flip_remap=pressure",
                                                 "hydro.regularise=0.5"]),
     "ism-dtfe-halo": ("ism_small", ["problem.n=1000", "problem.glass_steps=30",
-                                    "output.snapshot_dt=0.2 Myr"] + HALO_SETS),
+                                    "output.snapshot_dt=0.2 Myr"]),
+    "ism-dtfe-halo-lumped": ("ism_small", ["problem.n=1000", "problem.glass_steps=30",
+                                           "output.snapshot_dt=0.2 Myr"] + HALO_SETS),
 }
 
 
@@ -120,13 +123,14 @@ def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     _check(mpi, serial, case, nranks, tmp_path)
 
 
-@pytest.mark.parametrize("case,nranks", [("sod-dtfe-halo", 2), ("ism-dtfe-halo", 2),
-                                         ("ism-dtfe-halo", 3)])
+@pytest.mark.parametrize("case,nranks", [("sod-dtfe-halo", 2), ("ism-dtfe-halo-lumped", 2),
+                                         ("ism-dtfe-halo", 2), ("ism-dtfe-halo", 3)])
 def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     """``DTFEHYDRO_HALO=1 mpiexec -n P dtfehydro run``: every rank holds its own particles
     only (parallel/halo_run.py, driven by driver/simulation.py); every snapshot (gathered to
     rank 0) and every diagnostics row is the serial run's, bitwise (the ISM deck with Fi's
-    cooling, the pressure remap and the regularisation; output times that cut the steps)."""
+    cooling, the pressure remap and the regularisation, with its default consistent mass and
+    with the lumped mass; output times that cut the steps)."""
     out = tmp_path / f"p{nranks}"
     r = mpi(nranks, run_args(case, out), env_extra={"DTFEHYDRO_HALO": "1"})
     assert r.returncode == 0, r.stderr[-2000:]
@@ -137,7 +141,8 @@ def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
 def test_halo_form_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
     """The checkpoint of a halo-form run (the state and the derivative arrays gathered to rank
     0 in the serial layout: the tetrahedron rates in the serial tetrahedron order, the edge
-    pressures in the serial edge order) is the serial run's, array for array."""
+    pressures in the serial edge order, the consistent mass's weights and factors in the
+    serial tetrahedron order, the canonical momenta) is the serial run's, array for array."""
     extra = ["checkpoint.every_steps=4"]
     a, b = tmp_path / "p1", tmp_path / "p2"
     assert main(run_args("ism-dtfe-halo", a, steps=4, extra=extra)) == 0
@@ -147,6 +152,8 @@ def test_halo_form_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
     ca, cb = assert_same_checkpoint(*(p / "checkpoints" / "checkpoint_000004.h5"
                                       for p in (a, b)))
     assert np.array_equal(ca.state.extra["e_rad"], cb.state.extra["e_rad"])
+    assert np.array_equal(ca.state.extra["cm_w"], cb.state.extra["cm_w"])
+    assert "cm_c" in cb.deriv and "cm_f" in cb.deriv
     assert ca.run["changed_tets"] == cb.run["changed_tets"]
 
 
@@ -178,13 +185,15 @@ def test_halo_form_restarts_across_forms_and_rank_counts(mpi, serial, tmp_path):
 
 
 def test_halo_form_refuses_what_it_cannot_do(mpi, tmp_path):
-    """The halo form names the keys it does not run (the consistent mass, another viscosity)
-    and exits 2 without a traceback."""
+    """The halo form names the keys it does not run (the mass remap, the explicit consistent
+    mass, another viscosity) and exits 2 without a traceback."""
     deck, sets = CASES["sod-dtfe"]
     base = ["-q", "run", str(DECKS / f"{deck}.toml"), "--set", "run.max_steps=2"]
     for extra, key in ((["hydro.consistent_mass=0", "hydro.flip_remap=pressure",
                          "viscosity.model=tess"], "viscosity.model"),
-                       ([], "hydro.consistent_mass")):
+                       ([], "hydro.flip_remap"),
+                       (["hydro.flip_remap=pressure", "hydro.consistent_mass_weights=volume"],
+                        "hydro.consistent_mass_weights")):
         args = base + ["--output", str(tmp_path / key)]
         for x in sets + extra:
             args += ["--set", x]

@@ -318,13 +318,17 @@ def test_halo_run_names_what_it_does_not_run():
         check_supported(_cfg(["hydro.flip_remap=none", "hydro.consistent_mass=0",
                               "viscosity.model=tess"]))
     check_supported(_cfg(["hydro.flip_remap=none", "hydro.consistent_mass=0"]))
-    with pytest.raises(NotImplementedError, match="hydro.consistent_mass"):
-        check_supported(_cfg([]))
+    with pytest.raises(NotImplementedError, match="hydro.consistent_mass_weights"):
+        check_supported(_cfg(["hydro.flip_remap=pressure",
+                              "hydro.consistent_mass_weights=dual"]))
+    with pytest.raises(NotImplementedError, match="hydro.flip_remap"):
+        check_supported(_cfg([]))              # the default mass remap
+    check_supported(_cfg(["hydro.flip_remap=pressure"]))     # the default consistent mass
 
 
-@pytest.mark.parametrize("flips", ["none", "deck"])
+@pytest.mark.parametrize("flips,cm", [("none", 0), ("deck", 0), ("none", 2), ("deck", 2)])
 @pytest.mark.parametrize("nranks", [2, 3])
-def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
+def test_halo_run_with_cooling_is_the_serial_run(nranks, flips, cm):
     """The halo-form run with the ISM deck's cooling and heating (Fi's tables, photoelectric
     heating; problems/ism_small.toml at 1000 particles, lumped mass, the deck's edge_limited
     viscosity), without a flip treatment or with the deck's (the pressure remap and the
@@ -332,7 +336,9 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
     particles between ranks: 5 steps of the serial Simulation against HaloRun with the same
     radiative update on the owned rows: time steps, positions, u, the radiated energy per
     particle and in all, every diagnostics row (the flip count included) and the state
-    gathered to rank 0, bitwise."""
+    gathered to rank 0, bitwise.  ``cm`` = 2: the deck's default Hamiltonian consistent mass
+    (parallel/halo_cm.py: the start-up solve, the carried Mach factors, the restore's clusters
+    across the ranks, v = K w), the canonical momenta too."""
     from dtfehydro.driver.integrator import timestep
     from dtfehydro.driver.simulation import Simulation
     from dtfehydro.parallel.halo_run import HaloRun
@@ -341,12 +347,14 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
     extra = ["hydro.flip_remap=none", "hydro.regularise=0"] if flips == "none" else []
     sim = Simulation.from_deck(root / "problems" / "ism_small.toml",
                                ["problem.n=1000", "problem.glass_steps=2",
-                                "hydro.consistent_mass=0"] + extra)
+                                f"hydro.consistent_mass={cm}"] + extra)
     cs = np.sqrt(sim.scheme.gamma * (sim.scheme.gamma - 1.0) * sim.state.u.mean())
     rng = np.random.default_rng(3)
     sim.state.vel = cs * (0.5 * rng.normal(size=(sim.state.n, 3)) + [2.0, 1.0, 0.0])
+    vel0 = sim.state.vel.copy()       # the consistent mass's start sets v = K w from it
     sim.initialise()
     ic = sim.state.copy()
+    ic.vel = vel0
     cfl, dt_max = sim.cfg.run.cfl, sim.cfg.run.dt_max
     steps, remapped = [], 0
     rows = [sim.diagnostics()]
@@ -360,6 +368,8 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
     assert sum(r["changed_tets"] for r in rows) > 0
     assert (remapped > 0) == (flips == "deck")
     assert np.count_nonzero(st.extra["e_rad"]) == st.n        # every particle radiated
+    if cm:
+        assert sim.scheme.cm_stats.clusters > 0 and sim.scheme.cm_stats.jump != 0
     domains = dec.rcb(ic.pos, ic.box, nranks)
     owner0 = dec.owners(ic.pos, domains, ic.box)
 
@@ -396,6 +406,11 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips):
         assert np.array_equal(hr.u, st.u[g]) and np.array_equal(hr.pos, st.pos[g])
         assert np.array_equal(hr.e_rad, st.extra["e_rad"][g])
         assert hr.sums()["e_rad"] == sim.radiated_energy()
+        if cm:
+            assert np.array_equal(hr.w, st.extra["cm_w"][g])
+            assert hr.cm_stats.clusters == sim.scheme.cm_stats.clusters
+            if comm.rank == 0:
+                assert np.array_equal(full["cm_w"], st.extra["cm_w"])
         return n_rem
 
     assert sum(_on_ranks(nranks, work)) == remapped

@@ -226,33 +226,44 @@ def kinetic_energy(tets, c, mass, w, beta) -> float:
 
 
 def momentum_from_velocity(tets, c, mass, v, beta, rtol: float = 1e-13,
-                           maxiter: int = 200, start=None) -> np.ndarray:
+                           maxiter: int = 200, start=None, apply_lap=None,
+                           comm=None) -> np.ndarray:
     """w with K w = v: conjugate gradients on (m + beta L) w = m v (symmetric positive
     definite), the three components at once, from ``start`` (default v); a start-up step
-    (initial conditions give v)."""
+    (initial conditions give v).  The dot products are reproducible sums (core/reprosum.py,
+    since 2026-12-22: before, NumPy's pairwise sums), so the iterates depend on the terms
+    only.  The halo form (parallel/halo_cm.py) passes one rank's rows of ``mass``, ``v`` and
+    ``start``, ``apply_lap`` (y -> the rows of L y from a halo exchange of y) and ``comm``:
+    every iterate is bitwise the serial one, on every rank."""
     b = mass[:, None] * v
     x = (v if start is None else start).copy()
+    if apply_lap is None:
+        def apply_lap(y):
+            lap = np.empty_like(y)
+            tet_laplacian(tets, c, np.ascontiguousarray(y), lap)
+            return lap
 
     def A(y):
-        lap = np.empty_like(y)
-        tet_laplacian(tets, c, np.ascontiguousarray(y), lap)
-        return mass[:, None] * y + beta * lap
+        return mass[:, None] * y + beta * apply_lap(y)
+
+    def dot(a, q):                      # per component, reproducible (over the ranks)
+        return _reprosum.total(a * q, comm=comm)
 
     r = b - A(x)
     z = r / mass[:, None]
     p = z.copy()
-    rz = np.einsum("ij,ij->j", r, z)
-    bn = np.sqrt(np.einsum("ij,ij->j", b, b / mass[:, None]))
+    rz = dot(r, z)
+    bn = np.sqrt(dot(b, b / mass[:, None]))
     for _ in range(maxiter):
         if np.all(np.sqrt(np.abs(rz)) <= rtol * np.maximum(bn, 1e-300)):
             break
         ap = A(p)
-        pap = np.einsum("ij,ij->j", p, ap)
+        pap = dot(p, ap)
         alpha = np.where(pap > 0, rz / np.where(pap > 0, pap, 1.0), 0.0)
         x += alpha * p
         r -= alpha * ap
         z = r / mass[:, None]
-        rz_new = np.einsum("ij,ij->j", r, z)
+        rz_new = dot(r, z)
         p = z + np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0) * p
         rz = rz_new
     return x
@@ -343,12 +354,14 @@ def _energy_jumps(tets_old, c_old, mass_old, u_old, w_old, tets, c, mass, u, w, 
     return de, (ch if np.any(ch) else None)
 
 
-def _cluster_means(comp, nc, de, mass, w, pidx, comm=None):
+def _cluster_means(comp, nc, de, mass, w, pidx, comm=None, n_terms=None):
     """The jump, mass and mean canonical momentum of every cluster (reproducible sums over the
-    flagged particles ``pidx``, comp their clusters; on P ranks each rank's own, reduced)."""
+    flagged particles ``pidx``, comp their clusters; on P ranks each rank's own, reduced;
+    ``n_terms`` the particle count of all ranks, default ``mass``'s)."""
     mi = mass[pidx]
     cols = np.column_stack([de[pidx], mi, mi * w[pidx, 0], mi * w[pidx, 1], mi * w[pidx, 2]])
-    s = _reprosum.group_sums(cols, comp[pidx], nc, n_terms=mass.shape[0], comm=comm)
+    s = _reprosum.group_sums(cols, comp[pidx], nc,
+                             n_terms=mass.shape[0] if n_terms is None else n_terms, comm=comm)
     jump, mc = s[:, 0], s[:, 1]
     mu = s[:, 2:5] / mc[:, None]
     return jump, mc, mu
