@@ -23,8 +23,9 @@ form the initial state would be scattered.
 
 ``--run STEPS --form halo|replicated``: instead, STEPS steps of the halo-form run
 (parallel/halo_run.HaloRun) or of the replicated form (the scheme's owned evaluation and
-driver/integrator.kdk_step on the whole state), with the options the halo form runs (lumped
-mass, no flip remap; ``--viscosity`` edge_limited, the default, or none) and a bulk flow
+driver/integrator.kdk_step on the whole state), with the lumped mass and no flip remap, or
+(``--defaults``) the code's defaults (the mass remap and the consistent mass);
+``--viscosity`` edge_limited, the default, or none; and a bulk flow
 that moves particles between domains:
 the median step time, the final energy (bitwise the same in both forms) and every rank's
 peak resident memory (``ru_maxrss``).
@@ -52,6 +53,8 @@ def main(argv=None) -> None:
     ap.add_argument("--run", type=int, default=0, help="steps of a run (below)")
     ap.add_argument("--form", choices=("halo", "replicated"), default="halo")
     ap.add_argument("--viscosity", choices=("none", "edge_limited"), default="edge_limited")
+    ap.add_argument("--defaults", action="store_true",
+                    help="--run with the code's defaults (the mass remap, the consistent mass)")
     args = ap.parse_args(argv)
     if args.run:
         return _run(args)
@@ -149,8 +152,9 @@ def _run(args) -> None:
     comm = world()
     cfg = config_from_dict({"run": {"t_end": 1.0, "name": "b"}, "problem": {"type": "noise"}},
                            source="<halo bench>",
-                           overrides=[f"viscosity.model={args.viscosity}",
-                                      "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+                           overrides=[f"viscosity.model={args.viscosity}"] + (
+                               [] if args.defaults else
+                               ["hydro.flip_remap=none", "hydro.consistent_mass=0"]))
     st = make_state(args.n)
     rng = np.random.default_rng(7)
     st.vel = 0.2 * rng.normal(size=(st.n, 3))
@@ -181,10 +185,12 @@ def _run(args) -> None:
             d = kdk_step(st, d, scheme, dt)
             times.append(time.perf_counter() - t0)
         e = st.kinetic_energy() + st.thermal_energy()
+    label = "defaults (mass remap, consistent mass)" if args.defaults else "lumped, no remap"
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20     # kB -> GiB
     allr = comm.allgather((statistics.median(times[1:] or times), rss))
     if comm.rank == 0:
-        print(f"{args.form} form, {args.viscosity} viscosity, N = {n}, P = {comm.size}, "
+        print(f"{args.form} form, {label}, {args.viscosity} viscosity, N = {n}, "
+              f"P = {comm.size}, "
               f"{args.run} steps: step "
               f"{max(r[0] for r in allr):.3f} s (median, slowest rank); E = {e!r}; peak "
               "resident memory per rank " + ", ".join(f"{r[1]:.2f}" for r in allr) + " GiB")

@@ -1,17 +1,19 @@
-"""A DTFE run in the halo form, for the scheme's core only (docs/parallel.md, "The halo form",
-stages (b) and (c)): every rank holds the rows of the particles it owns and nothing of the
-others but the ghosts each step's halo brings.  A prototype that shows the whole cycle with
-O(N/P) state per rank, bitwise the serial run (tests/unit/test_halo.py); the driver
-(``dtfehydro run``) does not use it yet.
+"""A DTFE run in the halo form (docs/parallel.md, "The halo form"): every rank holds the rows
+of the particles it owns and nothing of the others but the ghosts each step's halo brings.
+O(N/P) state per rank, bitwise the serial run (tests/unit/test_halo.py, tests/mpi); the
+driver runs it with ``DTFEHYDRO_HALO=1``.
 
-Supported: the DTFE scheme with the lumped mass (``hydro.consistent_mass = 0``), no
-artificial viscosity or the default one (``viscosity.model = "none"`` or ``"edge_limited"``
-with its default constant alpha, ``limiter_switch = "none"``) and no flip remap
-or the pressure flip remap (``hydro.flip_remap = "none"`` or ``"pressure"``: its two sums
-over all ranks' flipped particles are reproducible sums), the regularisation
-(``hydro.regularise``), adiabatic or with the [thermo] cooling and heating (per particle: the
-owned rows' update is the serial one); no conduction.  Other options
-raise ``NotImplementedError`` naming the key.  One step is driver/integrator.kdk_step on the
+Supported: the DTFE scheme with the lumped mass (``hydro.consistent_mass = 0``) or the
+Hamiltonian consistent mass (``consistent_mass`` > 0 with the ``count`` weights, the default:
+parallel/halo_cm.py), no artificial viscosity or the default one (``viscosity.model =
+"none"`` or ``"edge_limited"`` with its default constant alpha, ``limiter_switch = "none"``)
+and any flip remap (``hydro.flip_remap = "mass"``, the default: parallel/halo_remap.py, on
+rank 0 over the flipped particles; ``"none"``; or ``"pressure"``: its two sums over all
+ranks' flipped particles are reproducible sums), the
+regularisation (``hydro.regularise``), adiabatic or with the [thermo] cooling and heating
+(per particle: the owned rows' update is the serial one); no conduction.  So the code's
+defaults and the ISM decks' own options run.  Other options raise ``NotImplementedError`` naming the key.
+One step is driver/integrator.kdk_step on the
 owned rows:
 
 1. the half kick and the drift of the owned rows; the flip remap's reference volumes and the
@@ -27,6 +29,9 @@ owned rows:
    local tetrahedra (the owned kernels on local arrays; the ghosts' star volumes and counts
    from their owners by the halo exchange), and the edge_limited viscosity over the Delaunay
    edges with an owned end (its star velocity gradients exchanged the same way);
+   with the consistent mass, the weights, the restore of the jump through the flips, v = K w
+   and the predicted velocity K w_pred before the forces (halo_cm.py), as
+   DTFEScheme._canonical; the kicks are kicks of w followed by v = K w;
 5. the second half kick; the time step's criteria as minima over the owned particles and
    local tetrahedra, min-reduced; the conserved sums by reproducible sums (core/reprosum.py)
    over the owned rows, reduced.
@@ -86,7 +91,7 @@ def check_supported(cfg) -> None:
                                   "hydro.consistent_mass_weights = 'count' only (got "
                                   f"{h.consistent_mass_weights!r})")
     for key, got, want in (("hydro.method", h.method, ("dtfe",)),
-                           ("hydro.flip_remap", h.flip_remap, ("none", "pressure")),
+                           ("hydro.flip_remap", h.flip_remap, ("none", "pressure", "mass")),
                            ("viscosity.model", v.model, ("none", "edge_limited")),
                            ("viscosity.limiter_switch", v.limiter_switch, ("none",)),
                            ("hydro.conduction", h.conduction, (0,))):
@@ -128,6 +133,10 @@ class HaloRun:
         self.margin = cfg.tessellation.margin
         self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
         self.regularise = cfg.hydro.regularise
+        # the mass remap's options (hydro/dtfe/remap.mass_remap; parallel/halo_remap.py)
+        self.remap_options = {"entropy_jump": cfg.hydro.remap_entropy_jump,
+                              "gamma": float(gamma), "mach": cfg.hydro.remap_mach,
+                              "shock": cfg.hydro.remap_shock}
         self.n_remapped = 0
         self.gidx = np.asarray(gidx, dtype=np.int64)
         self.pos, self.vel = np.array(pos, dtype=np.float64), np.array(vel, dtype=np.float64)
@@ -157,7 +166,29 @@ class HaloRun:
         v, mass = h.local(vel, self.mass)
         mesh = owned_star_geometry(part, None, pos, v)
         self.n_remapped = 0
-        if vstar_old is not None:
+        if vstar_old is not None and self.flip_mode == "mass":
+            # the mass remap (parallel/halo_remap.py): the velocity, the predicted velocity
+            # (and w, w_pred) move with the mass fluxes
+            fields = [self.vel, vel] + ([self.w, carry["w_pred"]] if self.hamiltonian else [])
+            from dtfehydro.kernels.viscosity import star_velocity_gradient
+            from dtfehydro.parallel import halo_remap
+
+            def gradv():
+                out = np.empty((part.n, 3, 3))
+                star_velocity_gradient(part.tets, mesh.grad_local, h.local(self.vel)[0],
+                                       mesh.vstar, out)
+                return out[h.owned_at]
+            n = halo_remap.mass_remap(self.comm, part, fields, self.mass, self.u, vstar_old,
+                                      mesh.vstar, carry["old_rows"],
+                                      eos.sound_speed(self.u, self.gamma), self.pos, self.box,
+                                      gradv, self.n_global, **self.remap_options)
+            self.n_remapped = n if self.comm.rank == 0 else 0    # summed over the ranks
+            if n:
+                v, mass = h.local(vel, self.mass)
+                if not self.hamiltonian:      # the volume rates at the remapped velocities
+                    mesh = owned_star_geometry(part, None, pos, v,
+                                               (mesh.vol_local, mesh.grad_local))
+        elif vstar_old is not None:
             # the pressure flip remap of the owned particles, its two sums over all ranks
             # (hydro/dtfe/scheme.flip_remap's reproducible sums)
             self.n_remapped = flip_remap(SimpleNamespace(mass=self.mass, u=self.u), vstar_old,
@@ -207,7 +238,8 @@ class HaloRun:
                                                     start=self.w)
         else:
             w_l, = h.local(self.w)
-            e_new = particle_energies(part.tets, c, mass, None, w_l, 1.0)[o]
+            e_new = particle_energies(part.tets, c, mass,
+                                      u if self.flip_mode == "mass" else None, w_l, 1.0)[o]
             w0 = self.w.copy()
             m_global = int(self.comm.allreduce_sum(int(part.bucket_tets.shape[0])))
             halo_cm.restore(part, carry["e_old"], e_new, c, mass, w_l, self.w, self.u,
@@ -341,17 +373,15 @@ class HaloRun:
         # DTFEScheme.after_drift on the owned rows, over the last evaluation's tetrahedra
         # (the ghosts' new positions from their owners, before anyone migrates)
         vstar_old = None
-        if self.flip_mode == "pressure":
+        mass_mode = self.flip_mode == "mass"
+        if mass_mode and self.regularise > 0:
+            # the mass remap's reference is the old connectivity at the regularised positions
+            self._regularise_rows(old, dt)
+        if self.flip_mode != "none":
             pl, = old.halo.local(self.pos)
             vstar_old = old.star_sum(old.tet_volumes(pl)[0])[o_old]
-        if self.regularise > 0:
-            x0, = old.halo.local(self.pos - dt * self.vel)
-            off = np.empty((old.n, 3))
-            star_centroid_offset(x0, self.box, old.tets, old.shifts, self.d["mesh"].vol_local,
-                                 self.d["vstar_local"], off)
-            lam = np.minimum(1.0, self.regularise * self.d["cs"][o_old] * dt
-                             / self.d["spacing"][o_old])
-            self.pos += lam[:, None] * off[o_old]
+        if not mass_mode and self.regularise > 0:
+            self._regularise_rows(old, dt)
         self.pos = np.mod(self.pos, self.box)
         self.pos[self.pos >= self.box] -= self.box[np.nonzero(self.pos >= self.box)[1]]
         vpred = self.vel + h * self.d["acc"]
@@ -360,8 +390,12 @@ class HaloRun:
             # the particle energies before the flips (the old connectivity, weights and w) and
             # the predicted canonical momentum travel with their particles
             from dtfehydro.hydro.dtfe.inertia import particle_energies
+            u_l = None
+            if mass_mode:             # the mass remap moves u per cluster: u is in the jump
+                u_l = np.zeros(old.n)
+                u_l[o_old] = self.u
             e_old = particle_energies(old.tets, self.d["cm_c_local"], self.d["mass_local"],
-                                      None, w_l, 1.0)[o_old]
+                                      u_l, w_l, 1.0)[o_old]
             cm_rows = [self.w, self.w + h * self.d["acc"], e_old]
         owner = dec.owners(self.pos, self.domains, self.box)
         # the last tessellation's own-bucket rows travel to the new owner of their bucket's
@@ -383,11 +417,10 @@ class HaloRun:
             self.e_rad, k = rows[k], k + 1
         if vstar_old is not None:
             vstar_old, k = rows[k], k + 1
-        carry = None
+        carry = {"old_rows": self._old_keys}
         if self.hamiltonian:
             self.w = rows[k]
-            carry = {"w_pred": rows[k + 1], "e_old": rows[k + 2],
-                     "old_rows": self._old_keys, "old_f": got[:, 4]}
+            carry.update({"w_pred": rows[k + 1], "e_old": rows[k + 2], "old_f": got[:, 4]})
         t0 = time.perf_counter()
         self.d = self.evaluate(vpred, vstar_old, carry)
         self._t_eval = time.perf_counter() - t0
@@ -406,6 +439,18 @@ class HaloRun:
             i = int(np.nonzero(~np.isfinite(self.u) | (self.u <= 0))[0][0])
             raise FloatingPointError(f"particle id {int(self.ids[i])} has internal energy "
                                      f"u = {self.u[i]!r} at step {self.step_count}")
+
+    def _regularise_rows(self, old, dt: float) -> None:
+        """DTFEScheme._regularise on the owned rows, over the last evaluation's tetrahedra (the
+        ghosts' positions before the drift from their owners)."""
+        o_old = old.halo.owned_at
+        x0, = old.halo.local(self.pos - dt * self.vel)
+        off = np.empty((old.n, 3))
+        star_centroid_offset(x0, self.box, old.tets, old.shifts, self.d["mesh"].vol_local,
+                             self.d["vstar_local"], off)
+        lam = np.minimum(1.0, self.regularise * self.d["cs"][o_old] * dt
+                         / self.d["spacing"][o_old])
+        self.pos += lam[:, None] * off[o_old]
 
     def _maybe_rebalance(self) -> None:
         """decomposition.py's rule: when the slowest rank's evaluation took more than

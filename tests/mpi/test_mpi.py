@@ -51,6 +51,8 @@ CASES = {
                                     "output.snapshot_dt=0.2 Myr"]),
     "ism-dtfe-halo-lumped": ("ism_small", ["problem.n=1000", "problem.glass_steps=30",
                                            "output.snapshot_dt=0.2 Myr"] + HALO_SETS),
+    # the code's defaults (the mass remap, the consistent mass, edge_limited) in the halo form
+    "sod-dtfe-halo-defaults": ("sod", SOD),
 }
 
 
@@ -124,13 +126,16 @@ def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
 
 
 @pytest.mark.parametrize("case,nranks", [("sod-dtfe-halo", 2), ("ism-dtfe-halo-lumped", 2),
-                                         ("ism-dtfe-halo", 2), ("ism-dtfe-halo", 3)])
+                                         ("ism-dtfe-halo", 2), ("ism-dtfe-halo", 3),
+                                         ("sod-dtfe-halo-defaults", 2),
+                                         ("sod-dtfe-halo-defaults", 3)])
 def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     """``DTFEHYDRO_HALO=1 mpiexec -n P dtfehydro run``: every rank holds its own particles
     only (parallel/halo_run.py, driven by driver/simulation.py); every snapshot (gathered to
     rank 0) and every diagnostics row is the serial run's, bitwise (the ISM deck with Fi's
     cooling, the pressure remap and the regularisation, with its default consistent mass and
-    with the lumped mass; output times that cut the steps)."""
+    with the lumped mass; output times that cut the steps; sod with the code's defaults: the
+    mass remap and the consistent mass)."""
     out = tmp_path / f"p{nranks}"
     r = mpi(nranks, run_args(case, out), env_extra={"DTFEHYDRO_HALO": "1"})
     assert r.returncode == 0, r.stderr[-2000:]
@@ -185,14 +190,14 @@ def test_halo_form_restarts_across_forms_and_rank_counts(mpi, serial, tmp_path):
 
 
 def test_halo_form_refuses_what_it_cannot_do(mpi, tmp_path):
-    """The halo form names the keys it does not run (the mass remap, the explicit consistent
-    mass, another viscosity) and exits 2 without a traceback."""
+    """The halo form names the keys it does not run (the explicit consistent mass, another
+    viscosity, the conduction) and exits 2 without a traceback."""
     deck, sets = CASES["sod-dtfe"]
     base = ["-q", "run", str(DECKS / f"{deck}.toml"), "--set", "run.max_steps=2"]
     for extra, key in ((["hydro.consistent_mass=0", "hydro.flip_remap=pressure",
                          "viscosity.model=tess"], "viscosity.model"),
-                       ([], "hydro.flip_remap"),
-                       (["hydro.flip_remap=pressure", "hydro.consistent_mass_weights=volume"],
+                       (["hydro.conduction=0.1"], "hydro.conduction"),
+                       (["hydro.consistent_mass_weights=volume"],
                         "hydro.consistent_mass_weights")):
         args = base + ["--output", str(tmp_path / key)]
         for x in sets + extra:

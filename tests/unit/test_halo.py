@@ -233,21 +233,24 @@ def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
     assert all(f > 0 for f in fr)
 
 
-@pytest.mark.parametrize("visc", ["none", "edge_limited", "rebalanced"])
+@pytest.mark.parametrize("visc", ["none", "edge_limited", "rebalanced", "defaults"])
 @pytest.mark.parametrize("nranks", [2, 3])
 def test_halo_run_is_the_serial_run(nranks, visc):
     """A DTFE run in the halo form (parallel/halo_run.HaloRun: owned rows only, migrated every
     step, each rank's tetrahedra rebuilt from its particles and the ghosts): 6 steps of a
     perturbed lattice with a velocity field that moves particles between domains give the
     serial run's time steps and criteria, and every owned particle's position, velocity and
-    u, and the conserved sums, bitwise."""
+    u, and the conserved sums, bitwise.  ``defaults``: the code's defaults (the mass flip
+    remap with its shock heat, the Hamiltonian consistent mass, the edge_limited
+    viscosity)."""
     from dtfehydro.driver.bench import make_state
     from dtfehydro.driver.integrator import kdk_step, timestep
     from dtfehydro.hydro.base import make_scheme
     from dtfehydro.parallel.halo_run import HaloRun
     from tests.unit.test_owned import _cfg
-    model = "edge_limited" if visc == "rebalanced" else visc
-    cfg = _cfg([f"viscosity.model={model}", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+    model = "edge_limited" if visc in ("rebalanced", "defaults") else visc
+    cfg = _cfg([] if visc == "defaults" else
+               [f"viscosity.model={model}", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
     st = make_state(3000, seed=6)
     rng = np.random.default_rng(7)
     st.u = st.u * (1.0 + rng.random(st.n))
@@ -267,6 +270,8 @@ def test_halo_run_is_the_serial_run(nranks, visc):
     owner0 = dec.owners(ic.pos, domains, ic.box)
     owner_end = dec.owners(st.pos, domains, st.box)
     assert np.count_nonzero(owner0 != owner_end) > 40      # particles changed rank
+    if visc == "defaults":                 # the mass remap moved mass
+        assert np.ptp(st.mass) > 0 and "cm_w" in st.extra
     if visc != "none":
         assert any(nm == "courant" for _, nm in steps)
         assert scheme.viscosity.courant(st, d.mesh, d.cs, d.spacing) < np.inf
@@ -294,7 +299,8 @@ def test_halo_run_is_the_serial_run(nranks, visc):
         else:
             assert np.array_equal(g, np.nonzero(owner_end == comm.rank)[0])
         for k, a, b in (("pos", hr.pos, st.pos[g]), ("vel", hr.vel, st.vel[g]),
-                        ("u", hr.u, st.u[g]), ("acc", hr.d["acc"], d.acc[g]),
+                        ("u", hr.u, st.u[g]), ("mass", hr.mass, st.mass[g]),
+                        ("acc", hr.d["acc"], d.acc[g]),
                         ("rho", hr.d["rho"], d.rho[g])):
             assert np.array_equal(a, b), f"rank {comm.rank}: {k}"
         if visc != "none":
@@ -321,12 +327,13 @@ def test_halo_run_names_what_it_does_not_run():
     with pytest.raises(NotImplementedError, match="hydro.consistent_mass_weights"):
         check_supported(_cfg(["hydro.flip_remap=pressure",
                               "hydro.consistent_mass_weights=dual"]))
-    with pytest.raises(NotImplementedError, match="hydro.flip_remap"):
-        check_supported(_cfg([]))              # the default mass remap
-    check_supported(_cfg(["hydro.flip_remap=pressure"]))     # the default consistent mass
+    with pytest.raises(NotImplementedError, match="hydro.conduction"):
+        check_supported(_cfg(["hydro.conduction=0.1"]))
+    check_supported(_cfg([]))              # the defaults: the mass remap, the consistent mass
 
 
-@pytest.mark.parametrize("flips,cm", [("none", 0), ("deck", 0), ("none", 2), ("deck", 2)])
+@pytest.mark.parametrize("flips,cm", [("none", 0), ("deck", 0), ("none", 2), ("deck", 2),
+                                      ("mass", 0), ("mass", 2)])
 @pytest.mark.parametrize("nranks", [2, 3])
 def test_halo_run_with_cooling_is_the_serial_run(nranks, flips, cm):
     """The halo-form run with the ISM deck's cooling and heating (Fi's tables, photoelectric
@@ -344,7 +351,8 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips, cm):
     from dtfehydro.parallel.halo_run import HaloRun
     from pathlib import Path
     root = Path(__file__).resolve().parents[2]
-    extra = ["hydro.flip_remap=none", "hydro.regularise=0"] if flips == "none" else []
+    extra = {"none": ["hydro.flip_remap=none", "hydro.regularise=0"], "deck": [],
+             "mass": ["hydro.flip_remap=mass"]}[flips]
     sim = Simulation.from_deck(root / "problems" / "ism_small.toml",
                                ["problem.n=1000", "problem.glass_steps=2",
                                 f"hydro.consistent_mass={cm}"] + extra)
@@ -366,7 +374,7 @@ def test_halo_run_with_cooling_is_the_serial_run(nranks, flips, cm):
         remapped += sim.deriv.n_remapped
     st = sim.state
     assert sum(r["changed_tets"] for r in rows) > 0
-    assert (remapped > 0) == (flips == "deck")
+    assert (remapped > 0) == (flips != "none")
     assert np.count_nonzero(st.extra["e_rad"]) == st.n        # every particle radiated
     if cm:
         assert sim.scheme.cm_stats.clusters > 0 and sim.scheme.cm_stats.jump != 0
@@ -438,3 +446,27 @@ def test_parallel_rcb(nranks):
     ref = np.bincount(dec.owners(pos, dec.rcb(pos, BOX, nranks, w), BOX), weights=w,
                       minlength=nranks) / w.sum()
     assert np.allclose(share, ref, atol=0.01)
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_touched_flags_of_particles_outside_the_halo(nranks):
+    """halo_remap._touched_of: a flag per global index from the local arrays where the
+    particle is local, else from its owner (the vertices of the last step's rows that left a
+    rank's halo): every rank asks for every particle and gets the owners' flags."""
+    from dtfehydro.parallel.halo_remap import _touched_of
+    pos = _points("uniform", n=2000, seed=4)
+    flag = np.random.default_rng(5).random(pos.shape[0]) < 0.3
+    domains = dec.rcb(pos, BOX, nranks)
+    owner = dec.owners(pos, domains, BOX)
+
+    def work(comm):
+        mine = np.nonzero(owner == comm.rank)[0]
+        h = Halo(comm, BOX, domains, 0.05, mine, pos[mine])
+        t_loc, = h.local(flag[mine])
+        q = np.random.default_rng(comm.rank).permutation(pos.shape[0])
+        got = _touched_of(comm, h, t_loc, q)
+        assert np.array_equal(got, flag[q])
+        assert h.n_local < pos.shape[0]           # some asked of their owners
+        return True
+
+    assert all(_on_ranks(nranks, work))

@@ -52,6 +52,9 @@ class ThreadComm:
     def allreduce_min(self, x):
         return min(self._all(x))
 
+    def bcast(self, obj, root=0):
+        return self._all(obj)[root]
+
     def allreduce_sum(self, x):
         return sum(self._all(x))
 

@@ -151,7 +151,7 @@ def _plan(vstar_old, vstar_new, tets_old, tets_new, tol):
 def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel=(),
                tol: float = 1e-12, entropy_jump: float = 0.0, gamma: float = 5.0 / 3.0,
                mach: float = 0.0, cs=None, pos=None, box=None, gradv=None,
-               smooth_eps: float = 0.1, shock: float = 0.0) -> int:
+               smooth_eps: float = 0.1, shock: float = 0.0, plan=None) -> int:
     """Move the mass, momentum and energy that the flips between ``tets_old`` and ``tets_new``
     re-assign (module docstring).  Updates ``mass``, ``vel``, ``u`` in place (and every array
     of ``extra_vel``, further velocity fields carried with the same mass fluxes, e.g. the
@@ -172,8 +172,13 @@ def mass_remap(mass, vel, u, vstar_old, vstar_new, tets_old, tets_new, extra_vel
 
     ``shock`` > 0 (with ``cs``, ``pos``, ``box``, ``gradv`` as for ``mach``): the clusters
     of :func:`shocked_clusters` turn the kinetic energy of their mixing into heat, unless it
-    exceeds their internal energy (item 4 of the module docstring)."""
-    plan = _plan(vstar_old, vstar_new, tets_old, tets_new, tol)
+    exceeds their internal energy (item 4 of the module docstring).
+
+    ``plan``: (nodes, phi, ea, eb, comp) of :func:`_plan` made by the caller (the halo form,
+    parallel/halo_remap.py: the arrays are then the cluster nodes' rows only, ``nodes`` their
+    positions 0..k-1, and ``tets_old``, ``tets_new`` are not used)."""
+    if plan is None:
+        plan = _plan(vstar_old, vstar_new, tets_old, tets_new, tol)
     if plan is None:
         return 0
     nodes, phi, ea, eb, comp = plan
