@@ -437,8 +437,15 @@ class Simulation:
 
     def _advance(self, dt: float) -> None:
         if self.halo is not None:
+            from dtfehydro.parallel.halo_run import HaloFailure
             try:
                 self.step(dt)
+            except HaloFailure as exc:
+                # every rank found it (a collective check after the step): the state is
+                # whole, so rank 0 writes the failure snapshot as a serial run does
+                self.state.t += dt
+                self.state.step += 1
+                raise self._halo_failure(str(exc)) from None
             except (FloatingPointError, ArithmeticError, TessellationError, ValueError) as exc:
                 raise SimulationError(f"rank {self.comm.rank}, step {self.state.step + 1}: "
                                       f"{type(exc).__name__}: {exc}") from None
@@ -451,6 +458,20 @@ class Simulation:
         bad = first_bad_particle(self.state, self.deriv)
         if bad:
             raise self._failure(bad)
+
+    def _halo_failure(self, what: str) -> SimulationError:
+        """The halo form's :meth:`_failure` (collective): the state gathered to rank 0, which
+        writes the failure snapshot; the same error on every rank."""
+        full = self.halo.gather()
+        if full is None:
+            return SimulationError(f"step {self.state.step}, t = {self.state.t:.6g}: {what}")
+        st = ParticleState(full["pos"], full["vel"], full["mass"], full["u"], full["ids"],
+                           self.state.box)
+        st.t, st.step = self.state.t, self.state.step
+        for k in ("cm_w", "e_rad"):
+            if k in full:
+                st.extra[k] = full[k]
+        return failure(st, what, self.outdir, self.cfg.to_dict(), units_cgs(self.cfg))
 
     def _failure(self, what: str) -> SimulationError:
         if self.control.interrupted:

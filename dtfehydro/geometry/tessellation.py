@@ -685,6 +685,12 @@ def vertex_rows(tets: np.ndarray):
     return sv, perm
 
 
+def drop_dead_vertex_rows() -> None:
+    """Forget the kept rows of :func:`vertex_rows` whose arrays are gone (their memory is
+    freed now rather than at the next call)."""
+    _VERTEX_ROWS[:] = [e for e in _VERTEX_ROWS if e[0]() is not None]
+
+
 def tet_keys(tess: Tessellation) -> np.ndarray:
     """The vertex sets of the tetrahedra, (M,4) int64: every row sorted, rows in lexicographic
     order (for counting changes with :func:`changed_tets`).  The canonical tetrahedron order

@@ -64,21 +64,20 @@ def momentum_from_velocity(part, c_local, mass_owned, v_owned, start=None):
         apply_lap=lambda y: laplacian_rows(part, c_local, y), comm=part.comm)
 
 
-def factors(part, vel_local, cs_local, mach0: float, old_rows=None, old_f=None):
+def factors(part, vel_local, cs_local, mach0: float, keys=None, old_f=None):
     """f_T of every local tetrahedron: the own buckets' rows carried from the last step's rows
-    ``old_rows`` (global vertex indices, any order) with their factors ``old_f``, or fresh
-    (inertia.mach_factors) where new or without old rows; the other rows from their bucket's
-    owner.  Returns (f_local, f_own)."""
+    (``keys``: halo_remap.bucket_rows of them and the new rows) with their factors ``old_f``,
+    or fresh (inertia.mach_factors) where new or without old rows; the other rows from their
+    bucket's owner.  Returns (f_local, f_own)."""
     own = np.ascontiguousarray(part.tets[part.own_at])
 
     def fresh(idx=None):
         return inertia.mach_factors(own, vel_local, cs_local, mach0, idx)
-    if old_rows is None:
+    if keys is None:
         f_own = fresh()
     else:
-        f_own = inertia.carried_factors(np.ascontiguousarray(old_rows, dtype=np.int64),
-                                        np.asarray(old_f, dtype=np.float64),
-                                        np.array(part.bucket_tets, dtype=np.int64), fresh)
+        old, new = keys              # halo_remap.bucket_rows (their sorted rows are kept)
+        f_own = inertia.carried_factors(old, np.asarray(old_f, dtype=np.float64), new, fresh)
     return part.tet_values(f_own), f_own
 
 

@@ -17,7 +17,7 @@ changed tetrahedra, not on their order.  So:
 3. the owners send the nodes' rows (mass, u, the star volumes, the sound speed, the
    position, the star velocity gradient, the velocity fields) to rank 0, which runs
    remap.mass_remap on them (``plan``: the serial graph and potential on the nodes' rows) and
-   broadcasts the new rows; every owner takes its own.
+   sends every owner the new rows of its nodes.
 
 The remap is therefore serial on rank 0, over the clusters' particles only: O(flipped
 particles) of memory and time there, not O(N / P) (a distributed remap, per cluster on the
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dtfehydro.geometry.tessellation import changed_tetrahedra
+from dtfehydro.geometry.tessellation import vertex_rows
 from dtfehydro.hydro.dtfe import remap as _remap
 
 
@@ -67,31 +67,63 @@ def _touched_of(comm, halo, touched_local, gidx_query):
     return out
 
 
-def changed_rows(comm, part, old_rows, touched_local):
-    """The changed tetrahedra of this rank's buckets (step 1 of the module docstring), as
-    global vertex rows (sorted within each row): the old rows ``old_rows`` (global, any order:
-    the last step's rows of the buckets of this rank's particles) and the new own-bucket rows
-    ``part.bucket_tets``, with the touched flags of the local particles ``touched_local``."""
-    new_rows = np.asarray(part.bucket_tets, dtype=np.int64)
-    old_rows = np.asarray(old_rows, dtype=np.int64).reshape(-1, 4)
-    verts, inv = np.unique(np.concatenate([old_rows.ravel(), new_rows.ravel()]),
-                           return_inverse=True)
-    inv = inv.reshape(-1, 4)
-    t_old = np.ascontiguousarray(inv[:old_rows.shape[0]])
-    t_new = np.ascontiguousarray(inv[old_rows.shape[0]:])
-    touched = _touched_of(comm, part.halo, touched_local, verts)
-    a, b = changed_tetrahedra(t_old, t_new, touched)
-    return verts[np.concatenate([a, b])]
+def bucket_rows(part, old_rows):
+    """(old, new): the last step's rows of this rank's buckets (``old_rows``: global vertex
+    indices, any order) and the new ones (``part.bucket_tets``), as fresh int64 arrays.  The
+    flip count, the consistent mass's carried factors and the mass remap's changed tetrahedra
+    all compare these two lists; geometry/tessellation.vertex_rows keeps their sorted rows
+    while the arrays live (the step's evaluation), by the arrays' identity."""
+    return (np.ascontiguousarray(np.asarray(old_rows, dtype=np.int64).reshape(-1, 4)),
+            np.array(part.bucket_tets, dtype=np.int64))
 
 
-def mass_remap(comm, part, fields, mass, u, vstar_old, vstar_new_local, old_rows, cs, pos,
+def sorted_rows(rows):
+    """The lexicographically sorted vertex rows of ``rows`` and the permutation (or None)
+    that sorts them (geometry/tessellation.vertex_rows)."""
+    sv, perm = vertex_rows(rows)
+    return (sv if perm is None else np.ascontiguousarray(sv[perm])), sv, perm
+
+
+def changed_rows(comm, part, keys, touched_local):
+    """The changed tetrahedra of this rank's buckets (step 1 of the module docstring) as
+    sorted global vertex rows: geometry/tessellation.changed_tetrahedra (the rows of each list
+    the other lacks, with a touched vertex) on :func:`bucket_rows`' ``keys``, the touched
+    flags of the local particles ``touched_local`` (those of an old row's vertices that left
+    the halo asked of their owners).  Collective."""
+    from dtfehydro.kernels.periodic import unmatched_flags
+    h = part.halo
+    old, new = keys
+    (a, sv_a, pa), (b, sv_b, pb) = sorted_rows(old), sorted_rows(new)
+    fa, fb = np.empty(a.shape[0], dtype=np.uint8), np.empty(b.shape[0], dtype=np.uint8)
+    unmatched_flags(a, b, fa, fb)
+    flag_old, flag_new = fa.copy(), fb.copy()
+    if pa is not None:
+        flag_old[pa] = fa
+    if pb is not None:
+        flag_new[pb] = fb
+    i_new = np.nonzero(flag_new)[0]
+    t_new = np.any(touched_local[part.tets[part.own_at[i_new]]], axis=1)
+    i_old = np.nonzero(flag_old)[0]
+    q = old[i_old]
+    here, at = _lookup(h.gidx, q)
+    t_q = np.zeros(q.shape, dtype=bool)
+    t_q[here] = touched_local[at[here]]
+    missing = np.unique(q[~here])
+    got = _touched_of(comm, h, touched_local, missing)     # collective, also when empty
+    if missing.size:
+        t_q[~here] = got[np.searchsorted(missing, q[~here])]
+    return np.concatenate([sv_a[i_old[np.any(t_q, axis=1)]], sv_b[i_new[t_new]]])
+
+
+def mass_remap(comm, part, fields, mass, u, vstar_old, vstar_new_local, keys, cs, pos,
                box, gradv_fn, n_global: int, tol: float = 1e-12, **options) -> int:
     """remap.mass_remap of the flips since the last step on the owned rows (module
     docstring): ``fields`` the owned velocity fields carried with the mass fluxes (the
     velocity first, then the predicted velocity and, with the consistent mass, w and
     w_pred), ``mass``, ``u`` the owned rows (all updated in place), ``vstar_old`` the owned
     particles' star volumes of the old connectivity at the new positions,
-    ``vstar_new_local`` the new ones of the local particles, ``cs``, ``pos`` the owned sound
+    ``vstar_new_local`` the new ones of the local particles, ``keys`` :func:`bucket_rows`'
+    result, ``cs``, ``pos`` the owned sound
     speeds and wrapped positions, ``gradv_fn()`` the owned star velocity gradients (asked
     only where the options need them); ``options`` those of remap.mass_remap (entropy_jump,
     gamma, mach, shock).  Returns the number of particles remapped (all ranks).
@@ -101,7 +133,7 @@ def mass_remap(comm, part, fields, mass, u, vstar_old, vstar_new_local, old_rows
     vs_new = vstar_new_local[o]
     touched_own = np.abs(vs_new - vstar_old) > tol * vs_new
     touched_local, = h.local(touched_own)
-    rows = changed_rows(comm, part, old_rows, touched_local)
+    rows = changed_rows(comm, part, keys, touched_local)
     got, _ = comm.gatherv(np.ascontiguousarray(rows, dtype=np.float64).ravel(), root=0)
     nodes = None
     if comm.rank == 0:
@@ -120,11 +152,12 @@ def mass_remap(comm, part, fields, mass, u, vstar_old, vstar_new_local, old_rows
         cols.append(gradv_fn()[mine].reshape(mine.size, 9))
     cols += [f[mine] for f in fields]
     block = np.concatenate(cols, axis=1)
-    got, _ = comm.gatherv(np.ascontiguousarray(block).ravel(), root=0)
-    new = None
+    got, counts = comm.gatherv(np.ascontiguousarray(block).ravel(), root=0)
+    blocks, n_rem = [np.zeros((0, 2 + 3 * len(fields)))] * comm.size, 0
     if comm.rank == 0:
         b = got.reshape(-1, block.shape[1])
-        b = b[np.argsort(b[:, 0], kind="stable")]
+        order = np.argsort(b[:, 0], kind="stable")   # the nodes' order (ascending index)
+        b = b[order]
         k = nodes.size
         m_n, u_n = b[:, 1].copy(), b[:, 2].copy()
         vo, vn, cs_n = b[:, 3].copy(), b[:, 4].copy(), b[:, 5].copy()
@@ -141,10 +174,14 @@ def mass_remap(comm, part, fields, mass, u, vstar_old, vstar_new_local, old_rows
                                   cs=cs_n, pos=p_n, box=box,
                                   gradv=(lambda: g_n) if need_g else None, plan=plan,
                                   **options)
-        new = (n_rem, np.concatenate([m_n[:, None], u_n[:, None]] + f_n, axis=1))
-    n_rem, vals = comm.bcast(new, root=0)
-    mass[mine] = vals[at[mine], 0]
-    u[mine] = vals[at[mine], 1]
+        new = np.empty((k, 2 + 3 * len(fields)))
+        new[order] = np.concatenate([m_n[:, None], u_n[:, None]] + f_n, axis=1)
+        rows = np.cumsum([0] + [int(x) // block.shape[1] for x in counts])
+        blocks = [new[rows[q]:rows[q + 1]] for q in range(comm.size)]   # back to the senders
+    vals = comm.alltoallv(blocks)[0]                 # each rank's own nodes, in its order
+    n_rem = comm.bcast(n_rem, root=0)
+    mass[mine] = vals[:, 0]
+    u[mine] = vals[:, 1]
     for i, f in enumerate(fields):
-        f[mine] = vals[at[mine], 2 + 3 * i:5 + 3 * i]
+        f[mine] = vals[:, 2 + 3 * i:5 + 3 * i]
     return int(n_rem)

@@ -43,14 +43,16 @@ imbalance rule.  The result does not depend on the decomposition.
 """
 from __future__ import annotations
 
-import numpy as np
-
+import os
 import time
+
+import numpy as np
 from types import SimpleNamespace
 
 from dtfehydro.core import reprosum
 from dtfehydro.driver.diagnostics import particle_columns
 from dtfehydro.driver.integrator import choose_timestep, particle_criteria
+from dtfehydro.geometry.tessellation import drop_dead_vertex_rows
 from dtfehydro.hydro.base import ViscosityContext
 from dtfehydro.hydro import eos
 from dtfehydro.hydro.dtfe.scheme import flip_remap
@@ -58,12 +60,16 @@ from dtfehydro.kernels.geometry import (dtfe_forces, star_centroid_offset, tet_p
                                         tet_signal_timestep)
 from dtfehydro.kernels.viscosity import edge_signal_timestep
 from dtfehydro.parallel import decomposition as dec
-from dtfehydro.parallel import halo_cm
+from dtfehydro.parallel import halo_cm, halo_remap
 from dtfehydro.parallel.halo import migrate
 from dtfehydro.parallel.halo_tess import local_tessellation
 from dtfehydro.parallel.owned import owned_star_geometry
 
 DIM_FACTOR = 4.0
+
+
+class HaloFailure(FloatingPointError):
+    """A bad particle found by :meth:`HaloRun.check`, raised on every rank alike."""
 
 
 def dtfe_core(part, mesh, mass, u, gamma: float):
@@ -166,12 +172,14 @@ class HaloRun:
         v, mass = h.local(vel, self.mass)
         mesh = owned_star_geometry(part, None, pos, v)
         self.n_remapped = 0
+        # the last step's own-bucket rows that came here and the new ones, in one numbering
+        # (the flip count, the carried factors and the mass remap compare them)
+        keys = None if carry is None else halo_remap.bucket_rows(part, carry["old_rows"])
         if vstar_old is not None and self.flip_mode == "mass":
             # the mass remap (parallel/halo_remap.py): the velocity, the predicted velocity
             # (and w, w_pred) move with the mass fluxes
             fields = [self.vel, vel] + ([self.w, carry["w_pred"]] if self.hamiltonian else [])
             from dtfehydro.kernels.viscosity import star_velocity_gradient
-            from dtfehydro.parallel import halo_remap
 
             def gradv():
                 out = np.empty((part.n, 3, 3))
@@ -179,7 +187,7 @@ class HaloRun:
                                        mesh.vstar, out)
                 return out[h.owned_at]
             n = halo_remap.mass_remap(self.comm, part, fields, self.mass, self.u, vstar_old,
-                                      mesh.vstar, carry["old_rows"],
+                                      mesh.vstar, keys,
                                       eos.sound_speed(self.u, self.gamma), self.pos, self.box,
                                       gradv, self.n_global, **self.remap_options)
             self.n_remapped = n if self.comm.rank == 0 else 0    # summed over the ranks
@@ -197,7 +205,7 @@ class HaloRun:
         u, = h.local(self.u)
         cm = {}
         if self.hamiltonian:
-            mesh, v, cm = self._canonical(part, mesh, pos, mass, u, carry)
+            mesh, v, cm = self._canonical(part, mesh, pos, mass, u, carry, keys)
             u, = h.local(self.u)             # a cluster short of kinetic energy took from u
         rho, P, cs, spacing, acc, dudt = dtfe_core(part, mesh, mass, u, self.gamma)
         if self.viscosity is not None:
@@ -210,11 +218,12 @@ class HaloRun:
         out = {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
                "vstar_local": mesh.vstar, "div": mesh.div[o],
                "P": P[o], "acc": acc[o], "dudt": dudt[o], "vstar": mesh.vstar[o],
-               "pos": pos, "mass_local": mass}
+               "pos": pos, "mass_local": mass,
+               "changed": None if keys is None else self._count_changed(keys)}
         out.update(cm)
         return out
 
-    def _canonical(self, part, mesh, pos, mass, u, carry):
+    def _canonical(self, part, mesh, pos, mass, u, carry, keys=None):
         """DTFEScheme._canonical on the local arrays (parallel/halo_cm.py): the weights beta
         f_T c_T of the local tetrahedra, the restore of the jump through the flips (or, outside
         a step, the start-up solve K w = v), v = K w and the predicted velocity K w_pred;
@@ -227,8 +236,7 @@ class HaloRun:
         cs = eos.sound_speed(u, self.gamma)
         vel, = h.local(self.vel)
         if carry is not None:
-            f, f_own = halo_cm.factors(part, vel, cs, self.cm_mach, carry["old_rows"],
-                                       carry["old_f"])
+            f, f_own = halo_cm.factors(part, vel, cs, self.cm_mach, keys, carry["old_f"])
         else:
             f, f_own = halo_cm.factors(part, vel, cs, self.cm_mach)
         c = self.beta * f * cnt
@@ -408,6 +416,7 @@ class HaloRun:
             [np.column_stack([bt[dest == q].astype(np.float64), f_old[dest == q]])
              for q in range(self.comm.size)]))
         self._old_keys = got[:, :4].astype(np.int64)
+        got = got[:, 4].copy() if self.hamiltonian else None      # the old factors
         rows = [self.pos, self.vel, self.u, self.mass, self.ids, vpred]
         extra = [a for a in (self.e_rad, vstar_old) if a is not None]
         self.gidx, rows = migrate(self.comm, self.gidx, rows + extra + cm_rows, owner)
@@ -420,11 +429,14 @@ class HaloRun:
         carry = {"old_rows": self._old_keys}
         if self.hamiltonian:
             self.w = rows[k]
-            carry.update({"w_pred": rows[k + 1], "e_old": rows[k + 2], "old_f": got[:, 4]})
+            carry.update({"w_pred": rows[k + 1], "e_old": rows[k + 2], "old_f": got})
         t0 = time.perf_counter()
+        self._old_keys = None             # in ``carry`` until the evaluation is done
         self.d = self.evaluate(vpred, vstar_old, carry)
+        del carry
+        drop_dead_vertex_rows()           # the step's sorted rows: their memory back now
         self._t_eval = time.perf_counter() - t0
-        self.changed_tets = self._count_changed()
+        self.changed_tets = self.d["changed"]
         if self.hamiltonian:
             self.w += h * self.d["acc"]
             self.vel, _ = halo_cm.velocity(self.d["part"], self.d["cm_c_local"],
@@ -435,10 +447,38 @@ class HaloRun:
         self.t += dt
         self.step_count += 1
         self._maybe_rebalance()
-        if np.any(~np.isfinite(self.u) | (self.u <= 0)):
-            i = int(np.nonzero(~np.isfinite(self.u) | (self.u <= 0))[0][0])
-            raise FloatingPointError(f"particle id {int(self.ids[i])} has internal energy "
-                                     f"u = {self.u[i]!r} at step {self.step_count}")
+        poison = os.environ.get("DTFEHYDRO_TEST_POISON")     # tests: "STEP:INDEX" -> u = NaN
+        if poison:
+            at_step, at = (int(x) for x in poison.split(":"))
+            if at_step == self.step_count and at in self.gidx:
+                self.u[np.searchsorted(self.gidx, at)] = np.nan
+        self.check()
+
+    def check(self) -> None:
+        """driver/forensics.first_bad_particle over all ranks (collective): the first check
+        (position, velocity, internal energy, acceleration, du/dt) that some particle fails,
+        the particle of the smallest global index that fails it, and the count; every rank
+        raises the same :class:`HaloFailure` (the ranks' states stay consistent, so the driver
+        can gather the state for the failure snapshot)."""
+        checks = [("position", self.pos), ("velocity", self.vel), ("internal energy", self.u),
+                  ("acceleration", self.d["acc"]), ("du/dt", self.d["dudt"])]
+        mine = []
+        for name, a in checks:
+            bad = ~np.isfinite(a.reshape(len(self.gidx), -1)).all(axis=1)
+            if name == "internal energy":
+                bad |= ~(a > 0)
+            if np.any(bad):
+                i = int(np.nonzero(bad)[0][0])
+                mine.append((name, int(self.gidx[i]), int(bad.sum()),
+                             f"particle id {int(self.ids[i])} (index {int(self.gidx[i])}) has "
+                             f"{name} {a[i].tolist()!r}"))
+        got = [x for r in self.comm.allgather(mine) for x in r]
+        if not got:
+            return
+        first = [name for name, _ in checks if any(x[0] == name for x in got)][0]
+        sel = [x for x in got if x[0] == first]
+        lead = min(sel, key=lambda x: x[1])
+        raise HaloFailure(f"{lead[3]} ({sum(x[2] for x in sel)} bad particles)")
 
     def _regularise_rows(self, old, dt: float) -> None:
         """DTFEScheme._regularise on the owned rows, over the last evaluation's tetrahedra (the
@@ -472,18 +512,13 @@ class HaloRun:
         self.since_rebalance = 0
         self.rebalances += 1
 
-    def _count_changed(self) -> int:
+    def _count_changed(self, keys) -> int:
         """geometry/tessellation.FlipCounter's count (tetrahedra of the new tessellation the
         old one lacks, as vertex sets): every tetrahedron's old and new rows meet on the owner
         of its bucket's particle, which counts its unmatched new rows (kernels/periodic.
         count_unmatched, a merge of the sorted rows); the counts are summed over the ranks."""
         from dtfehydro.kernels.periodic import count_unmatched
-
-        def sorted_rows(rows):
-            rows = np.ascontiguousarray(np.sort(rows, axis=1), dtype=np.int64)
-            return np.ascontiguousarray(rows[np.lexsort(rows.T[::-1])])
-        new = sorted_rows(self.d["part"].bucket_tets)
-        old = sorted_rows(self._old_keys)
+        old, new = (halo_remap.sorted_rows(k)[0] for k in keys)
         return int(self.comm.allreduce_sum(int(count_unmatched(old, new))))
 
     def diagnostics(self, e0: float, dt: float = 0.0, criterion: str = "") -> dict:

@@ -189,6 +189,22 @@ def test_halo_form_restarts_across_forms_and_rank_counts(mpi, serial, tmp_path):
     check(out, "serial -> halo 2")
 
 
+def test_halo_form_failure_writes_the_failure_snapshot(mpi, tmp_path):
+    """A bad particle in the halo form (u = NaN at step 2 by the test hook
+    DTFEHYDRO_TEST_POISON): every rank sees it, rank 0 writes failure_step000002.h5 with the
+    whole state gathered (the particle's NaN at its index), the job exits 1 naming it."""
+    out = tmp_path / "p2"
+    r = mpi(2, run_args("sod-dtfe-halo", out, steps=5),
+            env_extra={"DTFEHYDRO_HALO": "1", "DTFEHYDRO_TEST_POISON": "2:17"})
+    assert r.returncode == 1, r.stderr[-2000:]
+    diag = out / "failure_step000002.h5"
+    assert "step 2, t = " in r.stderr and "(index 17) has internal energy nan" in r.stderr
+    assert f"diagnostic snapshot {diag}" in r.stderr and diag.exists()
+    snap = read_snapshot(diag)
+    assert np.isnan(snap["u"][17]) and np.count_nonzero(np.isnan(snap["u"])) == 1
+    assert "Traceback" not in r.stderr
+
+
 def test_halo_form_refuses_what_it_cannot_do(mpi, tmp_path):
     """The halo form names the keys it does not run (the explicit consistent mass, another
     viscosity, the conduction) and exits 2 without a traceback."""

@@ -470,3 +470,36 @@ def test_touched_flags_of_particles_outside_the_halo(nranks):
         return True
 
     assert all(_on_ranks(nranks, work))
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_halo_run_failure_is_seen_by_every_rank(nranks, monkeypatch):
+    """HaloRun.check after a step (the test hook DTFEHYDRO_TEST_POISON=STEP:INDEX sets that
+    particle's u to NaN): every rank raises the same HaloFailure, naming the particle by id
+    and global index, as driver/forensics.first_bad_particle does serially (so the driver can
+    gather the state and write the failure snapshot)."""
+    from dtfehydro.driver.bench import make_state
+    from dtfehydro.parallel.halo_run import HaloFailure, HaloRun
+    from tests.unit.test_owned import _cfg
+    cfg = _cfg(["viscosity.model=none", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+    st = make_state(1500, seed=2)
+    st.ids = np.random.default_rng(1).permutation(st.n).astype(np.int64)
+    domains = dec.rcb(st.pos, st.box, nranks)
+    owner = dec.owners(st.pos, domains, st.box)
+    monkeypatch.setenv("DTFEHYDRO_TEST_POISON", "2:17")
+
+    def work(comm):
+        from dtfehydro.hydro.base import make_scheme
+        mine = np.nonzero(owner == comm.rank)[0]
+        sch = make_scheme(cfg)
+        hr = HaloRun(comm, cfg, st.box, domains, st.n, mine, st.pos[mine], st.vel[mine],
+                     st.u[mine], st.mass[mine], st.ids[mine], sch.gamma, sch.viscosity)
+        hr.step(hr.timestep(cfg.run.cfl)[0])
+        with pytest.raises(HaloFailure) as err:
+            hr.step(hr.timestep(cfg.run.cfl)[0])
+        return str(err.value)
+
+    msgs = _on_ranks(nranks, work)
+    assert len(set(msgs)) == 1
+    assert msgs[0] == (f"particle id {int(st.ids[17])} (index 17) has internal energy nan "
+                       "(1 bad particles)")
