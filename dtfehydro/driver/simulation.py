@@ -166,7 +166,7 @@ class Simulation:
         checkpoint's derivative arrays (a restart)."""
         from dtfehydro.config import ConfigError
         from dtfehydro.parallel import decomposition as dec
-        from dtfehydro.parallel.halo_run import HaloRun, check_run_config
+        from dtfehydro.parallel.halo_run import HaloFailure, check_run_config, run_class
         try:
             check_run_config(self.cfg)
         except NotImplementedError as exc:
@@ -179,14 +179,16 @@ class Simulation:
         e_rad = st.extra.get("e_rad")
         w = st.extra.get("cm_w") if self.cfg.hydro.consistent_mass > 0 else None
         try:
-            self.halo = HaloRun(self.comm, self.cfg, st.box, domains, st.n, mine, st.pos[mine],
-                                st.vel[mine], st.u[mine], st.mass[mine], st.ids[mine],
-                                self.scheme.gamma, self.scheme.viscosity, self._radiate,
-                                None if e_rad is None else e_rad[mine], restore,
-                                None if w is None else w[mine])
+            self.halo = run_class(self.cfg)(
+                self.comm, self.cfg, st.box, domains, st.n, mine, st.pos[mine], st.vel[mine],
+                st.u[mine], st.mass[mine], st.ids[mine], self.scheme.gamma,
+                self.scheme.viscosity, self._radiate, None if e_rad is None else e_rad[mine],
+                restore, None if w is None else w[mine])
         except TessellationError as exc:
             raise StateError(f"{source}: {st.n} particles cannot be tessellated ({exc})") \
                 from None
+        except HaloFailure as exc:          # SPH mode: the particle set needs the images
+            raise ConfigError(f"{self.cfg.source}: DTFEHYDRO_HALO=1: {exc}") from None
         if restore is None:
             s0 = self.halo.sums()
             self.e0 = s0["e_kin"] + s0["e_th"] + s0["e_rad"]
@@ -256,7 +258,8 @@ class Simulation:
         for k in ("cm_w", "e_rad"):             # the serial run's extra arrays, its order
             if k in full:
                 st.extra[k] = full[k]
-        d = SimpleNamespace(rho=full["rho"], vstar=full["vstar"], P=full["P"], div=full["div"])
+        d = SimpleNamespace(rho=full["rho"], vstar=full.get("vstar"), P=full["P"],
+                            div=full["div"], h=full.get("h"), mesh=None)
         f = self.scheme.snapshot_fields(st, d)
         if self.radiative is not None:
             fu = self.cfg.units.cgs_factor("specific energy")

@@ -109,7 +109,7 @@ def _minimum_image_pairs(pos, box, h, pi, pj) -> Neighbours:
 
 
 def _fast_edges(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | None = None,
-                rows=None):
+                rows=None, far=None):
     """The minimum-image search of the particles ``rows`` (None: all), or None where it does
     not apply.  Returns (support, a, b): support (N,) 2 h_i (set for ``rows``, NaN elsewhere)
     and the directed edges a -> b (b strictly inside 2 h_a, a in ``rows``), in no particular
@@ -134,7 +134,9 @@ def _fast_edges(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | None = 
     smallest box side (then every neighbour is its own minimum image, and no other image of
     any particle can come closer); otherwise None.  So does a particle with k + 1 others at
     distance 0 (the reference decides).  ``grid``: None = as above, True = step 1 whatever the
-    clumping, False = step 2 only (the tests run both).
+    clumping, False = step 2 only (the tests run both).  ``far`` (N,): receives, for the
+    rows searched, the (k+1)-th distance (every particle closer than it was a candidate: the
+    halo form checks that its ghost layer holds them, parallel/halo_sph.py).
     """
     k = int(n_neighbours)
     if k < 1:
@@ -154,6 +156,8 @@ def _fast_edges(pos, box, n_neighbours: int = N_NEIGHBOURS, grid: bool | None = 
     def accept(rws, e, idx, lo, hi):
         sup = 0.5 * (lo + hi)
         support[rws] = sup
+        if far is not None:
+            far[rws] = hi
         inside = e < sup[:, None]
         edges_a.append(np.repeat(rws, inside.sum(axis=1)))
         edges_b.append(idx[inside])

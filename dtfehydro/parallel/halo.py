@@ -1,7 +1,7 @@
 """The halo form's particle layout (docs/parallel.md, "The halo form", steps (b) and (c)):
 a rank holds the particles it owns and ghost copies of the other ranks' particles near its
-domain, not the whole state.  Built and tested as a building block; the driver and the
-schemes do not use it yet (they hold the replicated state: docs/parallel.md).
+domain, not the whole state.  The halo form (parallel/halo_run.py, ``DTFEHYDRO_HALO=1``) runs
+on it; the replicated form holds the whole state on every rank (docs/parallel.md).
 
 The layout keeps every rank's *local* particles (owned and ghosts) in ascending global index.
 That one rule is what keeps the serial orders: a kernel that visits particles, pairs or

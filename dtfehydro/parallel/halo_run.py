@@ -12,7 +12,7 @@ rank 0 over the flipped particles; ``"none"``; or ``"pressure"``: its two sums o
 ranks' flipped particles are reproducible sums), the
 regularisation (``hydro.regularise``), adiabatic or with the [thermo] cooling and heating
 (per particle: the owned rows' update is the serial one); no conduction.  So the code's
-defaults and the ISM decks' own options run.  Other options raise ``NotImplementedError`` naming the key.
+defaults and the ISM decks' own options run.  SPH mode: parallel/halo_sph.py (a subclass).  Other options raise ``NotImplementedError`` naming the key.
 One step is driver/integrator.kdk_step on the
 owned rows:
 
@@ -535,30 +535,37 @@ class HaloRun:
         return row
 
     def gather(self, root: int = 0) -> dict | None:
-        """The whole state on ``root`` in global index order (pos, vel, u, mass, ids, e_rad,
-        rho, acc, dudt, P, vstar, div), for snapshots: every rank's owned rows by one Gatherv; None on the
-        other ranks."""
-        cols = [self.gidx, self.pos, self.vel, self.u, self.mass, self.ids, self.d["rho"],
-                self.d["acc"], self.d["dudt"], self.d["P"], self.d["vstar"], self.d["div"]] \
-            + ([self.e_rad] if self.e_rad is not None else []) \
-            + ([self.w] if self.hamiltonian else [])
-        block = np.column_stack([np.asarray(c, dtype=np.float64).reshape(len(self.gidx), -1)
-                                 for c in cols])
-        k = block.shape[1]
+        """The whole state on ``root`` in global index order (pos, vel, u, mass, ids, rho,
+        acc, dudt, P, vstar, div, e_rad, cm_w), for snapshots: every rank's owned rows by one
+        Gatherv; None on the other ranks."""
+        return self._gather(self._gather_columns(), root)
+
+    def _gather_columns(self) -> list:
+        return [("pos", self.pos), ("vel", self.vel), ("u", self.u), ("mass", self.mass),
+                ("ids", self.ids), ("rho", self.d["rho"]), ("acc", self.d["acc"]),
+                ("dudt", self.d["dudt"]), ("P", self.d["P"]), ("vstar", self.d["vstar"]),
+                ("div", self.d["div"])] \
+            + ([("e_rad", self.e_rad)] if self.e_rad is not None else []) \
+            + ([("cm_w", self.w)] if self.hamiltonian else [])
+
+    def _gather(self, cols, root: int = 0) -> dict | None:
+        """The owned rows of the named per-particle arrays ``cols`` ((name, array) pairs),
+        whole and in global index order on ``root`` (one Gatherv); None elsewhere."""
+        arrays = [np.asarray(a) for _, a in cols]
+        block = np.column_stack([self.gidx.astype(np.float64)] + [
+            a.astype(np.float64).reshape(len(self.gidx), -1) for a in arrays])
         got, _ = self.comm.gatherv(np.ascontiguousarray(block).ravel(), root=root)
         if got is None:
             return None
-        got = got.reshape(-1, k)
+        got = got.reshape(-1, block.shape[1])
         got = got[np.argsort(got[:, 0], kind="stable")]
         out, c = {}, 1
-        for name, w in (("pos", 3), ("vel", 3), ("u", 1), ("mass", 1), ("ids", 1), ("rho", 1),
-                        ("acc", 3), ("dudt", 1), ("P", 1), ("vstar", 1), ("div", 1)) \
-                + ((("e_rad", 1),) if self.e_rad is not None else ()) \
-                + ((("cm_w", 3),) if self.hamiltonian else ()):
-            a = got[:, c:c + w]
-            out[name] = a[:, 0] if w == 1 else np.ascontiguousarray(a)
+        for (name, _), a in zip(cols, arrays):
+            w = 1 if a.ndim == 1 else int(np.prod(a.shape[1:]))
+            x = got[:, c:c + w]
+            out[name] = (x[:, 0] if a.ndim == 1 else np.ascontiguousarray(x).reshape(
+                (-1,) + a.shape[1:])).astype(a.dtype)
             c += w
-        out["ids"] = out["ids"].astype(np.int64)
         return out
 
     def _kin(self):
@@ -597,5 +604,18 @@ def halo_requested(comm) -> bool:
 
 def check_run_config(cfg) -> None:
     """What ``dtfehydro run`` and ``restart`` need for the halo form: :func:`check_supported`
-    (raises NotImplementedError naming the key)."""
-    check_supported(cfg)
+    in DTFE mode, halo_sph.check_supported in SPH mode (raise NotImplementedError naming
+    the key)."""
+    if cfg.hydro.method == "sph":
+        from dtfehydro.parallel.halo_sph import check_supported as sph_supported
+        sph_supported(cfg)
+    else:
+        check_supported(cfg)
+
+
+def run_class(cfg):
+    """The halo form's run of the configured scheme: HaloRun (DTFE) or halo_sph.SPHHaloRun."""
+    if cfg.hydro.method == "sph":
+        from dtfehydro.parallel.halo_sph import SPHHaloRun
+        return SPHHaloRun
+    return HaloRun

@@ -1,8 +1,8 @@
 """The periodic Delaunay tessellation from the halo layout (docs/parallel.md, "The halo
 form", step 2): every rank builds the tetrahedra of its own buckets from its owned particles
 and the ghosts the halo exchange brings (parallel/halo.py), without the whole particle
-state.  A building block, tested bitwise against the serial tessellation; the schemes still
-use parallel/tessellate.py (the replicated state).
+state; parallel/halo_run.py (the halo form) uses it, the replicated form uses
+parallel/tessellate.py.
 
 The same steps as parallel/tessellate.py's distributed rebuild, on local arrays:
 
@@ -37,9 +37,11 @@ layers 1.5 times as wide.  :class:`HaloPart` gives the local tetrahedra the inte
 parallel/owned.Ownership (``tets``, ``shifts``, ``star_sum``, ``tet_volumes``, ``exchange``
 as the halo exchange), so the owned kernels run on local arrays: the DTFE star volumes,
 densities, pressure forces and du/dt of the owned particles from the local data alone,
-bitwise the serial ones (tests/unit/test_halo.py).  Not done: the per-tetrahedron rows'
-positions in the serial order (the checkpoint's per-tetrahedron arrays need them), the flip
-remap, the consistent mass and the viscosity on local arrays (docs/parallel.md).
+bitwise the serial ones (tests/unit/test_halo.py).  :meth:`HaloPart.tet_values` copies a
+per-tetrahedron value decided by a bucket's owner to the other ranks that hold the row (the
+consistent mass's factors, parallel/halo_cm.py); :func:`serial_tet_values` and
+:func:`serial_rows` map the local rows to and from the serial tetrahedron order (checkpoints,
+restarts).
 """
 from __future__ import annotations
 

@@ -53,6 +53,10 @@ CASES = {
                                            "output.snapshot_dt=0.2 Myr"] + HALO_SETS),
     # the code's defaults (the mass remap, the consistent mass, edge_limited) in the halo form
     "sod-dtfe-halo-defaults": ("sod", SOD),
+    # SPH mode in the halo form (parallel/halo_sph.py): the ISM deck's SPH twin
+    "ism-sph-halo": ("ism_small", ["problem.n=1000", "problem.glass_steps=30",
+                                   "output.snapshot_dt=0.2 Myr", "hydro.method=sph",
+                                   "viscosity.model=sph"]),
 }
 
 
@@ -128,7 +132,8 @@ def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
 @pytest.mark.parametrize("case,nranks", [("sod-dtfe-halo", 2), ("ism-dtfe-halo-lumped", 2),
                                          ("ism-dtfe-halo", 2), ("ism-dtfe-halo", 3),
                                          ("sod-dtfe-halo-defaults", 2),
-                                         ("sod-dtfe-halo-defaults", 3)])
+                                         ("sod-dtfe-halo-defaults", 3),
+                                         ("ism-sph-halo", 2), ("ism-sph-halo", 3)])
 def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     """``DTFEHYDRO_HALO=1 mpiexec -n P dtfehydro run``: every rank holds its own particles
     only (parallel/halo_run.py, driven by driver/simulation.py); every snapshot (gathered to
@@ -187,6 +192,14 @@ def test_halo_form_restarts_across_forms_and_rank_counts(mpi, serial, tmp_path):
     r = mpi(2, ["-q", "restart", out, "--set", f"run.max_steps={STEPS}"], env_extra=halo)
     assert r.returncode == 0, r.stderr[-2000:]
     check(out, "serial -> halo 2")
+    # SPH mode: halo 2 -> halo 3, against the serial run
+    ref = serial("ism-sph-halo")
+    out = tmp_path / "c"
+    r = mpi(2, run_args("ism-sph-halo", out, steps=4), env_extra=halo)
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = mpi(3, ["-q", "restart", out, "--set", f"run.max_steps={STEPS}"], env_extra=halo)
+    assert r.returncode == 0, r.stderr[-2000:]
+    check(out, "SPH: halo 2 -> halo 3")
 
 
 def test_halo_form_failure_writes_the_failure_snapshot(mpi, tmp_path):
@@ -222,6 +235,10 @@ def test_halo_form_refuses_what_it_cannot_do(mpi, tmp_path):
         assert r.returncode == 2, r.stderr[-2000:]
         assert "DTFEHYDRO_HALO=1" in r.stderr and key in r.stderr
         assert "Traceback" not in r.stderr
+    # SPH mode in sod's thin box: the serial search needs the periodic images
+    r = mpi(2, run_args("sod-sph", tmp_path / "sph", steps=2), env_extra={"DTFEHYDRO_HALO": "1"})
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "periodic images" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_step1_path_is_bitwise_too(mpi, serial, tmp_path):

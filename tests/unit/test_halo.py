@@ -503,3 +503,72 @@ def test_halo_run_failure_is_seen_by_every_rank(nranks, monkeypatch):
     assert len(set(msgs)) == 1
     assert msgs[0] == (f"particle id {int(st.ids[17])} (index 17) has internal energy nan "
                        "(1 bad particles)")
+
+
+@pytest.mark.parametrize("nranks", [2, 3])
+@pytest.mark.parametrize("balsara", [True, False])
+def test_sph_halo_run_is_the_serial_run(nranks, balsara, monkeypatch):
+    """SPH mode in the halo form (parallel/halo_sph.SPHHaloRun: each rank's neighbour search
+    over its owned and ghost particles, the edges towards other ranks' particles sent to their
+    owners): problems/ism_small.toml at 1,000 particles in SPH mode with the sph viscosity
+    (with and without the Balsara factor), Fi's cooling, a random and a bulk velocity that
+    move particles between ranks: 5 steps of the serial Simulation against the halo run:
+    time steps, every diagnostics row, the gathered state, h, bitwise.  Without the Balsara
+    factor the ghost layer starts at 0.3 of the kernel reach, so that it has to grow."""
+    from dtfehydro.driver.integrator import timestep
+    from dtfehydro.driver.simulation import Simulation
+    from dtfehydro.parallel.halo_sph import SPHHaloRun
+    from pathlib import Path
+    monkeypatch.setattr(SPHHaloRun, "width0", 2.0 if balsara else 0.3)
+    root = Path(__file__).resolve().parents[2]
+    sim = Simulation.from_deck(root / "problems" / "ism_small.toml",
+                               ["problem.n=1000", "problem.glass_steps=2", "hydro.method=sph",
+                                "viscosity.model=sph", f"viscosity.balsara={str(balsara).lower()}"])
+    cs = np.sqrt(sim.scheme.gamma * (sim.scheme.gamma - 1.0) * sim.state.u.mean())
+    rng = np.random.default_rng(4)
+    sim.state.vel = cs * (0.5 * rng.normal(size=(sim.state.n, 3)) + [2.0, 1.0, 0.0])
+    sim.initialise()
+    ic = sim.state.copy()
+    cfl, dt_max = sim.cfg.run.cfl, sim.cfg.run.dt_max
+    steps, rows = [], [sim.diagnostics()]
+    for _ in range(5):
+        dt, name = timestep(sim.state, sim.deriv, sim.scheme, cfl, dt_max)
+        steps.append((dt, name))
+        sim.step(dt)
+        rows.append(sim.diagnostics(dt, name))
+    st = sim.state
+    domains = dec.rcb(ic.pos, ic.box, nranks)
+    owner0 = dec.owners(ic.pos, domains, ic.box)
+    assert np.count_nonzero(owner0 != dec.owners(st.pos, domains, st.box)) > 20
+
+    def work(comm):
+        mine = np.nonzero(owner0 == comm.rank)[0]
+        hr = SPHHaloRun(comm, sim.cfg, ic.box, domains, ic.n, mine, ic.pos[mine],
+                        ic.vel[mine], ic.u[mine], ic.mass[mine], ic.ids[mine],
+                        sim.scheme.gamma, sim.scheme.viscosity, radiate=sim._radiate)
+        s0 = hr.sums()
+        e0 = s0["e_kin"] + s0["e_th"] + s0["e_rad"]
+        assert e0 == sim.e0
+        got, diag = [], [hr.diagnostics(e0)]
+        for _ in range(5):
+            dt, name = hr.timestep(cfl, dt_max)
+            got.append((dt, name))
+            hr.step(dt)
+            diag.append(hr.diagnostics(e0, dt, name))
+        assert got == steps, f"rank {comm.rank}"
+        for a, b in zip(rows, diag):
+            assert {k: v for k, v in a.items() if k != "wall_s"} == b, (a, b)
+        full = hr.gather()
+        arrays, scalars = hr.checkpoint_arrays()
+        if comm.rank == 0:
+            for k in ("pos", "vel", "u", "mass", "ids", "rho", "acc", "dudt", "P", "h"):
+                ref = getattr(st, k) if k in ("pos", "vel", "u", "mass", "ids") \
+                    else getattr(sim.deriv, k)
+                assert np.array_equal(full[k], ref), k
+            ser, ser_s = sim.scheme.checkpoint_arrays(sim.deriv)
+            for k, a in ser.items():
+                assert np.array_equal(arrays[k], a), k
+            assert scalars["n_pairs"] == ser_s["n_pairs"]
+        return hr.width
+
+    assert all(w > 0 for w in _on_ranks(nranks, work))
