@@ -67,8 +67,9 @@ class Simulation:
         self.e0 = None
         # the halo form (DTFEHYDRO_HALO=1 on P > 1 ranks; parallel/halo_run.py, experimental):
         # each rank keeps its own particles only
-        from dtfehydro.parallel.halo_run import halo_requested
-        self._halo_wanted = halo_requested(self.comm)
+        from dtfehydro.parallel.halo_run import halo_mode, halo_requested
+        self._halo_forced = halo_mode() == "1"
+        self._halo_wanted = halo_requested(self.comm, self.cfg)
         self.halo = None
         self.n_global = state.n
         self.history: list[dict] = []
@@ -147,7 +148,8 @@ class Simulation:
             log.warning(w)
         if self._halo_wanted:
             self._initialise_halo(source)
-            return
+            if self.halo is not None:
+                return
         try:
             self.deriv = self.scheme.evaluate(self.state)
         except TessellationError as exc:
@@ -188,7 +190,11 @@ class Simulation:
             raise StateError(f"{source}: {st.n} particles cannot be tessellated ({exc})") \
                 from None
         except HaloFailure as exc:          # SPH mode: the particle set needs the images
-            raise ConfigError(f"{self.cfg.source}: DTFEHYDRO_HALO=1: {exc}") from None
+            if self._halo_forced:
+                raise ConfigError(f"{self.cfg.source}: DTFEHYDRO_HALO=1: {exc}") from None
+            log.info("the replicated form: %s", exc)     # auto: every rank decides alike
+            self._halo_wanted = False
+            return
         if restore is None:
             s0 = self.halo.sums()
             self.e0 = s0["e_kin"] + s0["e_th"] + s0["e_rad"]
@@ -197,7 +203,8 @@ class Simulation:
                             st.ids[mine], st.box)
         own.t, own.step = st.t, st.step
         self.state = own
-        log.info("halo form (DTFEHYDRO_HALO=1): rank %d holds %d of %d particles",
+        log.info("halo form (DTFEHYDRO_HALO=%s): rank %d holds %d of %d particles",
+                 "1" if self._halo_forced else f"auto, {self.comm.size} ranks",
                  self.comm.rank, mine.size, self.n_global)
 
     def radiated_energy(self) -> float:
@@ -569,6 +576,7 @@ class Simulation:
         r = ckpt.run
         if self._halo_wanted:
             self._initialise_halo(str(ckpt.path or "<checkpoint>"), restore=ckpt.deriv)
+        if self.halo is not None:
             self.halo.changed_tets = int(r.get("changed_tets", 0))
         else:
             d = self.scheme.restore(self.state, ckpt.deriv, ckpt.deriv_scalars)

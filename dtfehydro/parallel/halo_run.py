@@ -596,10 +596,36 @@ class HaloRun:
 
 # -- the driver's halo form (DTFEHYDRO_HALO=1, experimental) ---------------------------------
 
-def halo_requested(comm) -> bool:
-    """``DTFEHYDRO_HALO=1`` on P > 1 ranks: driver/simulation.py runs the halo form."""
-    import os
-    return os.environ.get("DTFEHYDRO_HALO") == "1" and comm.size > 1
+def halo_mode() -> str:
+    """``DTFEHYDRO_HALO``: "1" (the halo form, or an error naming what it cannot run), "0"
+    (the replicated form) or "auto" (the default: the halo form on more than
+    parallel/tessellate.REPAIR_MAX_RANKS ranks where it runs the options, else the
+    replicated form)."""
+    mode = os.environ.get("DTFEHYDRO_HALO", "auto").strip().lower() or "auto"
+    if mode not in ("0", "1", "auto"):
+        from dtfehydro.config import ConfigError
+        raise ConfigError(f"DTFEHYDRO_HALO={mode!r}: expected 0, 1 or auto")
+    return mode
+
+
+def halo_requested(comm, cfg=None) -> bool:
+    """Whether driver/simulation.py runs the halo form on these ranks (:func:`halo_mode`):
+    ``1`` on P > 1 ranks; ``auto`` on P > REPAIR_MAX_RANKS ranks (up to that the replicated
+    form repairs the last tessellation, faster than the halo form's rebuild, measured in
+    docs/parallel.md) where :func:`check_run_config` accepts ``cfg``."""
+    from dtfehydro.parallel.tessellate import REPAIR_MAX_RANKS
+    mode = halo_mode()
+    if comm.size <= 1 or mode == "0":
+        return False
+    if mode == "1":
+        return True
+    if comm.size <= REPAIR_MAX_RANKS or cfg is None:
+        return False
+    try:
+        check_run_config(cfg)
+    except NotImplementedError:
+        return False
+    return True
 
 
 def check_run_config(cfg) -> None:

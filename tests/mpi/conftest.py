@@ -46,6 +46,7 @@ def mpi_env() -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.pop("DTFEHYDRO_MPI", None)
+    env.pop("DTFEHYDRO_HALO", None)        # each test says which form it runs
     return env
 
 

@@ -112,7 +112,7 @@ def serial(tmp_path_factory):
 
 def _check(mpi, serial, case, nranks, tmp_path):
     out = tmp_path / f"p{nranks}"
-    r = mpi(nranks, run_args(case, out))
+    r = mpi(nranks, run_args(case, out), env_extra={"DTFEHYDRO_HALO": "0"})   # replicated
     assert r.returncode == 0, r.stderr[-2000:]
     assert_bitwise(serial(case), read_run(out), f"{case} on {nranks} ranks")
     assert f"({nranks} MPI ranks)" in (out / "run.log").read_text()
@@ -146,6 +146,20 @@ def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert_bitwise(serial(case), read_run(out), f"{case} in the halo form on {nranks} ranks")
     assert "halo form (DTFEHYDRO_HALO=1)" in (out / "run.log").read_text()
+
+
+@pytest.mark.parametrize("case,form", [("sod-dtfe-halo-defaults", "halo form"),
+                                       ("sod-sph", "the replicated form")])
+def test_auto_form_on_four_ranks(mpi, serial, case, form, tmp_path):
+    """DTFEHYDRO_HALO unset (auto) on 4 ranks (more than the replicated repair serves): the
+    halo form where it runs the options (sod with the code's defaults), else the replicated
+    form (SPH in the Sod tube needs the periodic images); bitwise the serial run either
+    way."""
+    out = tmp_path / "p4"
+    r = mpi(4, run_args(case, out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert_bitwise(serial(case), read_run(out), f"{case} on 4 ranks, auto")
+    assert form in (out / "run.log").read_text()
 
 
 def test_halo_form_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
