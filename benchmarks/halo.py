@@ -25,7 +25,8 @@ form the initial state would be scattered.
 (parallel/halo_run.HaloRun) or of the replicated form (the scheme's owned evaluation and
 driver/integrator.kdk_step on the whole state), with the lumped mass and no flip remap, or
 (``--defaults``) the code's defaults (the mass remap and the consistent mass);
-``--viscosity`` edge_limited, the default, or none; and a bulk flow
+``--viscosity`` edge_limited, the default, or none; or (``--sph``) SPH mode with the sph
+viscosity (parallel/halo_sph.py); and a bulk flow
 that moves particles between domains:
 the median step time, the final energy (bitwise the same in both forms) and every rank's
 peak resident memory (``ru_maxrss``).
@@ -55,6 +56,8 @@ def main(argv=None) -> None:
     ap.add_argument("--viscosity", choices=("none", "edge_limited"), default="edge_limited")
     ap.add_argument("--defaults", action="store_true",
                     help="--run with the code's defaults (the mass remap, the consistent mass)")
+    ap.add_argument("--sph", action="store_true",
+                    help="--run in SPH mode (the sph viscosity; parallel/halo_sph.py)")
     args = ap.parse_args(argv)
     if args.run:
         return _run(args)
@@ -148,13 +151,14 @@ def _run(args) -> None:
     from dtfehydro.driver.integrator import kdk_step, timestep
     from dtfehydro.hydro.base import make_scheme
     from dtfehydro.parallel import decomposition as dec
-    from dtfehydro.parallel.halo_run import HaloRun
+    from dtfehydro.parallel.halo_run import run_class
     comm = world()
     cfg = config_from_dict({"run": {"t_end": 1.0, "name": "b"}, "problem": {"type": "noise"}},
                            source="<halo bench>",
-                           overrides=[f"viscosity.model={args.viscosity}"] + (
+                           overrides=(["hydro.method=sph", "viscosity.model=sph"] if args.sph
+                                      else [f"viscosity.model={args.viscosity}"] + (
                                [] if args.defaults else
-                               ["hydro.flip_remap=none", "hydro.consistent_mass=0"]))
+                               ["hydro.flip_remap=none", "hydro.consistent_mass=0"])))
     st = make_state(args.n)
     rng = np.random.default_rng(7)
     st.vel = 0.2 * rng.normal(size=(st.n, 3))
@@ -165,8 +169,9 @@ def _run(args) -> None:
     if args.form == "halo":
         domains = dec.rcb(st.pos, st.box, comm.size)
         mine = np.nonzero(dec.owners(st.pos, domains, st.box) == comm.rank)[0]
-        hr = HaloRun(comm, cfg, st.box, domains, st.n, mine, st.pos[mine], st.vel[mine],
-                     st.u[mine], st.mass[mine], st.ids[mine], scheme.gamma, scheme.viscosity)
+        hr = run_class(cfg)(comm, cfg, st.box, domains, st.n, mine, st.pos[mine],
+                            st.vel[mine], st.u[mine], st.mass[mine], st.ids[mine],
+                            scheme.gamma, scheme.viscosity)
         n = st.n
         del st                                   # the rank keeps its own rows only
         for _ in range(args.run):
@@ -185,11 +190,13 @@ def _run(args) -> None:
             d = kdk_step(st, d, scheme, dt)
             times.append(time.perf_counter() - t0)
         e = st.kinetic_energy() + st.thermal_energy()
-    label = "defaults (mass remap, consistent mass)" if args.defaults else "lumped, no remap"
+    label = "SPH" if args.sph else \
+        "defaults (mass remap, consistent mass)" if args.defaults else "lumped, no remap"
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20     # kB -> GiB
     allr = comm.allgather((statistics.median(times[1:] or times), rss))
     if comm.rank == 0:
-        print(f"{args.form} form, {label}, {args.viscosity} viscosity, N = {n}, "
+        print(f"{args.form} form, {label}, {'sph' if args.sph else args.viscosity} "
+              f"viscosity, N = {n}, "
               f"P = {comm.size}, "
               f"{args.run} steps: step "
               f"{max(r[0] for r in allr):.3f} s (median, slowest rank); E = {e!r}; peak "

@@ -56,15 +56,15 @@ for n in $NS; do
         --json "$OUT/dtfe_${n}_t${t}.json" 2>&1 | grep "^N =" | tee -a "$OUT/table.txt"
 done
 # HALO=1: also the halo form against the replicated form (benchmarks/halo.py --run: 3 steps,
-# the options the halo form runs, every rank's peak memory), at the largest NS, PS ranks
-# (~2-4 min more)
+# the code's defaults: the mass remap and the consistent mass; every rank's peak memory), at
+# the largest NS, PS ranks (~2-4 min more)
 if [ "${HALO:-0}" = 1 ]; then
     n=${NS##* }
     for p in $PS; do
         [ "$p" = 1 ] && continue
         for form in halo replicated; do
             NUMBA_NUM_THREADS=1 timeout 300 mpiexec -bind-to core -n "$p" \
-                python3 benchmarks/halo.py --n "$n" --run 3 --form "$form" 2>&1 \
+                python3 benchmarks/halo.py --n "$n" --run 3 --form "$form" --defaults 2>&1 \
                 | grep "form," | tee -a "$OUT/table.txt"
         done
     done

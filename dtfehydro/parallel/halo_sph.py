@@ -10,11 +10,14 @@ particles among its local ones (owned and ghosts) and get the serial h and edges
 every particle closer than an owned particle's (k+1)-th neighbour is local:
 
 1. the layout (parallel/halo.Halo) with a ghost width W, the same on every rank;
-2. the tree search of geometry/neighbours._fast_edges for the owned rows over the local
-   points (their h, their directed edges a -> b with b inside 2 h_a, and their (k+1)-th
-   distance); where the largest (k+1)-th distance over all ranks is not below W, W grows to
-   1.5 times it and the layout is redone (a particle within 2 h_a of an owned particle is
-   then within W of the domain: local);
+2. the search of geometry/neighbours._fast_edges (its cell grid or its k-d tree, as it
+   chooses for the local points: both exact) for the owned rows over the local points (their
+   h, their directed edges a -> b with b inside 2 h_a, and their (k+1)-th distance); where
+   the largest (k+1)-th distance over all ranks is not below W, W grows to 1.5 times it and
+   the layout is redone (a particle within 2 h_a of an owned particle is then within W of
+   the domain: local); where the search finds no minimum-image answer for some row, W grows
+   too, up to half the box, where the answer is final (the serial search needs the periodic
+   images);
 3. the edges towards another rank's particle go to its owner (one Alltoallv); the union of
    the edges of the owned particles and those received, in the local numbering (which keeps
    the global order), sorted by (i, j) (neighbours.pair_union) is the serial pair list less
@@ -120,9 +123,14 @@ class SPHHaloRun(HaloRun):
             halo = Halo(comm, box, self.domains, self.width, self.gidx, self.pos)
             rows = halo.owned_at
             far = np.full(halo.n_local, np.nan)
-            e = _fast_edges(halo.pos, box, k, grid=False, rows=rows, far=far)
+            e = _fast_edges(halo.pos, box, k, rows=rows, far=far)
             if any(comm.allgather(e is None)):
-                raise HaloFailure(self._images_message())
+                # a kernel sphere at half the box: the images are needed, or (a thin ghost
+                # layer) a row's neighbours are missing; only a layer of half the box decides
+                if self.width >= 0.5 * float(np.min(box)):
+                    raise HaloFailure(self._images_message())
+                self.width = min(WIDTH_GROWTH * self.width, 0.5 * float(np.min(box)))
+                continue
             reach = float(np.max(far[rows], initial=0.0))
             reach = -comm.allreduce_min(-reach)
             if reach + tol < self.width:
