@@ -10,8 +10,9 @@ parallel/halo_cm.py), no artificial viscosity or the default one (``viscosity.mo
 and any flip remap (``hydro.flip_remap = "mass"``, the default: parallel/halo_remap.py, on
 rank 0 over the flipped particles; ``"none"``; or ``"pressure"``: its two sums over all
 ranks' flipped particles are reproducible sums), the
-regularisation (``hydro.regularise``), adiabatic or with the [thermo] cooling and heating
-(per particle: the owned rows' update is the serial one); no conduction.  So the code's
+regularisation (``hydro.regularise``), the conduction (``hydro.conduction``), adiabatic or
+with the [thermo] cooling and heating (per particle: the owned rows' update is the serial
+one).  So the code's
 defaults and the ISM decks' own options run.  SPH mode: parallel/halo_sph.py (a subclass).  Other options raise ``NotImplementedError`` naming the key.
 One step is driver/integrator.kdk_step on the
 owned rows:
@@ -99,8 +100,7 @@ def check_supported(cfg) -> None:
     for key, got, want in (("hydro.method", h.method, ("dtfe",)),
                            ("hydro.flip_remap", h.flip_remap, ("none", "pressure", "mass")),
                            ("viscosity.model", v.model, ("none", "edge_limited")),
-                           ("viscosity.limiter_switch", v.limiter_switch, ("none",)),
-                           ("hydro.conduction", h.conduction, (0,))):
+                           ("viscosity.limiter_switch", v.limiter_switch, ("none",))):
         if got not in want:
             raise NotImplementedError(f"the halo form runs {key} = "
                                       f"{' or '.join(map(repr, want))} only (got {got!r})")
@@ -139,6 +139,7 @@ class HaloRun:
         self.margin = cfg.tessellation.margin
         self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
         self.regularise = cfg.hydro.regularise
+        self.conduction = cfg.hydro.conduction
         # the mass remap's options (hydro/dtfe/remap.mass_remap; parallel/halo_remap.py)
         self.remap_options = {"entropy_jump": cfg.hydro.remap_entropy_jump,
                               "gamma": float(gamma), "mach": cfg.hydro.remap_mach,
@@ -214,6 +215,10 @@ class HaloRun:
             local = SimpleNamespace(n=h.n_local, mass=mass, pos=pos, extra={})
             ctx = ViscosityContext(local, pos, v, rho, cs, acc, dudt, mesh, out={})
             self.viscosity.apply_owned(ctx, part, folded=False)
+        if self.conduction > 0:
+            # hydro.conduction over the local tetrahedra: the owned rows' serial sums
+            from dtfehydro.kernels.viscosity import tet_conduction
+            tet_conduction(part.tets, u, mass, cs, mesh.vstar, self.conduction, dudt)
         o = h.owned_at
         out = {"part": part, "mesh": mesh, "cs": cs, "spacing": spacing, "rho": rho[o],
                "vstar_local": mesh.vstar, "div": mesh.div[o],

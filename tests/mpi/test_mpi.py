@@ -234,12 +234,12 @@ def test_halo_form_failure_writes_the_failure_snapshot(mpi, tmp_path):
 
 def test_halo_form_refuses_what_it_cannot_do(mpi, tmp_path):
     """The halo form names the keys it does not run (the explicit consistent mass, another
-    viscosity, the conduction) and exits 2 without a traceback."""
+    viscosity, the Cullen & Dehnen switch) and exits 2 without a traceback."""
     deck, sets = CASES["sod-dtfe"]
     base = ["-q", "run", str(DECKS / f"{deck}.toml"), "--set", "run.max_steps=2"]
     for extra, key in ((["hydro.consistent_mass=0", "hydro.flip_remap=pressure",
                          "viscosity.model=tess"], "viscosity.model"),
-                       (["hydro.conduction=0.1"], "hydro.conduction"),
+                       (["viscosity.limiter_switch=cd"], "viscosity.limiter_switch"),
                        (["hydro.consistent_mass_weights=volume"],
                         "hydro.consistent_mass_weights")):
         args = base + ["--output", str(tmp_path / key)]

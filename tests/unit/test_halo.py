@@ -233,7 +233,8 @@ def test_dtfe_forces_from_the_halo_alone_are_the_serial_ones(nranks):
     assert all(f > 0 for f in fr)
 
 
-@pytest.mark.parametrize("visc", ["none", "edge_limited", "rebalanced", "defaults"])
+@pytest.mark.parametrize("visc", ["none", "edge_limited", "rebalanced", "defaults",
+                                  "conduction"])
 @pytest.mark.parametrize("nranks", [2, 3])
 def test_halo_run_is_the_serial_run(nranks, visc):
     """A DTFE run in the halo form (parallel/halo_run.HaloRun: owned rows only, migrated every
@@ -242,15 +243,16 @@ def test_halo_run_is_the_serial_run(nranks, visc):
     serial run's time steps and criteria, and every owned particle's position, velocity and
     u, and the conserved sums, bitwise.  ``defaults``: the code's defaults (the mass flip
     remap with its shock heat, the Hamiltonian consistent mass, the edge_limited
-    viscosity)."""
+    viscosity); ``conduction``: those with the conduction (``hydro.conduction``)."""
     from dtfehydro.driver.bench import make_state
     from dtfehydro.driver.integrator import kdk_step, timestep
     from dtfehydro.hydro.base import make_scheme
     from dtfehydro.parallel.halo_run import HaloRun
     from tests.unit.test_owned import _cfg
-    model = "edge_limited" if visc in ("rebalanced", "defaults") else visc
-    cfg = _cfg([] if visc == "defaults" else
-               [f"viscosity.model={model}", "hydro.flip_remap=none", "hydro.consistent_mass=0"])
+    model = "edge_limited" if visc in ("rebalanced", "defaults", "conduction") else visc
+    cfg = _cfg([] if visc == "defaults" else ["hydro.conduction=0.1"] if visc == "conduction"
+               else [f"viscosity.model={model}", "hydro.flip_remap=none",
+                     "hydro.consistent_mass=0"])
     st = make_state(3000, seed=6)
     rng = np.random.default_rng(7)
     st.u = st.u * (1.0 + rng.random(st.n))
@@ -270,7 +272,7 @@ def test_halo_run_is_the_serial_run(nranks, visc):
     owner0 = dec.owners(ic.pos, domains, ic.box)
     owner_end = dec.owners(st.pos, domains, st.box)
     assert np.count_nonzero(owner0 != owner_end) > 40      # particles changed rank
-    if visc == "defaults":                 # the mass remap moved mass
+    if visc in ("defaults", "conduction"):     # the mass remap moved mass
         assert np.ptp(st.mass) > 0 and "cm_w" in st.extra
     if visc != "none":
         assert any(nm == "courant" for _, nm in steps)
@@ -327,8 +329,8 @@ def test_halo_run_names_what_it_does_not_run():
     with pytest.raises(NotImplementedError, match="hydro.consistent_mass_weights"):
         check_supported(_cfg(["hydro.flip_remap=pressure",
                               "hydro.consistent_mass_weights=dual"]))
-    with pytest.raises(NotImplementedError, match="hydro.conduction"):
-        check_supported(_cfg(["hydro.conduction=0.1"]))
+    with pytest.raises(NotImplementedError, match="viscosity.limiter_switch"):
+        check_supported(_cfg(["viscosity.limiter_switch=cd"]))
     check_supported(_cfg([]))              # the defaults: the mass remap, the consistent mass
 
 
