@@ -59,10 +59,13 @@ def _time(f, reps):
 
 def simulation(state: ParticleState, overrides=()):
     """A Simulation (no run directory) of ``state`` with the default physics (or
-    ``overrides``, "section.key=value"), initialised: its steps are the real steps of a run."""
+    ``overrides``, "section.key=value"), initialised: its steps are the real steps of a run.
+    Under MPI always the replicated form (the bench times the whole state's tessellation and
+    the scheme's own timers; benchmarks/halo.py measures the halo form)."""
     cfg = config_from_dict({"run": {"t_end": 1e3, "name": "bench"}, "problem": {"type": "noise"}},
                            source="<bench>", overrides=list(overrides))
     sim = _simulation.Simulation(cfg, state)
+    sim._halo_wanted = False
     sim.initialise()
     return sim
 
