@@ -67,7 +67,17 @@ def _partial_path(path: Path) -> Path:
     return path.with_name(path.stem + ".partial.npz")
 
 
+def _writer() -> bool:
+    """Whether this process writes the cache (MPI: rank 0 only; every rank relaxes the same
+    glass, and two writers of one file raced: a rank's rename found the other's temporary file
+    gone)."""
+    from dtfehydro.parallel.comm import world
+    return world().rank == 0
+
+
 def _save_npz(path: Path, **arrays) -> None:
+    if not _writer():
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez(tmp, **arrays)
@@ -177,6 +187,6 @@ def make_glass(n: int, box, seed: int = 0, steps: int | None = None, cache: bool
     state.vel[:] = 0.0
     if cache:
         _save_npz(path, pos=state.pos)
-        if partial.exists():
+        if _writer() and partial.exists():
             partial.unlink()
     return state, glass_stats(state)

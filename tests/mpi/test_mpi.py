@@ -602,17 +602,26 @@ def test_repair_path_is_checked_in_a_run(mpi, tmp_path):
         assert_bitwise(ref, read_run(out), f"sod-dtfe on {p} ranks, {env}")
 
 
-def test_glass_on_two_ranks_is_the_serial_glass(mpi, tmp_path):
+@pytest.mark.parametrize("nranks", [2, 3])
+def test_glass_on_ranks_is_the_serial_glass(mpi, tmp_path, monkeypatch, nranks):
+    """The glass relaxed on P ranks from an empty cache (every rank relaxes, rank 0 alone
+    writes the cache: two writers of one file raced before 2026-12-22) is the serial glass."""
     a, b = tmp_path / "g1.h5", tmp_path / "g2.h5"
-    assert main(["glass", "--n", "2000", "--box", "1.0", "--steps", "8", "--out", str(a)]) == 0
-    r = mpi(2, ["glass", "--n", "2000", "--box", "1.0", "--steps", "8", "--out", b])
+    r = mpi(nranks, ["glass", "--n", "2000", "--box", "1.0", "--steps", "8", "--out", b],
+            env_extra={"DTFEHYDRO_CACHE": str(tmp_path / "cache_mpi")})
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.count("wrote") == 1          # rank 0 alone writes and prints
+    assert len(list((tmp_path / "cache_mpi").glob("glass_*.npz"))) == 1
+    monkeypatch.setenv("DTFEHYDRO_CACHE", str(tmp_path / "cache_serial"))
+    assert main(["glass", "--n", "2000", "--box", "1.0", "--steps", "8", "--out", str(a)]) == 0
     sa, sb = read_snapshot(a), read_snapshot(b)
     for k in ("pos", "vel", "mass", "ids"):
         assert np.array_equal(sa[k], sb[k]), k
 
 
-def test_bench_runs_on_two_ranks(mpi):
-    r = mpi(2, ["bench", "--n", "4096", "--reps", "1", "--no-qhull"])
+@pytest.mark.parametrize("nranks", [2, 4])
+def test_bench_runs_on_ranks(mpi, nranks):
+    """``dtfehydro bench`` under mpiexec, also past 3 ranks (where runs take the halo form
+    by default and the bench keeps the replicated form it times)."""
+    r = mpi(nranks, ["bench", "--n", "4096", "--reps", "1", "--no-qhull"])
     assert r.returncode == 0, r.stderr[-2000:]
