@@ -50,7 +50,6 @@ import time
 import numpy as np
 from types import SimpleNamespace
 
-from dtfehydro.core import reprosum
 from dtfehydro.driver.diagnostics import particle_columns
 from dtfehydro.driver.integrator import choose_timestep, particle_criteria
 from dtfehydro.geometry.tessellation import drop_dead_vertex_rows

@@ -129,11 +129,16 @@ def test_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     _check(mpi, serial, case, nranks, tmp_path)
 
 
-@pytest.mark.parametrize("case,nranks", [("sod-dtfe-halo", 2), ("ism-dtfe-halo-lumped", 2),
+_SLOW = pytest.mark.slow        # covered otherwise in the default suite; kept for -m slow
+
+
+@pytest.mark.parametrize("case,nranks", [("sod-dtfe-halo", 2),
+                                         pytest.param("ism-dtfe-halo-lumped", 2, marks=_SLOW),
                                          ("ism-dtfe-halo", 2), ("ism-dtfe-halo", 3),
                                          ("sod-dtfe-halo-defaults", 2),
-                                         ("sod-dtfe-halo-defaults", 3),
-                                         ("ism-sph-halo", 2), ("ism-sph-halo", 3)])
+                                         pytest.param("sod-dtfe-halo-defaults", 3, marks=_SLOW),
+                                         ("ism-sph-halo", 2),
+                                         pytest.param("ism-sph-halo", 3, marks=_SLOW)])
 def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
     """``DTFEHYDRO_HALO=1 mpiexec -n P dtfehydro run``: every rank holds its own particles
     only (parallel/halo_run.py, driven by driver/simulation.py); every snapshot (gathered to
@@ -149,7 +154,8 @@ def test_halo_form_run_is_bitwise_serial(mpi, serial, case, nranks, tmp_path):
 
 
 @pytest.mark.parametrize("case,form", [("sod-dtfe-halo-defaults", "halo form"),
-                                       ("sod-sph", "the replicated form")])
+                                       pytest.param("sod-sph", "the replicated form",
+                                                    marks=pytest.mark.slow)])
 def test_auto_form_on_four_ranks(mpi, serial, case, form, tmp_path):
     """DTFEHYDRO_HALO unset (auto) on 4 ranks (more than the replicated repair serves): the
     halo form where it runs the options (sod with the code's defaults), else the replicated
@@ -276,12 +282,15 @@ def test_checkpoint_is_the_serial_checkpoint(mpi, tmp_path):
     assert_same_checkpoint(*(p / "checkpoints" / "checkpoint_000004.h5" for p in (a, b)))
 
 
-def assert_same_checkpoint(path_a, path_b):
-    """Two checkpoints hold the same state and derivative arrays, bit for bit (the edge
-    pressures among them)."""
+def assert_same_checkpoint(path_a, path_b, need=("q_edge",)):
+    """Two checkpoints hold the same state (its extra arrays too) and derivative arrays, bit
+    for bit, ``need`` among them (DTFE: the edge pressures; SPH: pass ("h",))."""
     from dtfehydro.io.checkpoint import read_checkpoint
     ca, cb = read_checkpoint(path_a), read_checkpoint(path_b)
-    assert sorted(ca.deriv) == sorted(cb.deriv) and "q_edge" in ca.deriv
+    assert sorted(ca.deriv) == sorted(cb.deriv) and all(k in ca.deriv for k in need)
+    assert sorted(ca.state.extra) == sorted(cb.state.extra)
+    for k, v in ca.state.extra.items():
+        assert np.array_equal(v, cb.state.extra[k]), k
     for k, v in ca.deriv.items():
         assert np.array_equal(v, cb.deriv[k], equal_nan=True), k
     assert ca.deriv_scalars == cb.deriv_scalars
@@ -602,7 +611,7 @@ def test_repair_path_is_checked_in_a_run(mpi, tmp_path):
         assert_bitwise(ref, read_run(out), f"sod-dtfe on {p} ranks, {env}")
 
 
-@pytest.mark.parametrize("nranks", [2, 3])
+@pytest.mark.parametrize("nranks", [2, pytest.param(3, marks=pytest.mark.slow)])
 def test_glass_on_ranks_is_the_serial_glass(mpi, tmp_path, monkeypatch, nranks):
     """The glass relaxed on P ranks from an empty cache (every rank relaxes, rank 0 alone
     writes the cache: two writers of one file raced before 2026-12-22) is the serial glass."""
