@@ -252,6 +252,17 @@ class Simulation:
             f["RadiatedEnergy"] = self.state.extra["e_rad"]
         return f
 
+    def _gathered_state(self, full) -> ParticleState:
+        """The whole ParticleState of the halo form's gather (HaloRun.gather) on rank 0, at the
+        run's time and step, with the serial run's extra arrays in its order."""
+        st = ParticleState(full["pos"], full["vel"], full["mass"], full["u"], full["ids"],
+                           self.state.box)
+        st.t, st.step = self.state.t, self.state.step
+        for k in ("cm_w", "e_rad"):
+            if k in full:
+                st.extra[k] = full[k]
+        return st
+
     def _halo_snapshot(self):
         """The halo form: the whole state gathered to rank 0 (collective), and its snapshot
         fields; (None, None) on the other ranks."""
@@ -259,12 +270,7 @@ class Simulation:
         full = self.halo.gather()
         if full is None:
             return None, None
-        st = ParticleState(full["pos"], full["vel"], full["mass"], full["u"], full["ids"],
-                           self.state.box)
-        st.t, st.step = self.state.t, self.state.step
-        for k in ("cm_w", "e_rad"):             # the serial run's extra arrays, its order
-            if k in full:
-                st.extra[k] = full[k]
+        st = self._gathered_state(full)
         d = SimpleNamespace(rho=full["rho"], vstar=full.get("vstar"), P=full["P"],
                             div=full["div"], h=full.get("h"), mesh=None)
         f = self.scheme.snapshot_fields(st, d)
@@ -475,13 +481,7 @@ class Simulation:
         full = self.halo.gather()
         if full is None:
             return SimulationError(f"step {self.state.step}, t = {self.state.t:.6g}: {what}")
-        st = ParticleState(full["pos"], full["vel"], full["mass"], full["u"], full["ids"],
-                           self.state.box)
-        st.t, st.step = self.state.t, self.state.step
-        for k in ("cm_w", "e_rad"):
-            if k in full:
-                st.extra[k] = full[k]
-        return failure(st, what, self.outdir, self.cfg.to_dict(), units_cgs(self.cfg))
+        return failure(self._gathered_state(full), what, self.outdir, self.cfg.to_dict(), units_cgs(self.cfg))
 
     def _failure(self, what: str) -> SimulationError:
         if self.control.interrupted:
@@ -503,12 +503,7 @@ class Simulation:
             arrays, scalars = self.halo.checkpoint_arrays()
             if full is None:
                 return None
-            state = ParticleState(full["pos"], full["vel"], full["mass"], full["u"],
-                                  full["ids"], self.state.box)
-            state.t, state.step = self.state.t, self.state.step
-            for k in ("cm_w", "e_rad"):
-                if k in full:
-                    state.extra[k] = full[k]
+            state = self._gathered_state(full)
             changed = int(self.halo.changed_tets)
         else:
             arrays, scalars = self.scheme.checkpoint_arrays(self.deriv)

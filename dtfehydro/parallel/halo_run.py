@@ -124,17 +124,11 @@ class HaloRun:
             from dtfehydro.hydro.dtfe.inertia import RestoreStats
             self.cm_stats = RestoreStats()
         self.w = None if w is None else np.array(w, dtype=np.float64)
-        # radiative cooling and heating (driver/integrator.kick_energy's ``radiate``: per
-        # particle, so the owned rows alone give the serial values); e_rad per owned particle
-        self.radiate = radiate
-        self.e_rad = (np.zeros(len(gidx)) if e_rad is None
-                      else np.array(e_rad, dtype=np.float64)) if radiate is not None else None
+        self._init_rows(comm, box, domains, n_global, gidx, pos, vel, u, mass, ids, gamma,
+                        radiate, e_rad)
         self.viscosity = viscosity if cfg.viscosity.model != "none" else None
         if cfg.viscosity.model != "none" and viscosity is None:
             raise ValueError("HaloRun: pass the scheme's viscosity model")
-        self.comm, self.box = comm, np.asarray(box, dtype=np.float64)
-        self.domains, self.n_global = np.asarray(domains, dtype=np.float64), int(n_global)
-        self.gamma = float(gamma)
         self.margin = cfg.tessellation.margin
         self.flip_mode, self.remap_fraction = cfg.hydro.flip_remap, cfg.hydro.remap_fraction
         self.regularise = cfg.hydro.regularise
@@ -143,19 +137,30 @@ class HaloRun:
         self.remap_options = {"entropy_jump": cfg.hydro.remap_entropy_jump,
                               "gamma": float(gamma), "mach": cfg.hydro.remap_mach,
                               "shock": cfg.hydro.remap_shock}
-        self.n_remapped = 0
+        self.d = self.evaluate(self.vel) if restore is None else self._restored(restore)
+
+    def _init_rows(self, comm, box, domains, n_global, gidx, pos, vel, u, mass, ids, gamma,
+                   radiate, e_rad) -> None:
+        """The owned rows and the run's bookkeeping (shared with halo_sph.SPHHaloRun)."""
+        # radiative cooling and heating (driver/integrator.kick_energy's ``radiate``: per
+        # particle, so the owned rows alone give the serial values); e_rad per owned particle
+        self.radiate = radiate
+        self.e_rad = (np.zeros(len(gidx)) if e_rad is None
+                      else np.array(e_rad, dtype=np.float64)) if radiate is not None else None
+        self.comm, self.box = comm, np.asarray(box, dtype=np.float64)
+        self.domains, self.n_global = np.asarray(domains, dtype=np.float64), int(n_global)
+        self.gamma = float(gamma)
         self.gidx = np.asarray(gidx, dtype=np.int64)
         self.pos, self.vel = np.array(pos, dtype=np.float64), np.array(vel, dtype=np.float64)
         self.u, self.mass = np.array(u, dtype=np.float64), np.array(mass, dtype=np.float64)
         self.ids = np.asarray(ids, dtype=np.int64)
         self.t, self.step_count = 0.0, 0
-        self.changed_tets = 0
+        self.n_remapped, self.changed_tets = 0, 0
         # the rebalancing (decomposition.py's rule on the ranks' measured evaluation times, a
         # new cut by decomposition.rcb_parallel; the particles move at the next migration)
         self.since_rebalance, self.rebalances, self.imbalance = 0, 0, 1.0
         self._t_eval = 0.0
         self.rebalance_weights = None     # tests: a function (rank rows) -> weights, forced
-        self.d = self.evaluate(self.vel) if restore is None else self._restored(restore)
 
     # -- one evaluation -----------------------------------------------------------------
     def evaluate(self, vel, vstar_old=None, carry=None) -> dict:
@@ -310,28 +315,17 @@ class HaloRun:
         d, part = self.d, self.d["part"]
         o = part.halo.owned_at
         mesh = d["mesh"]
-        cols = {"rho": d["rho"], "P": d["P"], "cs": d["cs"][o], "spacing": d["spacing"][o],
-                "acc": d["acc"], "dudt": d["dudt"], "div": d["div"], "vstar": d["vstar"],
-                "nstar": mesh.nstar[o]}
-        block = np.column_stack([self.gidx] + [np.asarray(c, dtype=np.float64).reshape(
-            len(self.gidx), -1) for c in cols.values()])
-        got, _ = self.comm.gatherv(np.ascontiguousarray(block).ravel(), root=root)
+        cols = [("rho", d["rho"]), ("P", d["P"]), ("cs", d["cs"][o]),
+                ("spacing", d["spacing"][o]), ("acc", d["acc"]), ("dudt", d["dudt"]),
+                ("div", d["div"]), ("vstar", d["vstar"]), ("nstar", mesh.nstar[o])]
+        arrays = self._gather(cols, root)
         dvdt = serial_tet_values(part, mesh.dvdt_local, root)
         q_edge = serial_edge_values(part, root) if self.viscosity is not None else None
         cm = {k: serial_tet_values(part, d[k + "_local"], root) for k in ("cm_c", "cm_f")} \
             if self.hamiltonian else {}
         n_remapped = int(self.comm.allreduce_sum(int(self.n_remapped)))
-        if got is None:
+        if arrays is None:
             return None, None
-        got = got.reshape(-1, block.shape[1])
-        got = got[np.argsort(got[:, 0], kind="stable")]
-        arrays, c = {}, 1
-        for k, a in cols.items():
-            w = 1 if np.ndim(a) == 1 else a.shape[1]
-            x = got[:, c:c + w]
-            arrays[k] = x[:, 0] if w == 1 else np.ascontiguousarray(x)
-            c += w
-        arrays["nstar"] = arrays["nstar"].astype(np.int64)
         arrays["dvdt_tet"] = dvdt
         arrays["q"] = np.zeros(dvdt.shape[0])
         if q_edge is not None:

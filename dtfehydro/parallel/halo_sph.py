@@ -73,27 +73,14 @@ class SPHHaloRun(HaloRun):
                  gamma: float, viscosity=None, radiate=None, e_rad=None, restore=None,
                  w=None):
         check_supported(cfg)
-        self.radiate = radiate
-        self.e_rad = (np.zeros(len(gidx)) if e_rad is None
-                      else np.array(e_rad, dtype=np.float64)) if radiate is not None else None
+        self._init_rows(comm, box, domains, n_global, gidx, pos, vel, u, mass, ids, gamma,
+                        radiate, e_rad)
         self.viscosity = viscosity
         coeffs = viscosity.pair_coefficients() if viscosity is not None else None
         self.alpha, self.beta_visc = coeffs if coeffs is not None else (0.0, 0.0)
         self.balsara = cfg.viscosity.balsara
         self.k = int(cfg.hydro.n_neighbours)
-        self.comm, self.box = comm, np.asarray(box, dtype=np.float64)
-        self.domains, self.n_global = np.asarray(domains, dtype=np.float64), int(n_global)
-        self.gamma = float(gamma)
         self.hamiltonian, self.w, self.cm_stats = False, None, None
-        self.n_remapped, self.changed_tets = 0, 0
-        self.gidx = np.asarray(gidx, dtype=np.int64)
-        self.pos, self.vel = np.array(pos, dtype=np.float64), np.array(vel, dtype=np.float64)
-        self.u, self.mass = np.array(u, dtype=np.float64), np.array(mass, dtype=np.float64)
-        self.ids = np.asarray(ids, dtype=np.int64)
-        self.t, self.step_count = 0.0, 0
-        self.since_rebalance, self.rebalances, self.imbalance = 0, 0, 1.0
-        self._t_eval = 0.0
-        self.rebalance_weights = None
         # the ghost width: twice the mean (k+1)-th distance to start, kept between steps
         self.width = self.width0 * _expected_support(self.n_global, self.box, self.k)
         if not _expected_support(self.n_global, self.box, self.k) < 0.5 * float(
